@@ -1,0 +1,190 @@
+//! The command-line faces: `run` and `bench`.
+
+use crate::output::{Provenance, write_outputs};
+use crate::runner::{self, Control, Observer, Progress, Stage, Status};
+use crate::scenario::{self, Scenario};
+use std::io::{IsTerminal, Write};
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Set the number of worker threads for this process (0 or None: all cores).
+pub fn init_threads(threads: Option<usize>) -> usize {
+    let n = threads.filter(|&n| n > 0).unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+    rayon::current_num_threads()
+}
+
+/// Read and parse a scenario file.
+pub fn load_scenario(path: &Path) -> Result<Scenario, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+struct Bar {
+    tty: bool,
+    last: f64,
+    quiet: bool,
+}
+
+impl Observer for Bar {
+    fn progress(&mut self, p: &Progress) -> Control {
+        if self.quiet {
+            return Control::Continue;
+        }
+        let pct = 100.0 * p.fraction;
+        if self.tty || pct - self.last >= 10.0 || p.fraction >= 1.0 {
+            self.last = pct;
+            let eta = if p.fraction > 0.0 {
+                p.elapsed_s * (1.0 - p.fraction) / p.fraction
+            } else {
+                0.0
+            };
+            let stage = match p.stage {
+                Stage::Settle => "settle",
+                Stage::Run => "run",
+            };
+            let filled = (pct / 5.0) as usize;
+            let line = format!(
+                "[{}{}] {pct:5.1}% {stage} t={:.4}s draft={:.2}N vertical={:.2}N broken={} eta={:.0}s",
+                "#".repeat(filled.min(20)),
+                " ".repeat(20 - filled.min(20)),
+                p.time_s,
+                p.draft_n,
+                p.vertical_n,
+                p.bonds_broken,
+                eta
+            );
+            let mut e = std::io::stderr();
+            if self.tty {
+                let _ = write!(e, "\r{line}");
+            } else {
+                let _ = writeln!(e, "{line}");
+            }
+        }
+        Control::Continue
+    }
+}
+
+/// `soilbin run`.
+pub fn run_command(path: &Path, out: &Path, threads: Option<usize>, quiet: bool) -> Result<ExitCode, String> {
+    let threads = init_threads(threads);
+    let sc = load_scenario(path)?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    let built = scenario::build_world(&sc, base).map_err(|e| e.to_string())?;
+    let mut bar = Bar {
+        tty: std::io::stderr().is_terminal(),
+        last: -100.0,
+        quiet,
+    };
+    let res = runner::run(built, &mut bar);
+    if bar.tty && !quiet {
+        eprintln!();
+    }
+    let prov = Provenance {
+        threads,
+        scenario: sc,
+    };
+    let doc = write_outputs(out, &res, &prov).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    if let Some(ws) = doc["sanity"]["warnings"].as_array() {
+        for w in ws {
+            eprintln!("warning: {}", w.as_str().unwrap_or(""));
+        }
+    }
+    match &res.status {
+        Status::Done => {
+            if let Some(d) = doc["summary"].get("draft_n") {
+                println!("draft_n mean={} std={} passes={}", d["mean"], d["std"], d["passes"]);
+                let vv = &doc["summary"]["vertical_n"];
+                println!("vertical_n mean={} std={} passes={}", vv["mean"], vv["std"], vv["passes"]);
+            }
+            println!("wrote {}", out.join("result.json").display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Status::Unstable(r) => {
+            eprintln!("error: {r}");
+            Ok(ExitCode::from(3))
+        }
+        Status::Cancelled => Ok(ExitCode::from(4)),
+    }
+}
+
+/// The benchmark scenario of `benches/data/README.md`, through the ordinary scenario path.
+pub fn bench_scenario(data: &Path, steps: u64, bonded: bool) -> Scenario {
+    let path = data.to_string_lossy().into_owned();
+    let mut s: Scenario = serde_json::from_value(serde_json::json!({
+        "name": "canonical speed benchmark",
+        "soil": {
+            "packing": {"kind": "lammps_data", "path": path},
+            "kn_n_m": 2e4, "ks_n_m": 2e4, "mu": 0.5
+        },
+        "contact": {"dashpot": {"kind": "absolute", "cn_n_s_m": 3.463, "cs_n_s_m": 0.0}, "mode": "no_tension"},
+        "container": {"lo_m": [0.0, 0.0, 0.0], "hi_m": [0.4, 0.4, 0.6],
+                      "material": {"kn_n_m": 2e4, "ks_n_m": 2e4, "mu": 0.5}},
+        "run": {"steps": steps, "time_step": {"kind": "fixed", "dt_s": 1e-4}, "skin_m": 0.002,
+                "record_every": steps}
+    }))
+    .expect("the bench scenario is valid JSON for the format");
+    if bonded {
+        s.bonds = Some(scenario::BondSpec::Parallel {
+            kn_pa_m: scenario::Field::Value(1e8),
+            ks_pa_m: scenario::Field::Value(1e8),
+            tensile_pa: scenario::Field::Value(1e12),
+            shear_pa: scenario::Field::Value(1e12),
+            radius_mult: 0.5,
+            gap_tol_m: Some(0.0),
+        });
+    }
+    s
+}
+
+/// `soilbin bench`.
+pub fn bench_command(data: &Path, steps: u64, threads: usize, bonded: bool) -> Result<ExitCode, String> {
+    let threads = init_threads(Some(threads));
+    let sc = bench_scenario(data, steps, bonded);
+    let built = scenario::build_world(&sc, Path::new(".")).map_err(|e| e.to_string())?;
+    let mut world = built.world;
+    if let Some(b) = &built.bonds {
+        scenario::build::install_bonds(&mut world, b);
+    }
+    let contacts = count_contacts(&world);
+    println!(
+        "law: linear spring, series kn = ks = 2e4 N/m per side (1e4 N/m per contact), absolute normal \
+         dashpot 3.463 N s/m, total normal force clipped at 0, Coulomb mu 0.5 on the clipped force, \
+         tangential history spring, no tangential dashpot, no local damping, no rolling resistance; \
+         5 planes; g = 9.81 m/s^2; dt = 1e-4 s; skin 2 mm{}",
+        if bonded { "; parallel bonds on every touching pair (lambda 0.5, kn_bar = ks_bar = 1e8 Pa/m, unbreakable)" } else { "" }
+    );
+    println!("balls={} threads={threads} steps={steps}", world.balls.len());
+    println!("step0_ball_ball_contacts={contacts} bonds={}", world.bonds.len());
+    // The first build and force evaluation stay outside the timer.
+    world.prime();
+    let t0 = Instant::now();
+    world.run(steps).map_err(|e| e.to_string())?;
+    let secs = t0.elapsed().as_secs_f64();
+    let ke = world.balls.kinetic_energy();
+    println!("kinetic_energy_j={ke:.6e} (after {steps} steps)");
+    println!("neighbour_builds={} loop_time_s={secs:.4}", world.rebuilds);
+    println!("particle_steps_per_s={:.0}", world.balls.len() as f64 * steps as f64 / secs);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Ball-ball pairs with positive overlap.
+pub fn count_contacts(world: &crate::engine::World) -> usize {
+    let b = &world.balls;
+    (0..world.pairs.len())
+        .filter(|&k| {
+            let (i, j) = (world.pairs.i[k] as usize, world.pairs.j[k] as usize);
+            let shift = if world.pairs.shift.is_empty() {
+                glam::DVec3::ZERO
+            } else {
+                world.pairs.shift[k]
+            };
+            (b.pos[j] + shift - b.pos[i]).length() < b.radius[i] + b.radius[j]
+        })
+        .count()
+}

@@ -1,0 +1,227 @@
+use super::{PointSet, SurfacePoint};
+use glam::DVec3;
+
+/// A triangle mesh with a uniform grid over its triangles (body frame).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TriMesh {
+    /// Vertices [m].
+    pub vertices: Vec<DVec3>,
+    /// Triangles as vertex indices (counter-clockwise seen from the outside).
+    pub triangles: Vec<[u32; 3]>,
+    normals: Vec<DVec3>,
+    grid_lo: DVec3,
+    cell: f64,
+    dims: [usize; 3],
+    cell_start: Vec<u32>,
+    cell_tris: Vec<u32>,
+}
+
+/// The closest point of triangle (a, b, c) to p (Ericson, Real-Time Collision Detection 5.1.5).
+#[inline]
+pub fn closest_point_on_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> DVec3 {
+    let ab = b - a;
+    let ac = c - a;
+    let ap = p - a;
+    let d1 = ab.dot(ap);
+    let d2 = ac.dot(ap);
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return a;
+    }
+    let bp = p - b;
+    let d3 = ab.dot(bp);
+    let d4 = ac.dot(bp);
+    if d3 >= 0.0 && d4 <= d3 {
+        return b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        let v = d1 / (d1 - d3);
+        return a + ab * v;
+    }
+    let cp = p - c;
+    let d5 = ab.dot(cp);
+    let d6 = ac.dot(cp);
+    if d6 >= 0.0 && d5 <= d6 {
+        return c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        let w = d2 / (d2 - d6);
+        return a + ac * w;
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return b + (c - b) * w;
+    }
+    let denom = 1.0 / (va + vb + vc);
+    let v = vb * denom;
+    let w = vc * denom;
+    a + ab * v + ac * w
+}
+
+impl TriMesh {
+    /// Build a mesh and its grid. `cell` [m] is the grid's cell size (about a ball diameter).
+    pub fn new(vertices: Vec<DVec3>, triangles: Vec<[u32; 3]>, cell: f64) -> Self {
+        let normals = triangles
+            .iter()
+            .map(|t| {
+                let (a, b, c) = (
+                    vertices[t[0] as usize],
+                    vertices[t[1] as usize],
+                    vertices[t[2] as usize],
+                );
+                (b - a).cross(c - a).normalize_or_zero()
+            })
+            .collect();
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for v in &vertices {
+            lo = lo.min(*v);
+            hi = hi.max(*v);
+        }
+        if vertices.is_empty() {
+            lo = DVec3::ZERO;
+            hi = DVec3::ZERO;
+        }
+        let ext = hi - lo;
+        let mut cell = cell.max(1e-9);
+        // At most ~2 million cells.
+        while (ext / cell).floor().to_array().iter().map(|x| x + 1.0).product::<f64>() > 2e6 {
+            cell *= 1.5;
+        }
+        let dims = [
+            (ext.x / cell) as usize + 1,
+            (ext.y / cell) as usize + 1,
+            (ext.z / cell) as usize + 1,
+        ];
+        let mut mesh = Self {
+            vertices,
+            triangles,
+            normals,
+            grid_lo: lo,
+            cell,
+            dims,
+            cell_start: Vec::new(),
+            cell_tris: Vec::new(),
+        };
+        mesh.build_grid();
+        mesh
+    }
+
+    fn cell_range(&self, lo: DVec3, hi: DVec3) -> Option<([usize; 3], [usize; 3])> {
+        let a = (lo - self.grid_lo) / self.cell;
+        let b = (hi - self.grid_lo) / self.cell;
+        let mut l = [0usize; 3];
+        let mut h = [0usize; 3];
+        for k in 0..3 {
+            if b[k] < 0.0 || a[k] >= self.dims[k] as f64 {
+                return None;
+            }
+            l[k] = a[k].max(0.0) as usize;
+            h[k] = (b[k] as usize).min(self.dims[k] - 1);
+        }
+        Some((l, h))
+    }
+
+    fn build_grid(&mut self) {
+        let ncell = self.dims.iter().product::<usize>();
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); ncell];
+        for (t, tri) in self.triangles.iter().enumerate() {
+            let vs = tri.map(|k| self.vertices[k as usize]);
+            let lo = vs[0].min(vs[1]).min(vs[2]);
+            let hi = vs[0].max(vs[1]).max(vs[2]);
+            if let Some((l, h)) = self.cell_range(lo, hi) {
+                for z in l[2]..=h[2] {
+                    for y in l[1]..=h[1] {
+                        for x in l[0]..=h[0] {
+                            lists[(z * self.dims[1] + y) * self.dims[0] + x].push(t as u32);
+                        }
+                    }
+                }
+            }
+        }
+        self.cell_start = Vec::with_capacity(ncell + 1);
+        self.cell_start.push(0);
+        for l in &lists {
+            self.cell_tris.extend_from_slice(l);
+            self.cell_start.push(self.cell_tris.len() as u32);
+        }
+    }
+
+    /// Bounding sphere (centre, radius), body frame.
+    pub fn bounding_sphere(&self) -> (DVec3, f64) {
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for v in &self.vertices {
+            lo = lo.min(*v);
+            hi = hi.max(*v);
+        }
+        let c = 0.5 * (lo + hi);
+        let r = self
+            .vertices
+            .iter()
+            .map(|v| (*v - c).length())
+            .fold(0.0, f64::max);
+        (c, r)
+    }
+
+    /// Axis-aligned bounding box (min, max), body frame.
+    pub fn aabb(&self) -> (DVec3, DVec3) {
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for v in &self.vertices {
+            lo = lo.min(*v);
+            hi = hi.max(*v);
+        }
+        (lo, hi)
+    }
+
+    /// Append to `out` the triangles whose grid cells meet the sphere (y, r), sorted, unique.
+    pub fn candidates(&self, y: DVec3, r: f64, out: &mut Vec<u32>) {
+        let start = out.len();
+        if let Some((l, h)) = self.cell_range(y - DVec3::splat(r), y + DVec3::splat(r)) {
+            for z in l[2]..=h[2] {
+                for yy in l[1]..=h[1] {
+                    for x in l[0]..=h[0] {
+                        let c = (z * self.dims[1] + yy) * self.dims[0] + x;
+                        let (a, b) = (self.cell_start[c] as usize, self.cell_start[c + 1] as usize);
+                        out.extend_from_slice(&self.cell_tris[a..b]);
+                    }
+                }
+            }
+        }
+        out[start..].sort_unstable();
+        let mut w = start;
+        for k in start..out.len() {
+            if k == start || out[k] != out[w - 1] {
+                out[w] = out[k];
+                w += 1;
+            }
+        }
+        out.truncate(w);
+    }
+
+    /// Closest points of the listed triangles within `reach` of `y`.
+    #[inline]
+    pub fn closest(&self, y: DVec3, reach: f64, tris: &[u32], out: &mut PointSet) {
+        for &t in tris {
+            let tri = self.triangles[t as usize];
+            let a = self.vertices[tri[0] as usize];
+            let b = self.vertices[tri[1] as usize];
+            let c = self.vertices[tri[2] as usize];
+            let p = closest_point_on_triangle(y, a, b, c);
+            let diff = y - p;
+            let d = diff.length();
+            if d >= reach {
+                continue;
+            }
+            let n = if d > 1e-12 * reach.max(1e-300) {
+                diff / d
+            } else {
+                self.normals[t as usize]
+            };
+            out.push(SurfacePoint { p, n, dist: d });
+        }
+    }
+}

@@ -1,0 +1,32 @@
+//! The bonded-particle DEM engine: pure physics, no I/O, no clocks.
+//!
+//! Balls with linear contacts (PFC's linear model), parallel bonds (Potyondy & Cundall 2004)
+//! or contact bonds, optional rolling resistance and soil-tool adhesion, and rigid tools with
+//! prescribed motions. The order of one step is documented in [`world`].
+
+pub mod balls;
+pub mod contact;
+pub mod energy;
+pub mod geometry;
+pub mod math;
+pub mod neighbor;
+pub mod pair_kernel;
+pub mod parallel_bond;
+pub mod params;
+pub mod periodic;
+pub mod property_field;
+pub mod timestep;
+pub mod tool;
+pub mod tool_contacts;
+pub mod world;
+
+pub use balls::{BallSpec, Balls};
+pub use parallel_bond::{BondProps, BreakMode, ContactBondProps, ParallelBond};
+pub use params::{ContactLaw, Dashpot, DashpotMode, SimParams, TimeStep};
+pub use periodic::PeriodicBox;
+pub use property_field::PropertyField;
+pub use tool::{Adhesion, Motion, PartLoad, Pose, Shape, Tool, ToolMaterial, ToolPart};
+pub use world::{BondBreak, BondModel, ConfigError, Unstable, World};
+
+/// Version of the engine's physics; part of the bed-cache key.
+pub const PHYSICS_VERSION: u32 = 1;

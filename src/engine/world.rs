@@ -1,0 +1,942 @@
+//! The world and its step.
+//!
+//! One step, always in this order (velocity Verlet, which is PFC's central-difference scheme
+//! with velocities also kept at whole steps):
+//! 1. first half-kick of velocities and spins, drift of positions;
+//! 2. tool poses and surface velocities at the new time;
+//! 3. neighbour build when a ball moved more than half the skin, or a ball and a tool
+//!    surface together closed more than the skin, since the last build;
+//! 4. ball-ball contacts and bonds, in parallel over pairs, each pair writing its own slot;
+//! 5. ball-tool contacts, in parallel over candidates, each writing its own slot;
+//! 6. each ball sums its slots in a fixed order, adds gravity and local damping, and gets its
+//!    second half-kick;
+//! 7. tool loads summed in candidate order; bond breaks recorded in pair order;
+//!    stability check.
+//!
+//! Every sum has a fixed order and every parallel task writes only its own slots, so the same
+//! input gives bitwise the same state on any number of threads.
+
+use super::balls::{BallSpec, Balls};
+use super::contact::{ContactConstants, series};
+use super::energy::{EnergyLedger, EnergyState};
+use super::math::sgn0;
+use super::neighbor::{BuildInput, NO_BOND, PairList, build_pairs};
+use super::pair_kernel::{PairBalls, PairDissipation, PairForce, pair_interaction};
+use super::parallel_bond::{BondProps, BreakMode, ContactBondProps, ParallelBond};
+use super::params::{Dashpot, SimParams, TimeStep};
+use super::periodic::PeriodicBox;
+use super::timestep::{self, BallStiffness, TimeStepInfo, TimeStepTerm};
+use super::tool::{PartLoad, Pose, Shape, Tool};
+use super::tool_contacts::{ToolContactList, ToolSlot, build_tool_candidates, tool_interaction};
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Pairs per parallel work unit (fixed: results never depend on the thread count).
+const PAIR_CHUNK: usize = 2048;
+/// Balls per parallel work unit.
+const BALL_CHUNK: usize = 1024;
+
+/// A bond that broke.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BondBreak {
+    /// Index into [`World::bonds`].
+    pub bond: u32,
+    /// Tension or shear.
+    pub mode: BreakMode,
+    /// Step at which it broke.
+    pub step: u64,
+    /// Midpoint of the two balls then [m].
+    pub position: DVec3,
+}
+
+/// Which kind of bond the world's bond records are.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum BondModel {
+    /// Parallel bonds (Potyondy & Cundall 2004).
+    #[default]
+    Parallel,
+    /// Contact bonds with the given strengths.
+    Contact(ContactBondProps),
+}
+
+/// Why a run was stopped as unstable.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Unstable {
+    /// Step at which it was detected.
+    pub step: u64,
+    /// Simulated time [s].
+    pub time: f64,
+    /// What happened.
+    pub reason: String,
+}
+
+impl std::fmt::Display for Unstable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "unstable at step {} (t = {:.6} s): {}", self.step, self.time, self.reason)
+    }
+}
+
+/// A configuration the engine refuses.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ConfigError(pub String);
+
+impl std::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+#[derive(Clone, Copy)]
+struct SyncPtr<T>(*mut T);
+unsafe impl<T> Send for SyncPtr<T> {}
+unsafe impl<T> Sync for SyncPtr<T> {}
+impl<T> SyncPtr<T> {
+    /// # Safety
+    /// `k` must be in bounds and no other task may touch element `k` at the same time.
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn at(&self, k: usize) -> &mut T {
+        unsafe { &mut *self.0.add(k) }
+    }
+}
+
+/// The simulated world: balls, bonds, tools and their state.
+#[derive(Clone, Debug)]
+pub struct World {
+    /// Run parameters.
+    pub params: SimParams,
+    /// Balls.
+    pub balls: Balls,
+    /// Bonds, sorted by (i, j), never re-formed once broken.
+    pub bonds: Vec<ParallelBond>,
+    /// Kind of the bond records.
+    pub bond_model: BondModel,
+    bond_start: Vec<u32>,
+    /// Tools and walls.
+    pub tools: Vec<Tool>,
+    /// Periodic sides.
+    pub periodic: Option<PeriodicBox>,
+    /// Ball-ball pairs.
+    pub pairs: PairList,
+    /// Ball-tool candidates.
+    pub tool_list: ToolContactList,
+    slots: Vec<PairForce>,
+    diss: Vec<PairDissipation>,
+    tool_slots: Vec<ToolSlot>,
+    damp_diss: Vec<f64>,
+    poses: Vec<Pose>,
+    poses_build: Vec<Pose>,
+    tool_reach: Vec<f64>,
+    x_build: Vec<DVec3>,
+    max_disp: f64,
+    /// Simulated time [s].
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// The time step and what set it.
+    pub dt_info: TimeStepInfo,
+    /// Force and moment on every tool part in the last step, `[tool][part]`.
+    pub part_loads: Vec<Vec<PartLoad>>,
+    /// Bonds broken so far, in order.
+    pub breaks: Vec<BondBreak>,
+    /// Energy ledger (kept when `params.track_energy`).
+    pub energy: EnergyLedger,
+    /// Neighbour builds so far.
+    pub rebuilds: u64,
+    primed: bool,
+    needs_build: bool,
+}
+
+impl World {
+    /// A world of balls and tools. Checks what the engine itself needs; the scenario layer
+    /// checks ranges with user-facing messages.
+    pub fn new(
+        params: SimParams,
+        balls: &[BallSpec],
+        tools: Vec<Tool>,
+        periodic: Option<PeriodicBox>,
+    ) -> Result<Self, ConfigError> {
+        if !(params.skin > 0.0 && params.skin.is_finite()) {
+            return Err(ConfigError(format!("skin must be > 0 m, got {}", params.skin)));
+        }
+        if !(0.0..1.0).contains(&params.local_damping) {
+            return Err(ConfigError(format!(
+                "local_damping must be in [0, 1), got {}",
+                params.local_damping
+            )));
+        }
+        if let TimeStep::Fixed(dt) = params.time_step {
+            if !(dt > 0.0 && dt.is_finite()) {
+                return Err(ConfigError(format!("dt must be > 0 s and finite, got {dt}")));
+            }
+        }
+        for (k, b) in balls.iter().enumerate() {
+            let ok = b.radius > 0.0
+                && b.density > 0.0
+                && b.kn > 0.0
+                && b.ks >= 0.0
+                && b.mu >= 0.0
+                && b.pos.is_finite()
+                && b.vel.is_finite()
+                && b.omega.is_finite();
+            if !ok {
+                return Err(ConfigError(format!(
+                    "ball {k}: radius, density and kn must be > 0, ks and mu >= 0, all finite"
+                )));
+            }
+        }
+        let b = Balls::from_specs(balls);
+        if let Some(p) = &periodic {
+            let cut = 2.0 * b.max_radius() + params.skin;
+            let l = p.lengths();
+            if (p.x && l.x < 3.0 * cut) || (p.y && l.y < 3.0 * cut) {
+                return Err(ConfigError(format!(
+                    "periodic box must be at least 3 x (2 R_max + skin) = {:.4} m wide",
+                    3.0 * cut
+                )));
+            }
+        }
+        let n = b.len();
+        let poses: Vec<Pose> = tools.iter().map(|t| t.motion.pose(0.0)).collect();
+        let part_loads = tools
+            .iter()
+            .map(|t| vec![PartLoad::default(); t.parts.len()])
+            .collect();
+        let mut w = World {
+            params,
+            balls: b,
+            bonds: Vec::new(),
+            bond_model: BondModel::Parallel,
+            bond_start: Vec::new(),
+            tools,
+            periodic,
+            pairs: PairList::default(),
+            tool_list: ToolContactList::default(),
+            slots: Vec::new(),
+            diss: Vec::new(),
+            tool_slots: Vec::new(),
+            damp_diss: vec![0.0; n],
+            poses_build: poses.clone(),
+            poses,
+            tool_reach: Vec::new(),
+            x_build: Vec::new(),
+            max_disp: 0.0,
+            time: 0.0,
+            step: 0,
+            dt_info: TimeStepInfo {
+                dt: 0.0,
+                auto_dt: 0.0,
+                critical_dt: 0.0,
+                safety: 0.8,
+                dashpot_factor: 1.0,
+                beta_max: 0.0,
+                term: TimeStepTerm::Translation,
+                ball: 0,
+                fixed: false,
+            },
+            part_loads,
+            breaks: Vec::new(),
+            energy: EnergyLedger::default(),
+            rebuilds: 0,
+            primed: false,
+            needs_build: true,
+        };
+        w.tool_reach = w.compute_tool_reach();
+        w.build();
+        Ok(w)
+    }
+
+    fn compute_tool_reach(&self) -> Vec<f64> {
+        // Unbounded parts (planes) reach as far as the balls' bounding box.
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for p in &self.balls.pos {
+            lo = lo.min(*p);
+            hi = hi.max(*p);
+        }
+        self.tools
+            .iter()
+            .map(|t| {
+                let mut r = t.reach_about_pivot();
+                if t.parts.iter().any(|p| matches!(p.shape, Shape::Plane(_))) && lo.x.is_finite() {
+                    let c = t.motion.pivot;
+                    let far = (lo - c).abs().max((hi - c).abs()).length();
+                    r = r.max(far + self.balls.max_radius());
+                }
+                r
+            })
+            .collect()
+    }
+
+    /// Number of intact bonds.
+    pub fn intact_bonds(&self) -> usize {
+        self.bonds.iter().filter(|b| b.broken.is_none()).count()
+    }
+
+    /// Current pose of tool `t`.
+    pub fn pose(&self, t: usize) -> &Pose {
+        &self.poses[t]
+    }
+
+    /// Install parallel bonds between every pair whose gap is at most `gap_tol` [m]; each
+    /// bond's properties come from `props_at(midpoint)`. Existing bonds are replaced.
+    pub fn install_parallel_bonds(&mut self, gap_tol: f64, props_at: impl Fn(DVec3) -> BondProps) {
+        self.install_bonds(gap_tol, props_at, BondModel::Parallel);
+    }
+
+    /// Install contact bonds (point bonds with strengths in newtons, no moment).
+    pub fn install_contact_bonds(&mut self, gap_tol: f64, props: ContactBondProps) {
+        let dummy = BondProps {
+            kn: 0.0,
+            ks: 0.0,
+            tensile: f64::INFINITY,
+            shear: f64::INFINITY,
+            radius_mult: 0.0,
+        };
+        self.install_bonds(gap_tol, |_| dummy, BondModel::Contact(props));
+    }
+
+    fn install_bonds(&mut self, gap_tol: f64, props_at: impl Fn(DVec3) -> BondProps, model: BondModel) {
+        self.bonds.clear();
+        self.bond_start.clear();
+        // Make sure the list reaches the gap tolerance.
+        let skin = self.params.skin;
+        if gap_tol > skin {
+            self.params.skin = gap_tol * 1.01;
+        }
+        self.build();
+        self.params.skin = skin;
+        let n = self.balls.len();
+        self.bond_start = vec![0; n + 1];
+        for k in 0..self.pairs.len() {
+            let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
+            let xj = self.balls.pos[j] + self.pair_shift(k);
+            let gap = (xj - self.balls.pos[i]).length() - self.balls.radius[i] - self.balls.radius[j];
+            if gap <= gap_tol {
+                let mid = 0.5 * (self.balls.pos[i] + xj);
+                self.bonds.push(ParallelBond::new(
+                    i as u32,
+                    j as u32,
+                    self.balls.radius[i],
+                    self.balls.radius[j],
+                    props_at(mid),
+                ));
+                self.bond_start[i + 1] += 1;
+            }
+        }
+        for k in 0..n {
+            self.bond_start[k + 1] += self.bond_start[k];
+        }
+        self.bond_model = model;
+        self.needs_build = true;
+        self.primed = false;
+        self.build();
+    }
+
+    #[inline]
+    fn pair_shift(&self, k: usize) -> DVec3 {
+        if self.pairs.shift.is_empty() {
+            DVec3::ZERO
+        } else {
+            self.pairs.shift[k]
+        }
+    }
+
+    /// Neighbour build: wrap, pair list, tool candidates, time step.
+    fn build(&mut self) {
+        if let Some(p) = self.periodic {
+            self.balls.pos.par_iter_mut().for_each(|x| *x = p.wrap(*x));
+        }
+        let bond_ij: Vec<(u32, u32)> = self.bonds.iter().map(|b| (b.i, b.j)).collect();
+        let bond_intact: Vec<bool> = self.bonds.iter().map(|b| b.broken.is_none()).collect();
+        let inp = BuildInput {
+            pos: &self.balls.pos,
+            radius: &self.balls.radius,
+            skin: self.params.skin,
+            pbc: self.periodic.as_ref(),
+            bond_ij: &bond_ij,
+            bond_intact: &bond_intact,
+            bond_start: &self.bond_start,
+        };
+        let old = std::mem::take(&mut self.pairs);
+        self.pairs = build_pairs(&inp, &old);
+        let old_tools = std::mem::take(&mut self.tool_list);
+        self.tool_list = build_tool_candidates(
+            &self.balls,
+            &self.tools,
+            &self.poses,
+            self.params.skin,
+            &old_tools,
+        );
+        self.slots.resize(self.pairs.len(), PairForce::default());
+        self.tool_slots
+            .resize(self.tool_list.cands.len(), ToolSlot::default());
+        if self.params.track_energy {
+            self.diss.resize(self.pairs.len(), PairDissipation::default());
+        }
+        self.x_build.clone_from(&self.balls.pos);
+        self.poses_build.clone_from(&self.poses);
+        self.max_disp = 0.0;
+        self.rebuilds += 1;
+        self.needs_build = false;
+        self.update_time_step();
+    }
+
+    /// Re-evaluate the automatic time step from the current contacts and bonds.
+    pub fn update_time_step(&mut self) {
+        let n = self.balls.len();
+        let mut stiff = vec![BallStiffness::default(); n];
+        let law = self.params.law;
+        let mut beta_max: f64 = match law.dashpot {
+            Dashpot::None => 0.0,
+            Dashpot::Critical { beta_n, beta_s } => beta_n.max(beta_s),
+            Dashpot::Absolute { .. } => 0.0,
+        };
+        let mut any_contact = false;
+        for k in 0..self.pairs.len() {
+            let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
+            let xj = self.balls.pos[j] + self.pair_shift(k);
+            let (ri, rj) = (self.balls.radius[i], self.balls.radius[j]);
+            let dist = (xj - self.balls.pos[i]).length();
+            let overlap = ri + rj - dist;
+            let (mi, mj) = (&self.balls.mat[i], &self.balls.mat[j]);
+            if overlap > 0.0 {
+                any_contact = true;
+                let kn = series(mi.kn, mj.kn);
+                let ks = series(mi.ks, mj.ks);
+                let kr_roll = if law.rolling_mu > 0.0 {
+                    let re = ri * rj / (ri + rj);
+                    ks * re * re
+                } else {
+                    0.0
+                };
+                stiff[i].kt += kn;
+                stiff[j].kt += kn;
+                stiff[i].kr += ks * ri * ri + kr_roll;
+                stiff[j].kr += ks * rj * rj + kr_roll;
+                if let Dashpot::Absolute { cn, cs } = law.dashpot {
+                    let meff = mi.mass * mj.mass / (mi.mass + mj.mass);
+                    let bn = cn / (2.0 * (meff * kn).sqrt());
+                    let bs = if ks > 0.0 { cs / (2.0 * (meff * ks).sqrt()) } else { 0.0 };
+                    beta_max = beta_max.max(bn).max(bs);
+                }
+            }
+            let b = self.pairs.bond[k];
+            if b != NO_BOND {
+                let bd = &self.bonds[b as usize];
+                let (ka, kr) = bd.stiffness_terms();
+                stiff[i].kt += ka;
+                stiff[j].kt += ka;
+                stiff[i].kr += kr;
+                stiff[j].kr += kr;
+            }
+        }
+        for (c, st) in self.tool_list.cands.iter().zip(&self.tool_list.state) {
+            if st.len == 0 {
+                continue;
+            }
+            let b = c.ball as usize;
+            let part = &self.tools[c.tool as usize].parts[c.part as usize];
+            let m = &self.balls.mat[b];
+            let kn = series(part.material.kn, m.kn) * st.len as f64;
+            let ks = series(part.material.ks, m.ks) * st.len as f64;
+            let r = self.balls.radius[b];
+            stiff[b].kt += kn;
+            stiff[b].kr += ks * r * r * if law.rolling_mu > 0.0 { 2.0 } else { 1.0 };
+            if let Dashpot::Absolute { cn, .. } = law.dashpot {
+                beta_max = beta_max.max(cn / (2.0 * (m.mass * kn / st.len as f64).sqrt()));
+            }
+        }
+        if let (Dashpot::Absolute { cn, .. }, false) = (law.dashpot, any_contact) {
+            // No contacts yet: two equal balls of each size.
+            for m in &self.balls.mat {
+                beta_max = beta_max.max(cn / (2.0 * (0.5 * m.mass * 0.5 * m.kn).sqrt()));
+            }
+        }
+        let balls = &self.balls;
+        let iter = (0..n).map(|b| {
+            let m = &balls.mat[b];
+            (m.mass, m.inertia, m.kn, m.ks, balls.radius[b])
+        });
+        let safety = match self.params.time_step {
+            TimeStep::Auto { safety } => safety,
+            TimeStep::Fixed(_) => 0.8,
+        };
+        let (crit, auto, term, ball) = timestep::estimate(iter, &stiff, beta_max, safety);
+        let (dt, fixed) = match self.params.time_step {
+            TimeStep::Auto { .. } => (auto, false),
+            TimeStep::Fixed(dt) => (dt, true),
+        };
+        // A run keeps its first step when the estimate is not finite (no balls).
+        let dt = if dt.is_finite() { dt } else { self.dt_info.dt.max(1e-6) };
+        self.dt_info = TimeStepInfo {
+            dt,
+            auto_dt: auto,
+            critical_dt: crit,
+            safety,
+            dashpot_factor: timestep::dashpot_factor(beta_max),
+            beta_max,
+            term,
+            ball,
+            fixed,
+        };
+    }
+
+    /// Compute the forces of the current state without advancing any history (the state
+    /// before the first step).
+    pub fn prime(&mut self) {
+        if self.needs_build {
+            self.build();
+        }
+        if self.params.track_energy {
+            self.forces::<true>(0.0, false);
+        } else {
+            self.forces::<false>(0.0, false);
+        }
+        self.primed = true;
+    }
+
+    /// Advance one step.
+    pub fn step(&mut self) -> Result<(), Unstable> {
+        if !self.primed {
+            self.prime();
+        }
+        if self.params.track_energy {
+            self.step_impl::<true>()
+        } else {
+            self.step_impl::<false>()
+        }
+    }
+
+    /// Advance `n` steps, stopping at the first instability.
+    pub fn run(&mut self, n: u64) -> Result<(), Unstable> {
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    fn step_impl<const E: bool>(&mut self) -> Result<(), Unstable> {
+        let dt = self.dt_info.dt;
+        let h = 0.5 * dt;
+        let g = self.params.gravity;
+        // 1. First half-kick and drift.
+        let b = &mut self.balls;
+        let xb = &self.x_build;
+        let (maxd2, bad, wg) = b
+            .pos
+            .par_chunks_mut(BALL_CHUNK)
+            .zip(b.vel.par_chunks_mut(BALL_CHUNK))
+            .zip(b.omega.par_chunks_mut(BALL_CHUNK))
+            .enumerate()
+            .map(|(c, ((pos, vel), om))| {
+                let base = c * BALL_CHUNK;
+                let mut maxd2: f64 = 0.0;
+                let mut bad = false;
+                let mut wg = 0.0;
+                for k in 0..pos.len() {
+                    let i = base + k;
+                    let m = &b.mat[i];
+                    let v = vel[k] + b.force[i] * (h / m.mass);
+                    om[k] += b.torque[i] * (h / m.inertia);
+                    pos[k] += v * dt;
+                    vel[k] = v;
+                    if E {
+                        wg += m.mass * g.dot(v) * dt;
+                    }
+                    let d2 = (pos[k] - xb[i]).length_squared();
+                    maxd2 = maxd2.max(d2);
+                    bad |= !d2.is_finite();
+                }
+                (maxd2, bad, wg)
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold((0.0f64, false, 0.0), |a, x| (a.0.max(x.0), a.1 | x.1, a.2 + x.2));
+        if E {
+            self.energy.work_gravity += wg;
+        }
+        if bad {
+            return Err(self.unstable("a ball position became NaN or infinite".into()));
+        }
+        self.time += dt;
+        // 2. Tool poses.
+        for (k, t) in self.tools.iter().enumerate() {
+            self.poses[k] = t.motion.pose(self.time);
+        }
+        // 3. Neighbour build.
+        self.max_disp = maxd2.sqrt();
+        let mut tool_disp: f64 = 0.0;
+        for k in 0..self.tools.len() {
+            if self.tools[k].moves() {
+                tool_disp = tool_disp
+                    .max(self.poses[k].max_displacement_from(&self.poses_build[k], self.tool_reach[k]));
+            }
+        }
+        let skin = self.params.skin;
+        if 2.0 * self.max_disp > skin || self.max_disp + tool_disp > skin || self.needs_build {
+            self.build();
+        }
+        // 4-6.
+        self.forces::<E>(dt, true);
+        self.step += 1;
+        // 7. Stability.
+        let vmax2 = self
+            .balls
+            .vel
+            .par_chunks(BALL_CHUNK)
+            .map(|c| c.iter().fold(0.0f64, |a, v| a.max(v.length_squared())))
+            .reduce(|| 0.0, f64::max);
+        let anybad = self
+            .balls
+            .vel
+            .par_chunks(BALL_CHUNK)
+            .any(|c| c.iter().any(|v| !v.is_finite()));
+        if anybad {
+            return Err(self.unstable("a ball velocity became NaN or infinite".into()));
+        }
+        if vmax2 > self.params.max_speed * self.params.max_speed {
+            return Err(self.unstable(format!(
+                "runaway kinetic energy: a ball reached {:.3e} m/s (limit {:.3e} m/s); \
+                 the time step {:.3e} s may be too large for the stiffness",
+                vmax2.sqrt(),
+                self.params.max_speed,
+                dt
+            )));
+        }
+        Ok(())
+    }
+
+    fn unstable(&self, reason: String) -> Unstable {
+        Unstable {
+            step: self.step,
+            time: self.time,
+            reason,
+        }
+    }
+
+    /// Steps 4-7: contacts, bonds, tools, sums and the second half-kick (when `kick`).
+    fn forces<const E: bool>(&mut self, dt: f64, kick: bool) {
+        let law = self.params.law;
+        let np = self.pairs.len();
+        let contact_bond = match self.bond_model {
+            BondModel::Parallel => None,
+            BondModel::Contact(p) => Some(p),
+        };
+        if E && self.diss.len() != np {
+            self.diss.resize(np, PairDissipation::default());
+        }
+        // 4. Pairs.
+        let st = SyncPtr(self.pairs.state.as_mut_ptr());
+        let sl = SyncPtr(self.slots.as_mut_ptr());
+        let bp = SyncPtr(self.bonds.as_mut_ptr());
+        let dp = SyncPtr(self.diss.as_mut_ptr());
+        let pairs = &self.pairs;
+        let balls = &self.balls;
+        let periodic = !pairs.shift.is_empty();
+        let broken: Vec<Vec<(u32, BreakMode)>> = (0..np.div_ceil(PAIR_CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let mut out = Vec::new();
+                let lo = c * PAIR_CHUNK;
+                let hi = (lo + PAIR_CHUNK).min(np);
+                for k in lo..hi {
+                    let i = pairs.i[k] as usize;
+                    let j = pairs.j[k] as usize;
+                    let xj = if periodic {
+                        balls.pos[j] + pairs.shift[k]
+                    } else {
+                        balls.pos[j]
+                    };
+                    let pb = PairBalls {
+                        xi: balls.pos[i],
+                        xj,
+                        vi: balls.vel[i],
+                        vj: balls.vel[j],
+                        wi: balls.omega[i],
+                        wj: balls.omega[j],
+                        ri: balls.radius[i],
+                        rj: balls.radius[j],
+                        mi: &balls.mat[i],
+                        mj: &balls.mat[j],
+                    };
+                    let bidx = pairs.bond[k];
+                    // SAFETY: pair k is handled by this task only, and each bond belongs to
+                    // exactly one pair of the list.
+                    let (s, slot) = unsafe { (st.at(k), sl.at(k)) };
+                    let bond = if bidx == NO_BOND {
+                        None
+                    } else {
+                        Some(unsafe { bp.at(bidx as usize) })
+                    };
+                    let mut local = PairDissipation::default();
+                    let (pf, brk) =
+                        pair_interaction::<E>(s, bond, contact_bond, &pb, &law, dt, &mut local);
+                    *slot = pf;
+                    if E {
+                        // SAFETY: as above, slot k is this task's.
+                        unsafe { *dp.at(k) = local };
+                    }
+                    if let Some(m) = brk {
+                        out.push((bidx, m));
+                    }
+                }
+                out
+            })
+            .collect();
+        for (bidx, mode) in broken.into_iter().flatten() {
+            let bd = &self.bonds[bidx as usize];
+            let mid = 0.5 * (self.balls.pos[bd.i as usize] + self.balls.pos[bd.j as usize]);
+            self.breaks.push(BondBreak {
+                bond: bidx,
+                mode,
+                step: self.step,
+                position: mid,
+            });
+        }
+        // 5. Tools.
+        let tl = &mut self.tool_list;
+        let tools = &self.tools;
+        let poses = &self.poses;
+        let refs: Vec<DVec3> = tools
+            .iter()
+            .zip(poses)
+            .map(|(t, p)| p.to_world(t.reference))
+            .collect();
+        let tris = &tl.tris;
+        let cands = &tl.cands;
+        self.tool_slots
+            .par_iter_mut()
+            .zip(tl.state.par_iter_mut())
+            .enumerate()
+            .with_min_len(64)
+            .for_each(|(k, (slot, s))| {
+                let c = &cands[k];
+                let t = c.tool as usize;
+                *slot = tool_interaction::<E>(c, s, tris, balls, &tools[t], &poses[t], refs[t], &law, dt);
+            });
+        // 6. Sums, gravity, damping, second half-kick.
+        let g = self.params.gravity;
+        let alpha = self.params.local_damping;
+        let h = 0.5 * dt;
+        let slots = &self.slots;
+        let tslots = &self.tool_slots;
+        let tstart = &self.tool_list.ball_start;
+        let b = &mut self.balls;
+        let mat = &b.mat;
+        let damp = SyncPtr(self.damp_diss.as_mut_ptr());
+        b.vel
+            .par_chunks_mut(BALL_CHUNK)
+            .zip(b.omega.par_chunks_mut(BALL_CHUNK))
+            .zip(b.force.par_chunks_mut(BALL_CHUNK))
+            .zip(b.torque.par_chunks_mut(BALL_CHUNK))
+            .enumerate()
+            .for_each(|(c, (((vel, om), fo), to))| {
+                let base = c * BALL_CHUNK;
+                for k in 0..vel.len() {
+                    let i = base + k;
+                    let m = &mat[i];
+                    let mut f = g * m.mass;
+                    let mut t = DVec3::ZERO;
+                    for s in &slots[pairs.start[i] as usize..pairs.start[i + 1] as usize] {
+                        f -= s.f;
+                        t += s.ti;
+                    }
+                    for &p in &pairs.as_j[pairs.as_j_start[i] as usize..pairs.as_j_start[i + 1] as usize] {
+                        let s = &slots[p as usize];
+                        f += s.f;
+                        t += s.tj;
+                    }
+                    for s in &tslots[tstart[i] as usize..tstart[i + 1] as usize] {
+                        f += s.f;
+                        t += s.t;
+                    }
+                    let mut fd = DVec3::ZERO;
+                    let mut td = DVec3::ZERO;
+                    if alpha > 0.0 {
+                        let v = vel[k];
+                        let w = om[k];
+                        fd = DVec3::new(
+                            -alpha * f.x.abs() * sgn0(v.x),
+                            -alpha * f.y.abs() * sgn0(v.y),
+                            -alpha * f.z.abs() * sgn0(v.z),
+                        );
+                        td = DVec3::new(
+                            -alpha * t.x.abs() * sgn0(w.x),
+                            -alpha * t.y.abs() * sgn0(w.y),
+                            -alpha * t.z.abs() * sgn0(w.z),
+                        );
+                        f += fd;
+                        t += td;
+                    }
+                    fo[k] = f;
+                    to[k] = t;
+                    if kick {
+                        vel[k] += f * (h / m.mass);
+                        om[k] += t * (h / m.inertia);
+                    }
+                    if E && alpha > 0.0 {
+                        // SAFETY: ball i is this task's.
+                        unsafe { *damp.at(i) = -(fd.dot(vel[k]) + td.dot(om[k])) * dt };
+                    }
+                }
+            });
+        // 7. Tool loads and the ledger, in fixed order.
+        for loads in self.part_loads.iter_mut() {
+            for l in loads.iter_mut() {
+                *l = PartLoad::default();
+            }
+        }
+        let mut power = 0.0;
+        let mut slip = 0.0;
+        let mut dash = 0.0;
+        for (c, s) in self.tool_list.cands.iter().zip(&self.tool_slots) {
+            if s.contacts == 0 {
+                continue;
+            }
+            let l = &mut self.part_loads[c.tool as usize][c.part as usize];
+            l.force -= s.f;
+            l.torque += s.t_tool;
+            l.contacts += s.contacts;
+            if E {
+                power += s.power;
+                slip += s.slip;
+                dash += s.dashpot;
+            }
+        }
+        if E && kick {
+            for d in &self.diss {
+                slip += d.slip;
+                dash += d.dashpot;
+            }
+            self.energy.work_tools += power * dt;
+            self.energy.slip += slip;
+            self.energy.dashpot += dash;
+            if alpha > 0.0 {
+                self.energy.local_damping += self.damp_diss.iter().sum::<f64>();
+            }
+        }
+    }
+
+    /// Energy stored now: kinetic and strain.
+    pub fn energy_state(&self) -> EnergyState {
+        let law = self.params.law;
+        let mut contact = 0.0;
+        for k in 0..self.pairs.len() {
+            let s = &self.pairs.state[k];
+            if s.n_prev == DVec3::ZERO {
+                continue;
+            }
+            let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
+            let xj = self.balls.pos[j] + self.pair_shift(k);
+            let (ri, rj) = (self.balls.radius[i], self.balls.radius[j]);
+            let overlap = ri + rj - (xj - self.balls.pos[i]).length();
+            let (mi, mj) = (&self.balls.mat[i], &self.balls.mat[j]);
+            let k = ContactConstants::resolve(&law, mi.kn, mj.kn, mi.ks, mj.ks, 0.0, 1.0, ri * rj / (ri + rj));
+            contact += strain(&k, overlap, s.hist.fs, s.hist.mr);
+        }
+        for (c, s) in self.tool_list.cands.iter().zip(&self.tool_list.state) {
+            let b = c.ball as usize;
+            let part = &self.tools[c.tool as usize].parts[c.part as usize];
+            let m = &self.balls.mat[b];
+            let r = self.balls.radius[b];
+            let k = ContactConstants::resolve(&law, part.material.kn, m.kn, part.material.ks, m.ks, 0.0, 1.0, r);
+            for q in 0..s.len as usize {
+                contact += strain(&k, s.overlap[q], s.hist[q].fs, s.hist[q].mr);
+            }
+        }
+        EnergyState {
+            kinetic: self.balls.kinetic_energy(),
+            contact_strain: contact,
+            bond_strain: self.bonds.iter().map(|b| b.strain_energy()).sum(),
+        }
+    }
+
+    /// A hash of the full state: positions, velocities, spins, contact and bond history,
+    /// broken bonds, tool forces and time. Equal hashes mean bitwise-equal states.
+    pub fn state_hash(&self) -> u64 {
+        let mut h = Fnv::new();
+        h.f(self.time);
+        h.u(self.step);
+        for k in 0..self.balls.len() {
+            h.v(self.balls.pos[k]);
+            h.v(self.balls.vel[k]);
+            h.v(self.balls.omega[k]);
+            h.v(self.balls.force[k]);
+        }
+        for k in 0..self.pairs.len() {
+            h.u(self.pairs.i[k] as u64);
+            h.u(self.pairs.j[k] as u64);
+            let s = &self.pairs.state[k];
+            h.v(s.hist.fs);
+            h.v(s.hist.mr);
+            h.v(s.n_prev);
+        }
+        for b in &self.bonds {
+            h.f(b.fn_);
+            h.v(b.fs);
+            h.f(b.mn);
+            h.v(b.ms);
+            h.u(match b.broken {
+                None => 0,
+                Some(BreakMode::Tension) => 1,
+                Some(BreakMode::Shear) => 2,
+            });
+        }
+        for s in &self.tool_list.state {
+            for q in 0..s.len as usize {
+                h.v(s.hist[q].fs);
+                h.v(s.n_prev[q]);
+            }
+        }
+        for loads in &self.part_loads {
+            for l in loads {
+                h.v(l.force);
+                h.v(l.torque);
+            }
+        }
+        for e in &self.breaks {
+            h.u(e.bond as u64);
+            h.u(e.step);
+        }
+        h.0
+    }
+}
+
+fn strain(k: &ContactConstants, overlap: f64, fs: DVec3, mr: DVec3) -> f64 {
+    let mut e = 0.0;
+    if overlap > 0.0 {
+        e += 0.5 * k.kn * overlap * overlap;
+    }
+    if k.ks > 0.0 {
+        e += 0.5 * fs.length_squared() / k.ks;
+        let kr = k.ks * k.r_eff * k.r_eff;
+        if kr > 0.0 {
+            e += 0.5 * mr.length_squared() / kr;
+        }
+    }
+    e
+}
+
+struct Fnv(u64);
+impl Fnv {
+    fn new() -> Self {
+        Fnv(0xcbf2_9ce4_8422_2325)
+    }
+    fn u(&mut self, x: u64) {
+        for byte in x.to_le_bytes() {
+            self.0 ^= byte as u64;
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    fn f(&mut self, x: f64) {
+        self.u(x.to_bits());
+    }
+    fn v(&mut self, v: DVec3) {
+        self.f(v.x);
+        self.f(v.y);
+        self.f(v.z);
+    }
+}

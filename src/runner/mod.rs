@@ -1,0 +1,240 @@
+//! Running one scenario: settling, bonding, the run, and what is recorded along the way.
+//! The CLI, the service and the tests all watch a run through the same [`Observer`].
+
+mod series;
+pub mod sanity;
+
+pub use series::{PassStats, TimeSeries};
+
+use crate::engine::World;
+use crate::scenario::build::{BuiltScenario, ToolMeta, install_bonds};
+use std::time::Instant;
+
+/// Which stage a run is in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Settling under gravity.
+    Settle,
+    /// The run proper.
+    Run,
+}
+
+/// What an observer sees every so often.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Progress {
+    /// Stage.
+    pub stage: Stage,
+    /// Steps done in this stage.
+    pub step: u64,
+    /// Steps this stage will take (an upper bound while settling).
+    pub steps_total: u64,
+    /// Simulated time in this stage [s].
+    pub time_s: f64,
+    /// Fraction of the whole job done, 0..1.
+    pub fraction: f64,
+    /// Current draft of the travelling tool [N] (interval mean).
+    pub draft_n: f64,
+    /// Current vertical force [N].
+    pub vertical_n: f64,
+    /// Bonds broken so far.
+    pub bonds_broken: usize,
+    /// Kinetic energy [J].
+    pub ke_j: f64,
+    /// Wall-clock seconds since the start.
+    pub elapsed_s: f64,
+}
+
+/// What an observer asks for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Control {
+    /// Go on.
+    Continue,
+    /// Stop the run now.
+    Cancel,
+}
+
+/// Watches a run.
+pub trait Observer {
+    /// Called at every recorded row and at stage changes.
+    fn progress(&mut self, p: &Progress) -> Control;
+}
+
+/// An observer that watches nothing.
+pub struct Quiet;
+impl Observer for Quiet {
+    fn progress(&mut self, _: &Progress) -> Control {
+        Control::Continue
+    }
+}
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Status {
+    /// Finished.
+    Done,
+    /// Stopped as unstable.
+    Unstable(String),
+    /// Cancelled by the observer.
+    Cancelled,
+}
+
+/// What settling achieved.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SettleReport {
+    /// Simulated settling time [s].
+    pub time_s: f64,
+    /// Steps.
+    pub steps: u64,
+    /// Mean kinetic energy per ball at the end [J].
+    pub ke_per_ball_j: f64,
+    /// Whether the criterion was met (false: stopped at max_s).
+    pub converged: bool,
+}
+
+/// Everything a finished (or stopped) run produced.
+#[derive(Clone, Debug)]
+pub struct RunOutput {
+    /// Status.
+    pub status: Status,
+    /// The world at the end.
+    pub world: World,
+    /// The time series.
+    pub series: TimeSeries,
+    /// Settling, if any.
+    pub settle: Option<SettleReport>,
+    /// Steps of the run stage.
+    pub run_steps: u64,
+    /// Tool metadata.
+    pub tools: Vec<ToolMeta>,
+    /// Wall-clock seconds.
+    pub wall_time_s: f64,
+    /// Bonds installed.
+    pub bonds_installed: usize,
+}
+
+/// Run a built scenario to the end.
+pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
+    let start = Instant::now();
+    let BuiltScenario {
+        mut world,
+        settle,
+        bonds,
+        tools,
+        run_damping,
+        run_steps,
+        run_duration_s,
+        record_every,
+    } = built;
+    let n = world.balls.len().max(1) as f64;
+    let mut settle_report = None;
+    let mut status = Status::Done;
+    let dt0 = world.dt_info.dt;
+    let est_run_steps = run_steps.unwrap_or_else(|| (run_duration_s.unwrap_or(0.0) / dt0).ceil() as u64).max(1);
+    let est_settle_steps = settle.map(|s| (s.max_s / dt0).ceil() as u64).unwrap_or(0);
+    let total = (est_run_steps + est_settle_steps).max(1) as f64;
+
+    if let Some(st) = settle {
+        let check_every = 100u64;
+        let mut steps = 0u64;
+        let mut converged = false;
+        let mut ke = world.balls.kinetic_energy();
+        while world.time < st.max_s {
+            if let Err(e) = world.step() {
+                status = Status::Unstable(e.to_string());
+                break;
+            }
+            steps += 1;
+            if steps % check_every == 0 {
+                ke = world.balls.kinetic_energy();
+                if let Some(lim) = st.ke_per_ball_j {
+                    if ke / n < lim && world.time > 0.05 * st.max_s {
+                        converged = true;
+                        break;
+                    }
+                }
+                let p = Progress {
+                    stage: Stage::Settle,
+                    step: steps,
+                    steps_total: est_settle_steps,
+                    time_s: world.time,
+                    fraction: steps as f64 / total,
+                    draft_n: 0.0,
+                    vertical_n: 0.0,
+                    bonds_broken: 0,
+                    ke_j: ke,
+                    elapsed_s: start.elapsed().as_secs_f64(),
+                };
+                if obs.progress(&p) == Control::Cancel {
+                    status = Status::Cancelled;
+                    break;
+                }
+            }
+        }
+        settle_report = Some(SettleReport {
+            time_s: world.time,
+            steps,
+            ke_per_ball_j: ke / n,
+            converged,
+        });
+        // The run starts from rest in time, with the tools' motions restored.
+        world.time = 0.0;
+        for (t, m) in world.tools.iter_mut().zip(&tools) {
+            t.motion = m.motion;
+        }
+    }
+    world.params.local_damping = run_damping;
+    let mut bonds_installed = 0;
+    if status == Status::Done {
+        if let Some(b) = &bonds {
+            install_bonds(&mut world, b);
+            bonds_installed = world.bonds.len();
+        }
+    }
+    let dt = world.dt_info.dt;
+    let steps = run_steps.unwrap_or_else(|| (run_duration_s.unwrap_or(0.0) / dt).round().max(1.0) as u64);
+    let every = record_every.unwrap_or((steps / 1000).max(1));
+    let mut series = TimeSeries::new(&world, &tools);
+    let mut done = 0u64;
+    if status == Status::Done {
+        let before = world.step;
+        for s in 0..steps {
+            if let Err(e) = world.step() {
+                status = Status::Unstable(e.to_string());
+                break;
+            }
+            series.accumulate(&world);
+            done = s + 1;
+            if done % every == 0 || done == steps {
+                let row = series.push_row(&world);
+                let p = Progress {
+                    stage: Stage::Run,
+                    step: done,
+                    steps_total: steps,
+                    time_s: world.time,
+                    fraction: (est_settle_steps.min(settle_report.map(|r| r.steps).unwrap_or(0)) + done) as f64
+                        / (settle_report.map(|r| r.steps).unwrap_or(0) + steps) as f64,
+                    draft_n: row.draft_n,
+                    vertical_n: row.vertical_n,
+                    bonds_broken: world.breaks.len(),
+                    ke_j: row.ke_j,
+                    elapsed_s: start.elapsed().as_secs_f64(),
+                };
+                if obs.progress(&p) == Control::Cancel {
+                    status = Status::Cancelled;
+                    break;
+                }
+            }
+        }
+        debug_assert_eq!(world.step - before, done);
+    }
+    RunOutput {
+        status,
+        world,
+        series,
+        settle: settle_report,
+        run_steps: done,
+        tools,
+        wall_time_s: start.elapsed().as_secs_f64(),
+        bonds_installed,
+    }
+}

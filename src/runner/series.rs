@@ -1,0 +1,232 @@
+//! The time series of a run and the pass statistics of the travelling tool.
+
+use crate::engine::World;
+use crate::scenario::build::ToolMeta;
+use glam::DVec3;
+
+/// One row: interval means of the loads since the previous row.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Row {
+    /// Time at the end of the interval [s].
+    pub t_s: f64,
+    /// Per part (in column order): force [N] and moment [N m].
+    pub parts: Vec<(DVec3, DVec3)>,
+    /// Draft of the travelling tool [N].
+    pub draft_n: f64,
+    /// Vertical force [N].
+    pub vertical_n: f64,
+    /// Lateral force [N].
+    pub lateral_n: f64,
+    /// Kinetic energy at the end of the interval [J].
+    pub ke_j: f64,
+    /// Bonds broken so far.
+    pub bonds_broken: usize,
+}
+
+/// Mean, between-pass std and number of complete passes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PassStats {
+    /// Mean over complete passes (the whole run when there is none).
+    pub mean: f64,
+    /// Sample std between pass means (0 with fewer than 2 passes).
+    pub std: f64,
+    /// Complete passes.
+    pub passes: usize,
+}
+
+/// Accumulates loads every step and keeps rows.
+#[derive(Clone, Debug)]
+pub struct TimeSeries {
+    /// Column names of the parts, `(tool, part)` indices.
+    pub part_index: Vec<(usize, usize)>,
+    /// Part names.
+    pub part_names: Vec<String>,
+    /// Rows.
+    pub rows: Vec<Row>,
+    /// The travelling tool, if any.
+    pub primary: Option<usize>,
+    travel: DVec3,
+    pass_time: f64,
+    start_s: f64,
+    acc: Vec<(DVec3, DVec3)>,
+    acc_n: u64,
+    total: Vec<(DVec3, DVec3)>,
+    total_n: u64,
+    pass_sums: Vec<[f64; 3]>,
+    pass_counts: Vec<u64>,
+    sum_dvl: [f64; 3],
+}
+
+impl TimeSeries {
+    /// A series for the world's tools.
+    pub fn new(world: &World, metas: &[ToolMeta]) -> Self {
+        let mut part_index = Vec::new();
+        let mut part_names = Vec::new();
+        for (t, tool) in world.tools.iter().enumerate() {
+            for (p, part) in tool.parts.iter().enumerate() {
+                part_index.push((t, p));
+                part_names.push(part.name.clone());
+            }
+        }
+        let primary = metas.iter().position(|m| m.travel.is_some() && m.speed_m_s > 0.0);
+        let (travel, pass_time, start_s) = match primary {
+            Some(k) => (
+                metas[k].travel.unwrap_or(DVec3::X),
+                metas[k].pass_length_m / metas[k].speed_m_s,
+                metas[k].motion.start_s,
+            ),
+            None => (DVec3::X, f64::INFINITY, 0.0),
+        };
+        let np = part_index.len();
+        Self {
+            part_index,
+            part_names,
+            rows: Vec::new(),
+            primary,
+            travel,
+            pass_time,
+            start_s,
+            acc: vec![(DVec3::ZERO, DVec3::ZERO); np],
+            acc_n: 0,
+            total: vec![(DVec3::ZERO, DVec3::ZERO); np],
+            total_n: 0,
+            pass_sums: Vec::new(),
+            pass_counts: Vec::new(),
+            sum_dvl: [0.0; 3],
+        }
+    }
+
+    /// Draft, vertical and lateral force of a force on the travelling tool [N].
+    pub fn components(&self, f: DVec3) -> [f64; 3] {
+        let t = self.travel;
+        [-f.dot(t), f.z, f.dot(DVec3::Z.cross(t))]
+    }
+
+    fn primary_force(&self, world: &World) -> DVec3 {
+        match self.primary {
+            Some(k) => world.part_loads[k].iter().map(|l| l.force).sum(),
+            None => DVec3::ZERO,
+        }
+    }
+
+    /// Add the current step's loads.
+    pub fn accumulate(&mut self, world: &World) {
+        for (k, &(t, p)) in self.part_index.iter().enumerate() {
+            let l = &world.part_loads[t][p];
+            self.acc[k].0 += l.force;
+            self.acc[k].1 += l.torque;
+            self.total[k].0 += l.force;
+            self.total[k].1 += l.torque;
+        }
+        self.acc_n += 1;
+        self.total_n += 1;
+        if self.primary.is_some() {
+            let c = self.components(self.primary_force(world));
+            for (s, v) in self.sum_dvl.iter_mut().zip(c) {
+                *s += v;
+            }
+            let since = world.time - self.start_s;
+            if since >= 0.0 && self.pass_time.is_finite() {
+                let k = (since / self.pass_time) as usize;
+                if self.pass_sums.len() <= k {
+                    self.pass_sums.resize(k + 1, [0.0; 3]);
+                    self.pass_counts.resize(k + 1, 0);
+                }
+                for (s, v) in self.pass_sums[k].iter_mut().zip(c) {
+                    *s += v;
+                }
+                self.pass_counts[k] += 1;
+            }
+        }
+    }
+
+    /// Close the interval into a row.
+    pub fn push_row(&mut self, world: &World) -> Row {
+        let n = self.acc_n.max(1) as f64;
+        let parts: Vec<(DVec3, DVec3)> = self.acc.iter().map(|(f, t)| (*f / n, *t / n)).collect();
+        let f: DVec3 = match self.primary {
+            Some(k) => self
+                .part_index
+                .iter()
+                .zip(&parts)
+                .filter(|((t, _), _)| *t == k)
+                .map(|(_, (f, _))| *f)
+                .sum(),
+            None => DVec3::ZERO,
+        };
+        let c = self.components(f);
+        let row = Row {
+            t_s: world.time,
+            parts,
+            draft_n: c[0],
+            vertical_n: c[1],
+            lateral_n: c[2],
+            ke_j: world.balls.kinetic_energy(),
+            bonds_broken: world.breaks.len(),
+        };
+        for a in &mut self.acc {
+            *a = (DVec3::ZERO, DVec3::ZERO);
+        }
+        self.acc_n = 0;
+        self.rows.push(row.clone());
+        row
+    }
+
+    /// Mean force and moment per part over the whole run.
+    pub fn part_means(&self) -> Vec<(DVec3, DVec3)> {
+        let n = self.total_n.max(1) as f64;
+        self.total.iter().map(|(f, t)| (*f / n, *t / n)).collect()
+    }
+
+    /// Pass statistics of draft (0), vertical (1) and lateral (2) force.
+    pub fn pass_stats(&self, which: usize) -> PassStats {
+        // Complete passes are all but the last bin, which the run may have cut short.
+        let full = self.pass_counts.len().saturating_sub(1);
+        let means: Vec<f64> = (0..full)
+            .filter(|&k| self.pass_counts[k] > 0)
+            .map(|k| self.pass_sums[k][which] / self.pass_counts[k] as f64)
+            .collect();
+        if means.is_empty() {
+            return PassStats {
+                mean: self.sum_dvl[which] / self.total_n.max(1) as f64,
+                std: 0.0,
+                passes: 0,
+            };
+        }
+        let m = means.iter().sum::<f64>() / means.len() as f64;
+        let std = if means.len() > 1 {
+            (means.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (means.len() - 1) as f64).sqrt()
+        } else {
+            0.0
+        };
+        PassStats {
+            mean: m,
+            std,
+            passes: means.len(),
+        }
+    }
+
+    /// The CSV text: a header with units, one line per row.
+    pub fn to_csv(&self) -> String {
+        let mut s = String::from("t_s");
+        for name in &self.part_names {
+            for c in ["fx_n", "fy_n", "fz_n", "tx_nm", "ty_nm", "tz_nm"] {
+                s.push_str(&format!(",{name}_{c}"));
+            }
+        }
+        s.push_str(",draft_n,vertical_n,lateral_n,ke_j,bonds_broken\n");
+        for r in &self.rows {
+            s.push_str(&format!("{:.9e}", r.t_s));
+            for (f, t) in &r.parts {
+                for x in [f.x, f.y, f.z, t.x, t.y, t.z] {
+                    s.push_str(&format!(",{x:.9e}"));
+                }
+            }
+            s.push_str(&format!(
+                ",{:.9e},{:.9e},{:.9e},{:.9e},{}\n",
+                r.draft_n, r.vertical_n, r.lateral_n, r.ke_j, r.bonds_broken
+            ));
+        }
+        s
+    }
+}

@@ -1,0 +1,496 @@
+//! Turning a validated scenario into an engine world.
+
+use super::error::{FieldError, field_err};
+use super::lammps::parse_granular_data;
+use super::rng::Rng;
+use super::validate::{MAX_BALLS, validate};
+use super::*;
+use crate::engine::geometry::{Plane, Revolved, TriMesh};
+use crate::engine::{
+    Adhesion, BallSpec, BondProps, ContactBondProps, ContactLaw, Dashpot, DashpotMode, Motion,
+    PeriodicBox, PropertyField, Shape, SimParams, TimeStep, Tool, ToolMaterial, ToolPart, World,
+};
+use glam::{DQuat, DVec3, EulerRot};
+use std::path::Path;
+
+/// What a tool reports besides its raw loads.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ToolMeta {
+    /// Unit travel direction, when the tool travels.
+    pub travel: Option<DVec3>,
+    /// Travel per pass [m].
+    pub pass_length_m: f64,
+    /// Travel speed [m/s].
+    pub speed_m_s: f64,
+    /// Motion as given (restored after settling).
+    pub motion: Motion,
+}
+
+/// Bonds to install once the bed has settled.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PendingBonds {
+    /// Parallel bonds with their property fields.
+    Parallel {
+        /// kn_bar [Pa/m].
+        kn: PropertyField,
+        /// ks_bar [Pa/m].
+        ks: PropertyField,
+        /// sigma_bar [Pa].
+        tensile: PropertyField,
+        /// tau_bar [Pa].
+        shear: PropertyField,
+        /// lambda.
+        radius_mult: f64,
+        /// Gap tolerance [m].
+        gap_tol: f64,
+    },
+    /// Contact bonds.
+    Contact {
+        /// Strengths.
+        props: ContactBondProps,
+        /// Gap tolerance [m].
+        gap_tol: f64,
+    },
+}
+
+/// A world ready to run, with what the runner needs around it.
+#[derive(Clone, Debug)]
+pub struct BuiltScenario {
+    /// The world (tools frozen if there is a settling stage).
+    pub world: World,
+    /// Settling stage.
+    pub settle: Option<SettleSpec>,
+    /// Bonds to install after settling.
+    pub bonds: Option<PendingBonds>,
+    /// Per tool.
+    pub tools: Vec<ToolMeta>,
+    /// Local damping of the run stage.
+    pub run_damping: f64,
+    /// Run length: steps, or simulated time [s].
+    pub run_steps: Option<u64>,
+    /// Run length in simulated time [s].
+    pub run_duration_s: Option<f64>,
+    /// Rows of the time series every this many steps (None: automatic).
+    pub record_every: Option<u64>,
+}
+
+fn v3(a: [f64; 3]) -> DVec3 {
+    DVec3::from_array(a)
+}
+
+/// Validate and build. `base` is the folder relative paths are resolved against.
+pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldError> {
+    validate(s)?;
+    let raw = make_balls(s, base)?;
+    let kn = s.soil.kn_n_m.to_field();
+    let ks = s.soil.ks_n_m.to_field();
+    let mu = s.soil.mu.to_field();
+    let mut specs = Vec::with_capacity(raw.len());
+    for (k, b) in raw.iter().enumerate() {
+        let p = b.pos;
+        let (kn, ks, mu) = (kn.at(p), ks.at(p), mu.at(p));
+        if !(kn > 0.0 && kn.is_finite()) {
+            return Err(field_err("soil.kn_n_m", format!("evaluates to {kn} at ball {k} (z = {} m); must be > 0", p.z)));
+        }
+        if !(ks >= 0.0 && ks.is_finite()) {
+            return Err(field_err("soil.ks_n_m", format!("evaluates to {ks} at ball {k}; must be >= 0")));
+        }
+        if !(mu >= 0.0 && mu.is_finite()) {
+            return Err(field_err("soil.mu", format!("evaluates to {mu} at ball {k}; must be >= 0")));
+        }
+        specs.push(BallSpec {
+            pos: p,
+            vel: b.vel,
+            omega: b.omega,
+            radius: b.radius,
+            density: b.density,
+            kn,
+            ks,
+            mu,
+        });
+    }
+    let mean_r = specs.iter().map(|b| b.radius).sum::<f64>() / specs.len() as f64;
+    let min_r = specs.iter().map(|b| b.radius).fold(f64::INFINITY, f64::min);
+
+    let law = ContactLaw {
+        dashpot: match s.contact.dashpot {
+            DashpotSpec::None => Dashpot::None,
+            DashpotSpec::Critical { beta_n, beta_s } => Dashpot::Critical { beta_n, beta_s },
+            DashpotSpec::Absolute { cn_n_s_m, cs_n_s_m } => Dashpot::Absolute {
+                cn: cn_n_s_m,
+                cs: cs_n_s_m,
+            },
+        },
+        mode: match s.contact.mode {
+            DashpotModeSpec::NoTension => DashpotMode::NoTension,
+            DashpotModeSpec::Full => DashpotMode::Full,
+        },
+        rolling_mu: s.contact.rolling_mu,
+    };
+    let params = SimParams {
+        gravity: v3(s.gravity_m_s2),
+        local_damping: s.settle.map(|st| st.local_damping).unwrap_or(s.run.local_damping),
+        law,
+        time_step: match s.run.time_step {
+            TimeStepSpec::Auto { safety } => TimeStep::Auto { safety },
+            TimeStepSpec::Fixed { dt_s } => TimeStep::Fixed(dt_s),
+        },
+        skin: s.run.skin_m.unwrap_or(0.2 * mean_r),
+        track_energy: false,
+        max_speed: s.run.max_speed_m_s.unwrap_or(100.0),
+    };
+
+    let periodic = s.periodic.map(|p| PeriodicBox {
+        lo: v3(p.lo_m),
+        hi: v3(p.hi_m),
+        x: p.x,
+        y: p.y,
+    });
+    let mut tools = Vec::new();
+    if let Some(c) = &s.container {
+        tools.push(container_tool(c, periodic.as_ref()));
+    }
+    let mut metas = Vec::new();
+    if s.container.is_some() {
+        metas.push(ToolMeta {
+            travel: None,
+            pass_length_m: 0.1,
+            speed_m_s: 0.0,
+            motion: Motion::fixed(),
+        });
+    }
+    for t in &s.tools {
+        let (tool, meta) = make_tool(t, 2.0 * mean_r)?;
+        tools.push(tool);
+        metas.push(meta);
+    }
+    let settling = s.settle.is_some();
+    if settling {
+        for t in &mut tools {
+            t.motion = Motion::fixed();
+        }
+    }
+    let world = World::new(params, &specs, tools, periodic).map_err(|e| field_err("scenario", e.0))?;
+
+    let bonds = s.bonds.as_ref().map(|b| match b {
+        BondSpec::Parallel {
+            kn_pa_m,
+            ks_pa_m,
+            tensile_pa,
+            shear_pa,
+            radius_mult,
+            gap_tol_m,
+        } => PendingBonds::Parallel {
+            kn: kn_pa_m.to_field(),
+            ks: ks_pa_m.to_field(),
+            tensile: tensile_pa.to_field(),
+            shear: shear_pa.to_field(),
+            radius_mult: *radius_mult,
+            gap_tol: gap_tol_m.unwrap_or(1e-3 * min_r),
+        },
+        BondSpec::Contact {
+            tensile_n,
+            shear_n,
+            gap_tol_m,
+        } => PendingBonds::Contact {
+            props: ContactBondProps {
+                tensile_n: *tensile_n,
+                shear_n: *shear_n,
+            },
+            gap_tol: gap_tol_m.unwrap_or(1e-3 * min_r),
+        },
+    });
+    Ok(BuiltScenario {
+        world,
+        settle: s.settle,
+        bonds,
+        tools: metas,
+        run_damping: s.run.local_damping,
+        run_steps: s.run.steps,
+        run_duration_s: s.run.duration_s,
+        record_every: s.run.record_every,
+    })
+}
+
+/// Install pending bonds into a world.
+pub fn install_bonds(world: &mut World, bonds: &PendingBonds) {
+    match bonds {
+        PendingBonds::Parallel {
+            kn,
+            ks,
+            tensile,
+            shear,
+            radius_mult,
+            gap_tol,
+        } => world.install_parallel_bonds(*gap_tol, |p| BondProps {
+            kn: kn.at(p).max(0.0),
+            ks: ks.at(p).max(0.0),
+            tensile: tensile.at(p).max(0.0),
+            shear: shear.at(p).max(0.0),
+            radius_mult: *radius_mult,
+        }),
+        PendingBonds::Contact { props, gap_tol } => world.install_contact_bonds(*gap_tol, *props),
+    }
+}
+
+struct RawBall {
+    pos: DVec3,
+    vel: DVec3,
+    omega: DVec3,
+    radius: f64,
+    density: f64,
+}
+
+fn make_balls(s: &Scenario, base: &Path) -> Result<Vec<RawBall>, FieldError> {
+    let rho = s.soil.density_kg_m3;
+    match &s.soil.packing {
+        Packing::LammpsData { path } => {
+            let p = base.join(path);
+            let text = std::fs::read_to_string(&p).map_err(|e| {
+                field_err("soil.packing.path", format!("cannot read `{path}`: {e}"))
+            })?;
+            let atoms = parse_granular_data(&text, "soil.packing.path")?;
+            if atoms.len() > MAX_BALLS {
+                return Err(field_err("soil.packing.path", format!("more than {MAX_BALLS} balls")));
+            }
+            Ok(atoms
+                .into_iter()
+                .map(|a| RawBall {
+                    pos: a.pos,
+                    vel: DVec3::ZERO,
+                    omega: DVec3::ZERO,
+                    radius: a.radius,
+                    density: if s.soil.override_density { rho } else { a.density },
+                })
+                .collect())
+        }
+        Packing::List { balls } => Ok(balls
+            .iter()
+            .map(|b| RawBall {
+                pos: v3(b.pos_m),
+                vel: v3(b.vel_m_s),
+                omega: v3(b.omega_rad_s),
+                radius: b.radius_m,
+                density: rho,
+            })
+            .collect()),
+        Packing::Box {
+            lo_m,
+            hi_m,
+            radius_m,
+            count,
+        } => {
+            let lo = v3(*lo_m);
+            let hi = v3(*hi_m);
+            let spacing = 2.0 * radius_m.max * 1.02;
+            let n = ((hi - lo) / spacing).floor();
+            let (nx, ny, nz) = (n.x as usize, n.y as usize, n.z as usize);
+            let cap = nx * ny * nz;
+            let want = count.unwrap_or(cap);
+            if want > cap {
+                return Err(field_err(
+                    "soil.packing.count",
+                    format!("the box holds at most {cap} balls of radius {} m on its lattice, asked for {want}", radius_m.max),
+                ));
+            }
+            if want > MAX_BALLS {
+                return Err(field_err("soil.packing", format!("more than {MAX_BALLS} balls")));
+            }
+            let mut rng = Rng::new(s.seed);
+            let jitter = 0.5 * (spacing - 2.0 * radius_m.max);
+            let mut out = Vec::with_capacity(want);
+            'fill: for z in 0..nz {
+                for y in 0..ny {
+                    for x in 0..nx {
+                        if out.len() == want {
+                            break 'fill;
+                        }
+                        let c = lo
+                            + DVec3::new(
+                                (x as f64 + 0.5) * spacing,
+                                (y as f64 + 0.5) * spacing,
+                                (z as f64 + 0.5) * spacing,
+                            );
+                        let j = DVec3::new(
+                            rng.range(-jitter, jitter),
+                            rng.range(-jitter, jitter),
+                            rng.range(-jitter, jitter),
+                        );
+                        let r = rng.range(radius_m.min, radius_m.max);
+                        out.push(RawBall {
+                            pos: c + j,
+                            vel: DVec3::ZERO,
+                            omega: DVec3::ZERO,
+                            radius: r,
+                            density: rho,
+                        });
+                    }
+                }
+            }
+            Ok(out)
+        }
+    }
+}
+
+fn material(m: &MaterialSpec) -> ToolMaterial {
+    ToolMaterial {
+        kn: m.kn_n_m,
+        ks: m.ks_n_m,
+        mu: m.mu,
+        adhesion: (m.adhesion_pa > 0.0).then_some(Adhesion {
+            stress: m.adhesion_pa,
+            rupture_gap: m.adhesion_gap_m,
+        }),
+    }
+}
+
+fn container_tool(c: &ContainerSpec, pbc: Option<&PeriodicBox>) -> Tool {
+    let mat = material(&c.material);
+    let lo = v3(c.lo_m);
+    let hi = v3(c.hi_m);
+    let mut parts = vec![ToolPart {
+        name: "floor".into(),
+        shape: Shape::Plane(Plane::new(lo, DVec3::Z)),
+        material: mat,
+    }];
+    let px = pbc.is_some_and(|p| p.x);
+    let py = pbc.is_some_and(|p| p.y);
+    if !px {
+        parts.push(ToolPart {
+            name: "wall_x_lo".into(),
+            shape: Shape::Plane(Plane::new(lo, DVec3::X)),
+            material: mat,
+        });
+        parts.push(ToolPart {
+            name: "wall_x_hi".into(),
+            shape: Shape::Plane(Plane::new(hi, -DVec3::X)),
+            material: mat,
+        });
+    }
+    if !py {
+        parts.push(ToolPart {
+            name: "wall_y_lo".into(),
+            shape: Shape::Plane(Plane::new(lo, DVec3::Y)),
+            material: mat,
+        });
+        parts.push(ToolPart {
+            name: "wall_y_hi".into(),
+            shape: Shape::Plane(Plane::new(hi, -DVec3::Y)),
+            material: mat,
+        });
+    }
+    Tool {
+        name: "container".into(),
+        parts,
+        motion: Motion::fixed(),
+        reference: 0.5 * (lo + hi),
+    }
+}
+
+/// A closed box mesh (12 triangles, outward winding).
+pub fn box_mesh(center: DVec3, size: DVec3, rot: DQuat) -> (Vec<DVec3>, Vec<[u32; 3]>) {
+    let h = 0.5 * size;
+    let mut v = Vec::with_capacity(8);
+    for k in 0..8 {
+        let c = DVec3::new(
+            if k & 1 == 0 { -h.x } else { h.x },
+            if k & 2 == 0 { -h.y } else { h.y },
+            if k & 4 == 0 { -h.z } else { h.z },
+        );
+        v.push(center + rot * c);
+    }
+    let t = vec![
+        [0, 2, 1],
+        [1, 2, 3], // -z
+        [4, 5, 6],
+        [5, 7, 6], // +z
+        [0, 1, 4],
+        [1, 5, 4], // -y
+        [2, 6, 3],
+        [3, 6, 7], // +y
+        [0, 4, 2],
+        [2, 4, 6], // -x
+        [1, 3, 5],
+        [3, 7, 5], // +x
+    ];
+    (v, t)
+}
+
+fn make_tool(t: &ToolSpec, cell: f64) -> Result<(Tool, ToolMeta), FieldError> {
+    let mut parts = Vec::new();
+    for p in &t.parts {
+        let shape = match &p.shape {
+            ShapeSpec::Plane { point_m, normal } => Shape::Plane(Plane::new(v3(*point_m), v3(*normal))),
+            ShapeSpec::Box {
+                center_m,
+                size_m,
+                rotation_deg,
+            } => {
+                let r = rotation_deg.map(f64::to_radians);
+                let q = DQuat::from_euler(EulerRot::ZYX, r[2], r[1], r[0]);
+                let (v, tri) = box_mesh(v3(*center_m), v3(*size_m), q);
+                Shape::Mesh(TriMesh::new(v, tri, cell))
+            }
+            ShapeSpec::Cylinder {
+                base_m,
+                axis,
+                radius_m,
+                length_m,
+            } => Shape::Revolved(Revolved::cylinder(v3(*base_m), v3(*axis), *radius_m, *length_m)),
+            ShapeSpec::Cone {
+                apex_m,
+                axis,
+                base_radius_m,
+                height_m,
+                shaft_radius_m,
+                shaft_length_m,
+            } => Shape::Revolved(Revolved::cone(
+                v3(*apex_m),
+                v3(*axis),
+                *base_radius_m,
+                *height_m,
+                (*shaft_radius_m > 0.0).then_some((*shaft_radius_m, *shaft_length_m)),
+            )),
+            ShapeSpec::Mesh {
+                vertices_m,
+                triangles,
+            } => Shape::Mesh(TriMesh::new(
+                vertices_m.iter().map(|v| v3(*v)).collect(),
+                triangles.clone(),
+                cell,
+            )),
+        };
+        parts.push(ToolPart {
+            name: p.name.clone(),
+            shape,
+            material: material(&p.material),
+        });
+    }
+    let m = &t.motion;
+    let motion = Motion {
+        velocity: v3(m.velocity_m_s),
+        angular_velocity: v3(m.angular_velocity_rad_s),
+        pivot: v3(m.pivot_m),
+        start_s: m.start_s,
+        stop_s: m.stop_s.unwrap_or(f64::INFINITY),
+    };
+    let travel = t
+        .travel_direction
+        .map(|d| v3(d).normalize())
+        .or_else(|| (motion.velocity != DVec3::ZERO).then(|| motion.velocity.normalize()));
+    let speed = travel.map(|d| motion.velocity.dot(d)).unwrap_or(0.0);
+    Ok((
+        Tool {
+            name: t.name.clone(),
+            parts,
+            motion,
+            reference: t.reference_m.map(v3).unwrap_or(motion.pivot),
+        },
+        ToolMeta {
+            travel,
+            pass_length_m: t.pass_length_m.unwrap_or(0.1),
+            speed_m_s: speed,
+            motion,
+        },
+    ))
+}

@@ -1,0 +1,410 @@
+//! Range checks of a scenario, each naming the field and the allowed range.
+
+use super::error::{FieldError, field_err, finite_vec, in_range, in_range_open_low};
+use super::*;
+
+/// Largest number of balls a scenario may ask for.
+pub const MAX_BALLS: usize = 5_000_000;
+
+/// Check a scenario before anything is built.
+pub fn validate(s: &Scenario) -> Result<(), FieldError> {
+    if s.schema_version != SCENARIO_SCHEMA_VERSION {
+        return Err(field_err(
+            "schema_version",
+            format!("must be {SCENARIO_SCHEMA_VERSION}, got {}", s.schema_version),
+        ));
+    }
+    finite_vec("gravity_m_s2", s.gravity_m_s2, 1e3, "m/s^2")?;
+    validate_soil(&s.soil)?;
+    if let Some(b) = &s.bonds {
+        validate_bonds(b)?;
+    }
+    validate_contact(&s.contact)?;
+    if let Some(c) = &s.container {
+        finite_vec("container.lo_m", c.lo_m, 1e4, "m")?;
+        finite_vec("container.hi_m", c.hi_m, 1e4, "m")?;
+        for k in 0..2 {
+            if c.hi_m[k] <= c.lo_m[k] {
+                return Err(field_err(
+                    format!("container.hi_m[{k}]"),
+                    format!("must be greater than container.lo_m[{k}] = {}", c.lo_m[k]),
+                ));
+            }
+        }
+        validate_material("container.material", &c.material)?;
+    }
+    if let Some(p) = &s.periodic {
+        finite_vec("periodic.lo_m", p.lo_m, 1e4, "m")?;
+        finite_vec("periodic.hi_m", p.hi_m, 1e4, "m")?;
+        if !p.x && !p.y {
+            return Err(field_err("periodic", "set x or y (or both) to true, or leave periodic out"));
+        }
+        for (k, on) in [(0, p.x), (1, p.y)] {
+            if on && p.hi_m[k] <= p.lo_m[k] {
+                return Err(field_err(
+                    format!("periodic.hi_m[{k}]"),
+                    format!("must be greater than periodic.lo_m[{k}] = {}", p.lo_m[k]),
+                ));
+            }
+        }
+    }
+    let mut names = std::collections::BTreeSet::new();
+    for (t, tool) in s.tools.iter().enumerate() {
+        validate_tool(&format!("tools[{t}]"), tool, &mut names)?;
+    }
+    if let Some(st) = &s.settle {
+        in_range_open_low("settle.max_s", st.max_s, 0.0, 1e4, "s")?;
+        if let Some(k) = st.ke_per_ball_j {
+            in_range_open_low("settle.ke_per_ball_j", k, 0.0, 1e6, "J")?;
+        }
+        if !(0.0..1.0).contains(&st.local_damping) {
+            return Err(field_err(
+                "settle.local_damping",
+                format!("must be in [0, 1), got {}", st.local_damping),
+            ));
+        }
+    }
+    validate_run(&s.run)
+}
+
+fn validate_field(name: &str, f: &Field, lo: f64, hi: f64, open_low: bool, unit: &str) -> Result<(), FieldError> {
+    let check = |field: &str, x: f64| {
+        if open_low {
+            in_range_open_low(field, x, lo, hi, unit)
+        } else {
+            in_range(field, x, lo, hi, unit)
+        }
+    };
+    match f {
+        Field::Value(v) => check(name, *v),
+        Field::Field(PropertyField::Constant { value }) => check(&format!("{name}.value"), *value),
+        Field::Field(PropertyField::LinearDepth {
+            at_surface,
+            per_m,
+            surface_z,
+        }) => {
+            check(&format!("{name}.at_surface"), *at_surface)?;
+            in_range(&format!("{name}.per_m"), *per_m, -1e15, 1e15, "per m")?;
+            in_range(&format!("{name}.surface_z"), *surface_z, -1e4, 1e4, "m")
+        }
+        Field::Field(PropertyField::DepthTable { surface_z, points }) => {
+            in_range(&format!("{name}.surface_z"), *surface_z, -1e4, 1e4, "m")?;
+            if points.is_empty() {
+                return Err(field_err(format!("{name}.points"), "needs at least one (depth, value) point"));
+            }
+            let mut last = f64::NEG_INFINITY;
+            for (k, (d, v)) in points.iter().enumerate() {
+                in_range(&format!("{name}.points[{k}][0]"), *d, 0.0, 1e4, "m")?;
+                if *d < last {
+                    return Err(field_err(format!("{name}.points[{k}][0]"), "depths must increase"));
+                }
+                last = *d;
+                check(&format!("{name}.points[{k}][1]"), *v)?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn validate_soil(s: &Soil) -> Result<(), FieldError> {
+    in_range_open_low("soil.density_kg_m3", s.density_kg_m3, 0.0, 1e5, "kg/m^3")?;
+    validate_field("soil.kn_n_m", &s.kn_n_m, 0.0, 1e12, true, "N/m")?;
+    validate_field("soil.ks_n_m", &s.ks_n_m, 0.0, 1e12, false, "N/m")?;
+    validate_field("soil.mu", &s.mu, 0.0, 10.0, false, "")?;
+    match &s.packing {
+        Packing::LammpsData { path } => {
+            if path.is_empty() {
+                return Err(field_err("soil.packing.path", "must name a data file"));
+            }
+        }
+        Packing::Box {
+            lo_m,
+            hi_m,
+            radius_m,
+            count,
+        } => {
+            finite_vec("soil.packing.lo_m", *lo_m, 1e4, "m")?;
+            finite_vec("soil.packing.hi_m", *hi_m, 1e4, "m")?;
+            in_range_open_low("soil.packing.radius_m.min", radius_m.min, 0.0, 10.0, "m")?;
+            in_range(
+                "soil.packing.radius_m.max",
+                radius_m.max,
+                radius_m.min,
+                10.0,
+                "m (at least radius_m.min)",
+            )?;
+            for k in 0..3 {
+                if hi_m[k] - lo_m[k] < 2.0 * radius_m.max {
+                    return Err(field_err(
+                        format!("soil.packing.hi_m[{k}]"),
+                        format!(
+                            "the box must be at least one ball diameter ({} m) wide",
+                            2.0 * radius_m.max
+                        ),
+                    ));
+                }
+            }
+            if let Some(n) = count {
+                if *n == 0 || *n > MAX_BALLS {
+                    return Err(field_err(
+                        "soil.packing.count",
+                        format!("must be in [1, {MAX_BALLS}], got {n}"),
+                    ));
+                }
+            }
+        }
+        Packing::List { balls } => {
+            if balls.is_empty() || balls.len() > MAX_BALLS {
+                return Err(field_err(
+                    "soil.packing.balls",
+                    format!("must hold 1 to {MAX_BALLS} balls, got {}", balls.len()),
+                ));
+            }
+            for (k, b) in balls.iter().enumerate() {
+                finite_vec(&format!("soil.packing.balls[{k}].pos_m"), b.pos_m, 1e4, "m")?;
+                finite_vec(&format!("soil.packing.balls[{k}].vel_m_s"), b.vel_m_s, 1e4, "m/s")?;
+                finite_vec(&format!("soil.packing.balls[{k}].omega_rad_s"), b.omega_rad_s, 1e6, "rad/s")?;
+                in_range_open_low(&format!("soil.packing.balls[{k}].radius_m"), b.radius_m, 0.0, 10.0, "m")?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn validate_bonds(b: &BondSpec) -> Result<(), FieldError> {
+    match b {
+        BondSpec::Parallel {
+            kn_pa_m,
+            ks_pa_m,
+            tensile_pa,
+            shear_pa,
+            radius_mult,
+            gap_tol_m,
+        } => {
+            validate_field("bonds.kn_pa_m", kn_pa_m, 0.0, 1e16, false, "Pa/m")?;
+            validate_field("bonds.ks_pa_m", ks_pa_m, 0.0, 1e16, false, "Pa/m")?;
+            validate_field("bonds.tensile_pa", tensile_pa, 0.0, 1e15, false, "Pa")?;
+            validate_field("bonds.shear_pa", shear_pa, 0.0, 1e15, false, "Pa")?;
+            in_range_open_low("bonds.radius_mult", *radius_mult, 0.0, 1.0, "")?;
+            if let Some(g) = gap_tol_m {
+                in_range("bonds.gap_tol_m", *g, 0.0, 1.0, "m")?;
+            }
+        }
+        BondSpec::Contact {
+            tensile_n,
+            shear_n,
+            gap_tol_m,
+        } => {
+            in_range("bonds.tensile_n", *tensile_n, 0.0, 1e12, "N")?;
+            in_range("bonds.shear_n", *shear_n, 0.0, 1e12, "N")?;
+            if let Some(g) = gap_tol_m {
+                in_range("bonds.gap_tol_m", *g, 0.0, 1.0, "m")?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn validate_contact(c: &ContactSpec) -> Result<(), FieldError> {
+    match c.dashpot {
+        DashpotSpec::None => {}
+        DashpotSpec::Critical { beta_n, beta_s } => {
+            in_range("contact.dashpot.beta_n", beta_n, 0.0, 10.0, "")?;
+            in_range("contact.dashpot.beta_s", beta_s, 0.0, 10.0, "")?;
+        }
+        DashpotSpec::Absolute { cn_n_s_m, cs_n_s_m } => {
+            in_range("contact.dashpot.cn_n_s_m", cn_n_s_m, 0.0, 1e9, "N s/m")?;
+            in_range("contact.dashpot.cs_n_s_m", cs_n_s_m, 0.0, 1e9, "N s/m")?;
+        }
+    }
+    in_range("contact.rolling_mu", c.rolling_mu, 0.0, 10.0, "")
+}
+
+fn validate_material(name: &str, m: &MaterialSpec) -> Result<(), FieldError> {
+    in_range_open_low(&format!("{name}.kn_n_m"), m.kn_n_m, 0.0, 1e13, "N/m")?;
+    in_range(&format!("{name}.ks_n_m"), m.ks_n_m, 0.0, 1e13, "N/m")?;
+    in_range(&format!("{name}.mu"), m.mu, 0.0, 10.0, "")?;
+    in_range(&format!("{name}.adhesion_pa"), m.adhesion_pa, 0.0, 1e8, "Pa")?;
+    in_range(&format!("{name}.adhesion_gap_m"), m.adhesion_gap_m, 0.0, 1.0, "m")
+}
+
+fn valid_name(s: &str) -> bool {
+    !s.is_empty() && s.len() <= 64 && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+fn validate_tool(
+    name: &str,
+    t: &ToolSpec,
+    names: &mut std::collections::BTreeSet<String>,
+) -> Result<(), FieldError> {
+    if !valid_name(&t.name) {
+        return Err(field_err(
+            format!("{name}.name"),
+            "must be 1-64 characters of letters, digits and _",
+        ));
+    }
+    if t.parts.is_empty() {
+        return Err(field_err(format!("{name}.parts"), "needs at least one part"));
+    }
+    for (k, p) in t.parts.iter().enumerate() {
+        let pn = format!("{name}.parts[{k}]");
+        if !valid_name(&p.name) {
+            return Err(field_err(
+                format!("{pn}.name"),
+                "must be 1-64 characters of letters, digits and _",
+            ));
+        }
+        if !names.insert(p.name.clone()) {
+            return Err(field_err(format!("{pn}.name"), format!("`{}` is used twice", p.name)));
+        }
+        validate_material(&format!("{pn}.material"), &p.material)?;
+        validate_shape(&format!("{pn}.shape"), &p.shape)?;
+    }
+    let m = &t.motion;
+    finite_vec(&format!("{name}.motion.velocity_m_s"), m.velocity_m_s, 1e3, "m/s")?;
+    finite_vec(
+        &format!("{name}.motion.angular_velocity_rad_s"),
+        m.angular_velocity_rad_s,
+        1e4,
+        "rad/s",
+    )?;
+    finite_vec(&format!("{name}.motion.pivot_m"), m.pivot_m, 1e4, "m")?;
+    in_range(&format!("{name}.motion.start_s"), m.start_s, 0.0, 1e4, "s")?;
+    if let Some(stop) = m.stop_s {
+        in_range(&format!("{name}.motion.stop_s"), stop, m.start_s, 1e4, "s (at least start_s)")?;
+    }
+    if let Some(r) = t.reference_m {
+        finite_vec(&format!("{name}.reference_m"), r, 1e4, "m")?;
+    }
+    if let Some(d) = t.travel_direction {
+        finite_vec(&format!("{name}.travel_direction"), d, 1e6, "")?;
+        if d.iter().all(|x| *x == 0.0) {
+            return Err(field_err(format!("{name}.travel_direction"), "must not be zero"));
+        }
+    }
+    if let Some(p) = t.pass_length_m {
+        in_range_open_low(&format!("{name}.pass_length_m"), p, 0.0, 100.0, "m")?;
+    }
+    Ok(())
+}
+
+fn nonzero(field: &str, v: [f64; 3]) -> Result<(), FieldError> {
+    finite_vec(field, v, 1e6, "")?;
+    if v.iter().all(|x| *x == 0.0) {
+        return Err(field_err(field, "must not be the zero vector"));
+    }
+    Ok(())
+}
+
+fn validate_shape(name: &str, s: &ShapeSpec) -> Result<(), FieldError> {
+    match s {
+        ShapeSpec::Plane { point_m, normal } => {
+            finite_vec(&format!("{name}.point_m"), *point_m, 1e4, "m")?;
+            nonzero(&format!("{name}.normal"), *normal)
+        }
+        ShapeSpec::Box {
+            center_m,
+            size_m,
+            rotation_deg,
+        } => {
+            finite_vec(&format!("{name}.center_m"), *center_m, 1e4, "m")?;
+            for k in 0..3 {
+                in_range_open_low(&format!("{name}.size_m[{k}]"), size_m[k], 0.0, 1e3, "m")?;
+            }
+            finite_vec(&format!("{name}.rotation_deg"), *rotation_deg, 360.0, "deg")
+        }
+        ShapeSpec::Cylinder {
+            base_m,
+            axis,
+            radius_m,
+            length_m,
+        } => {
+            finite_vec(&format!("{name}.base_m"), *base_m, 1e4, "m")?;
+            nonzero(&format!("{name}.axis"), *axis)?;
+            in_range_open_low(&format!("{name}.radius_m"), *radius_m, 0.0, 1e3, "m")?;
+            in_range_open_low(&format!("{name}.length_m"), *length_m, 0.0, 1e3, "m")
+        }
+        ShapeSpec::Cone {
+            apex_m,
+            axis,
+            base_radius_m,
+            height_m,
+            shaft_radius_m,
+            shaft_length_m,
+        } => {
+            finite_vec(&format!("{name}.apex_m"), *apex_m, 1e4, "m")?;
+            nonzero(&format!("{name}.axis"), *axis)?;
+            in_range_open_low(&format!("{name}.base_radius_m"), *base_radius_m, 0.0, 1e3, "m")?;
+            in_range_open_low(&format!("{name}.height_m"), *height_m, 0.0, 1e3, "m")?;
+            in_range(
+                &format!("{name}.shaft_radius_m"),
+                *shaft_radius_m,
+                0.0,
+                *base_radius_m,
+                "m (at most base_radius_m)",
+            )?;
+            in_range(&format!("{name}.shaft_length_m"), *shaft_length_m, 0.0, 1e3, "m")
+        }
+        ShapeSpec::Mesh {
+            vertices_m,
+            triangles,
+        } => {
+            if vertices_m.len() < 3 || triangles.is_empty() {
+                return Err(field_err(name, "a mesh needs at least 3 vertices and 1 triangle"));
+            }
+            for (k, v) in vertices_m.iter().enumerate() {
+                finite_vec(&format!("{name}.vertices_m[{k}]"), *v, 1e4, "m")?;
+            }
+            for (k, t) in triangles.iter().enumerate() {
+                for &i in t {
+                    if i as usize >= vertices_m.len() {
+                        return Err(field_err(
+                            format!("{name}.triangles[{k}]"),
+                            format!("vertex index {i} out of range 0..{}", vertices_m.len()),
+                        ));
+                    }
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+fn validate_run(r: &RunSpec) -> Result<(), FieldError> {
+    match (r.duration_s, r.steps) {
+        (Some(d), None) => in_range_open_low("run.duration_s", d, 0.0, 1e4, "s")?,
+        (None, Some(n)) => {
+            if n == 0 || n > 1_000_000_000 {
+                return Err(field_err("run.steps", format!("must be in [1, 1e9], got {n}")));
+            }
+        }
+        _ => {
+            return Err(field_err(
+                "run",
+                "give exactly one of duration_s [s] and steps",
+            ));
+        }
+    }
+    match r.time_step {
+        TimeStepSpec::Auto { safety } => in_range_open_low("run.time_step.safety", safety, 0.0, 1.0, "")?,
+        TimeStepSpec::Fixed { dt_s } => in_range_open_low("run.time_step.dt_s", dt_s, 0.0, 1.0, "s")?,
+    }
+    if !(0.0..1.0).contains(&r.local_damping) {
+        return Err(field_err(
+            "run.local_damping",
+            format!("must be in [0, 1), got {}", r.local_damping),
+        ));
+    }
+    if let Some(s) = r.skin_m {
+        in_range_open_low("run.skin_m", s, 0.0, 10.0, "m")?;
+    }
+    if let Some(k) = r.record_every {
+        if k == 0 {
+            return Err(field_err("run.record_every", "must be at least 1 step"));
+        }
+    }
+    if let Some(v) = r.max_speed_m_s {
+        in_range_open_low("run.max_speed_m_s", v, 0.0, 1e6, "m/s")?;
+    }
+    Ok(())
+}
