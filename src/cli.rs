@@ -160,12 +160,14 @@ pub fn bench_command(data: &Path, steps: u64, threads: usize, bonded: bool) -> R
         if bonded { "; parallel bonds on every touching pair (lambda 0.5, kn_bar = ks_bar = 1e8 Pa/m, unbreakable)" } else { "" }
     );
     println!("balls={} threads={threads} steps={steps}", world.balls.len());
-    println!("step0_ball_ball_contacts={contacts} bonds={}", world.bonds.len());
+    println!("step0_ball_ball_contacts={contacts} pairs_listed={} bonds={}", world.pairs.len(), world.bonds.len());
     // The first build and force evaluation stay outside the timer.
     world.prime();
     let t0 = Instant::now();
     world.run(steps).map_err(|e| e.to_string())?;
     let secs = t0.elapsed().as_secs_f64();
+    #[allow(static_mut_refs)]
+    unsafe { eprintln!("PROF pairs={:.3} tools={:.3} gather={:.3} kick+build={:.3} stab={:.3}", crate::engine::world::PROF[0], crate::engine::world::PROF[1], crate::engine::world::PROF[2], crate::engine::world::PROF[3], crate::engine::world::PROF[4]); }
     let ke = world.balls.kinetic_energy();
     println!("kinetic_energy_j={ke:.6e} (after {steps} steps)");
     println!("neighbour_builds={} loop_time_s={secs:.4}", world.rebuilds);

@@ -34,12 +34,17 @@ pub struct ContactConstants {
 /// Series combination of two spring constants; a zero side gives zero.
 #[inline(always)]
 pub fn series(a: f64, b: f64) -> f64 {
+    if a == b {
+        return 0.5 * a;
+    }
     let s = a + b;
     if s > 0.0 { a * b / s } else { 0.0 }
 }
 
 impl ContactConstants {
-    /// Resolve from the two sides. `m_eff` is m_A m_B / (m_A + m_B) (m for a wall) [kg].
+    /// Resolve from the two sides. `m_eff` gives m_A m_B / (m_A + m_B) (m for a wall) [kg]
+    /// and `r_eff` gives R_A R_B / (R_A + R_B) [m]; each is evaluated only when the law
+    /// needs it.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub fn resolve(
@@ -49,19 +54,20 @@ impl ContactConstants {
         ks_a: f64,
         ks_b: f64,
         mu: f64,
-        m_eff: f64,
-        r_eff: f64,
+        m_eff: impl FnOnce() -> f64,
+        r_eff: impl FnOnce() -> f64,
     ) -> Self {
         let kn = series(kn_a, kn_b);
         let ks = series(ks_a, ks_b);
         let (cn, cs) = match law.dashpot {
             Dashpot::None => (0.0, 0.0),
             Dashpot::Absolute { cn, cs } => (cn, cs),
-            Dashpot::Critical { beta_n, beta_s } => (
-                2.0 * beta_n * (m_eff * kn).sqrt(),
-                2.0 * beta_s * (m_eff * ks).sqrt(),
-            ),
+            Dashpot::Critical { beta_n, beta_s } => {
+                let m = m_eff();
+                (2.0 * beta_n * (m * kn).sqrt(), 2.0 * beta_s * (m * ks).sqrt())
+            }
         };
+        let r_eff = if law.rolling_mu > 0.0 { r_eff() } else { 0.0 };
         Self {
             kn,
             ks,

@@ -61,9 +61,18 @@ impl PlaneRotation {
         let d = n_old.dot(n_new);
         let tilt = c != DVec3::ZERO && d > -1.0 + 1e-12;
         let (sin_t, cos_t) = small_sin_cos(angle);
+        // 1 / (1 + d) = 0.5 / (1 - u) with u = (1 - d) / 2, by its series for small tilts.
+        let u = 0.5 * (1.0 - d);
+        let k = if !tilt {
+            0.0
+        } else if u < 1e-4 {
+            0.5 * (1.0 + u * (1.0 + u * (1.0 + u * (1.0 + u))))
+        } else {
+            1.0 / (1.0 + d)
+        };
         Self {
             c,
-            k: if tilt { 1.0 / (1.0 + d) } else { 0.0 },
+            k,
             d,
             n: n_new,
             cos_t,
@@ -97,8 +106,8 @@ pub fn small_sin_cos(x: f64) -> (f64, f64) {
     if x.abs() < 2e-3 {
         let x2 = x * x;
         // Truncation errors ~x^7/5040 and x^8/40320: below 1e-22 at |x| < 2e-3.
-        let s = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0)));
-        let c = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0));
+        let s = x * (1.0 - x2 * (1.0 / 6.0) * (1.0 - x2 * (1.0 / 20.0) * (1.0 - x2 * (1.0 / 42.0))));
+        let c = 1.0 - x2 * 0.5 * (1.0 - x2 * (1.0 / 12.0) * (1.0 - x2 * (1.0 / 30.0)));
         (s, c)
     } else {
         x.sin_cos()

@@ -79,7 +79,7 @@ pub fn pair_interaction<const ENERGY: bool>(
         return (PairForce::default(), None);
     }
     let dist = dist2.sqrt();
-    let n = if dist > 0.0 { d / dist } else { DVec3::Z };
+    let n = if dist > 0.0 { d * (1.0 / dist) } else { DVec3::Z };
     let overlap = sum_r - dist;
     let li = b.ri - 0.5 * overlap;
     let lj = b.rj - 0.5 * overlap;
@@ -111,8 +111,8 @@ pub fn pair_interaction<const ENERGY: bool>(
             b.mi.ks,
             b.mj.ks,
             b.mi.mu.min(b.mj.mu),
-            b.mi.mass * b.mj.mass / mass_sum,
-            b.ri * b.rj / sum_r,
+            || b.mi.mass * b.mj.mass / mass_sum,
+            || b.ri * b.rj / sum_r,
         );
         if cb_intact {
             // Contact bond: elastic in tension and shear, no slip, until its strengths.

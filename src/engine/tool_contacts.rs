@@ -261,8 +261,8 @@ pub fn tool_interaction<const ENERGY: bool>(
         part.material.ks,
         mat.ks,
         part.material.mu.min(mat.mu),
-        mat.mass,
-        r,
+        || mat.mass,
+        || r,
     );
     let v = balls.vel[b];
     let w = balls.omega[b];

@@ -32,6 +32,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 /// Pairs per parallel work unit (fixed: results never depend on the thread count).
+pub static mut PROF: [f64;5] = [0.0;5];
 const PAIR_CHUNK: usize = 2048;
 /// Balls per parallel work unit.
 const BALL_CHUNK: usize = 1024;
@@ -522,6 +523,7 @@ impl World {
         let dt = self.dt_info.dt;
         let h = 0.5 * dt;
         let g = self.params.gravity;
+        let _s0 = std::time::Instant::now();
         // 1. First half-kick and drift.
         let b = &mut self.balls;
         let xb = &self.x_build;
@@ -579,8 +581,9 @@ impl World {
         if 2.0 * self.max_disp > skin || self.max_disp + tool_disp > skin || self.needs_build {
             self.build();
         }
-        // 4-6.
+        let _s1 = std::time::Instant::now();
         self.forces::<E>(dt, true);
+        let _s2 = std::time::Instant::now();
         self.step += 1;
         // 7. Stability.
         let vmax2 = self
@@ -594,6 +597,7 @@ impl World {
             .vel
             .par_chunks(BALL_CHUNK)
             .any(|c| c.iter().any(|v| !v.is_finite()));
+        unsafe { PROF[3] += (_s1-_s0).as_secs_f64(); PROF[4] += _s2.elapsed().as_secs_f64(); }
         if anybad {
             return Err(self.unstable("a ball velocity became NaN or infinite".into()));
         }
@@ -628,6 +632,7 @@ impl World {
         if E && self.diss.len() != np {
             self.diss.resize(np, PairDissipation::default());
         }
+        let _t0 = std::time::Instant::now();
         // 4. Pairs.
         let st = SyncPtr(self.pairs.state.as_mut_ptr());
         let sl = SyncPtr(self.slots.as_mut_ptr());
@@ -696,6 +701,7 @@ impl World {
                 position: mid,
             });
         }
+        let _t1 = std::time::Instant::now();
         // 5. Tools.
         let tl = &mut self.tool_list;
         let tools = &self.tools;
@@ -717,6 +723,7 @@ impl World {
                 let t = c.tool as usize;
                 *slot = tool_interaction::<E>(c, s, tris, balls, &tools[t], &poses[t], refs[t], &law, dt);
             });
+        let _t2 = std::time::Instant::now();
         // 6. Sums, gravity, damping, second half-kick.
         let g = self.params.gravity;
         let alpha = self.params.local_damping;
@@ -783,6 +790,8 @@ impl World {
                     }
                 }
             });
+        let _t3 = std::time::Instant::now();
+        unsafe { PROF[0] += (_t1-_t0).as_secs_f64(); PROF[1] += (_t2-_t1).as_secs_f64(); PROF[2] += (_t3-_t2).as_secs_f64(); }
         // 7. Tool loads and the ledger, in fixed order.
         for loads in self.part_loads.iter_mut() {
             for l in loads.iter_mut() {
@@ -834,7 +843,7 @@ impl World {
             let (ri, rj) = (self.balls.radius[i], self.balls.radius[j]);
             let overlap = ri + rj - (xj - self.balls.pos[i]).length();
             let (mi, mj) = (&self.balls.mat[i], &self.balls.mat[j]);
-            let k = ContactConstants::resolve(&law, mi.kn, mj.kn, mi.ks, mj.ks, 0.0, 1.0, ri * rj / (ri + rj));
+            let k = ContactConstants::resolve(&law, mi.kn, mj.kn, mi.ks, mj.ks, 0.0, || 1.0, || ri * rj / (ri + rj));
             contact += strain(&k, overlap, s.hist.fs, s.hist.mr);
         }
         for (c, s) in self.tool_list.cands.iter().zip(&self.tool_list.state) {
@@ -842,7 +851,7 @@ impl World {
             let part = &self.tools[c.tool as usize].parts[c.part as usize];
             let m = &self.balls.mat[b];
             let r = self.balls.radius[b];
-            let k = ContactConstants::resolve(&law, part.material.kn, m.kn, part.material.ks, m.ks, 0.0, 1.0, r);
+            let k = ContactConstants::resolve(&law, part.material.kn, m.kn, part.material.ks, m.ks, 0.0, || 1.0, || r);
             for q in 0..s.len as usize {
                 contact += strain(&k, s.overlap[q], s.hist[q].fs, s.hist[q].mr);
             }
