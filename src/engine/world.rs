@@ -271,6 +271,12 @@ impl World {
             .collect()
     }
 
+    /// Force a neighbour build before the next force evaluation (after moving balls or
+    /// tools by hand).
+    pub fn invalidate_neighbours(&mut self) {
+        self.needs_build = true;
+    }
+
     /// Number of intact bonds.
     pub fn intact_bonds(&self) -> usize {
         self.bonds.iter().filter(|b| b.broken.is_none()).count()
@@ -488,7 +494,7 @@ impl World {
     /// Compute the forces of the current state without advancing any history (the state
     /// before the first step).
     pub fn prime(&mut self) {
-        if self.needs_build {
+        if self.needs_build || self.pairs.start.len() != self.balls.len() + 1 {
             self.build();
         }
         if self.params.track_energy {
