@@ -143,7 +143,7 @@ pub fn linear_contact<const ENERGY: bool>(
     }
 
     // Shear: rotate the stored force with the contact plane, then the increment.
-    let fs_rot = tangential(rot.apply(h.fs), n);
+    let fs_rot = rot.apply_in_plane(h.fs);
     let mut fs = fs_rot - vs * (k.ks * dt);
     let cap = k.mu * fn_total.max(0.0);
     let fs2 = fs.length_squared();
@@ -167,7 +167,7 @@ pub fn linear_contact<const ENERGY: bool>(
     if law.rolling_mu > 0.0 {
         let kr = k.ks * k.r_eff * k.r_eff;
         let dtheta = tangential(cm.dw, n) * dt;
-        let mr_rot = tangential(rot.apply(h.mr), n);
+        let mr_rot = rot.apply_in_plane(h.mr);
         let mut mr = mr_rot - dtheta * kr;
         let cap_r = law.rolling_mu * k.r_eff * fn_total.max(0.0);
         let mr2 = mr.length_squared();

@@ -98,6 +98,23 @@ impl PlaneRotation {
         }
         v
     }
+
+    /// Apply both rotations to a vector known to lie in the old contact plane, and return
+    /// the result projected onto the new plane (the stored shear force and moments).
+    #[inline(always)]
+    pub fn apply_in_plane(&self, v: DVec3) -> DVec3 {
+        let mut v = v;
+        if self.tilt {
+            v = self.d * v + self.c.cross(v) + self.c * (self.c.dot(v) * self.k);
+        }
+        let n = self.n;
+        // Remove the round-off component along the new normal, then twist within the plane.
+        v -= n * n.dot(v);
+        if self.twist {
+            v = v * self.cos_t + n.cross(v) * self.sin_t;
+        }
+        v
+    }
 }
 
 /// `(sin x, cos x)`, by a short series for the small angles of one time step.

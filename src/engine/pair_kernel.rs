@@ -83,12 +83,12 @@ pub fn pair_interaction<const ENERGY: bool>(
     let overlap = sum_r - dist;
     let li = b.ri - 0.5 * overlap;
     let lj = b.rj - 0.5 * overlap;
-    let vci = b.vi + b.wi.cross(n * li);
-    let vcj = b.vj - b.wj.cross(n * lj);
+    // v_j - w_j x (l_j n) - v_i - w_i x (l_i n), with one cross product.
+    let dv = b.vj - b.vi - (b.wi * li + b.wj * lj).cross(n);
     let cm = ContactMotion {
         n,
         overlap,
-        dv: vcj - vci,
+        dv,
         dw: b.wj - b.wi,
     };
     let rot = if st.n_prev == DVec3::ZERO {
@@ -123,7 +123,7 @@ pub fn pair_interaction<const ENERGY: bool>(
             let vn = cm.dv.dot(n);
             let vs = cm.dv - n * vn;
             let fn_ = k.kn * overlap;
-            let fs = super::math::tangential(rot.apply(st.hist.fs), n) - vs * (k.ks * dt);
+            let fs = rot.apply_in_plane(st.hist.fs) - vs * (k.ks * dt);
             if -fn_ >= props.tensile_n {
                 broke = Some(BreakMode::Tension);
             } else if fs.length() >= props.shear_n {

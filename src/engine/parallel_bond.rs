@@ -1,7 +1,7 @@
 //! Parallel bonds (Potyondy & Cundall 2004) acting beside the linear contact, and PFC's
 //! contact bond.
 
-use super::math::{PlaneRotation, tangential};
+use super::math::PlaneRotation;
 use glam::DVec3;
 use std::f64::consts::PI;
 
@@ -148,9 +148,9 @@ impl ParallelBond {
         let dth_n = dth.dot(n);
         let dth_s = dth - n * dth_n;
         self.fn_ -= self.props.kn * a * vn * dt;
-        self.fs = tangential(rot.apply(self.fs), n) - vs * (self.props.ks * a * dt);
+        self.fs = rot.apply_in_plane(self.fs) - vs * (self.props.ks * a * dt);
         self.mn -= self.props.ks * polar * dth_n;
-        self.ms = tangential(rot.apply(self.ms), n) - dth_s * (self.props.kn * inertia);
+        self.ms = rot.apply_in_plane(self.ms) - dth_s * (self.props.kn * inertia);
 
         let r = self.radius;
         let sigma = -self.fn_ / a + self.ms.length() * r / inertia;

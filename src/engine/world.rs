@@ -21,7 +21,7 @@ use super::contact::{ContactConstants, series};
 use super::energy::{EnergyLedger, EnergyState};
 use super::math::sgn0;
 use super::neighbor::{BuildInput, NO_BOND, PairList, build_pairs};
-use super::pair_kernel::{PairBalls, PairDissipation, PairForce, pair_interaction};
+use super::pair_kernel::{PairBalls, PairDissipation, pair_interaction};
 use super::parallel_bond::{BondProps, BreakMode, ContactBondProps, ParallelBond};
 use super::params::{Dashpot, SimParams, TimeStep};
 use super::periodic::PeriodicBox;
@@ -33,7 +33,16 @@ use rayon::prelude::*;
 
 /// Pairs per parallel work unit (fixed: results never depend on the thread count).
 pub static mut PROF: [f64;5] = [0.0;5];
-const PAIR_CHUNK: usize = 2048;
+/// Balls whose pairs form one parallel work unit (fixed: results never depend on the
+/// thread count).
+const PAIR_BALL_CHUNK: usize = 512;
+
+/// What a pair leaves for its second ball; the first ball sums its pairs directly.
+#[derive(Clone, Copy, Debug, Default)]
+struct JSlot {
+    f: DVec3,
+    t: DVec3,
+}
 /// Balls per parallel work unit.
 const BALL_CHUNK: usize = 1024;
 
@@ -123,7 +132,8 @@ pub struct World {
     pub pairs: PairList,
     /// Ball-tool candidates.
     pub tool_list: ToolContactList,
-    slots: Vec<PairForce>,
+    slots: Vec<JSlot>,
+    own: Vec<(DVec3, DVec3)>,
     diss: Vec<PairDissipation>,
     tool_slots: Vec<ToolSlot>,
     damp_diss: Vec<f64>,
@@ -216,6 +226,7 @@ impl World {
             pairs: PairList::default(),
             tool_list: ToolContactList::default(),
             slots: Vec::new(),
+            own: vec![(DVec3::ZERO, DVec3::ZERO); n],
             diss: Vec::new(),
             tool_slots: Vec::new(),
             damp_diss: vec![0.0; n],
@@ -377,7 +388,8 @@ impl World {
             self.params.skin,
             &old_tools,
         );
-        self.slots.resize(self.pairs.len(), PairForce::default());
+        self.slots.resize(self.pairs.len(), JSlot::default());
+        self.own.resize(self.balls.len(), (DVec3::ZERO, DVec3::ZERO));
         self.tool_slots
             .resize(self.tool_list.cands.len(), ToolSlot::default());
         if self.params.track_energy {
@@ -647,52 +659,66 @@ impl World {
         let pairs = &self.pairs;
         let balls = &self.balls;
         let periodic = !pairs.shift.is_empty();
-        let broken: Vec<Vec<(u32, BreakMode)>> = (0..np.div_ceil(PAIR_CHUNK))
+        let own = SyncPtr(self.own.as_mut_ptr());
+        let nb = balls.len();
+        let broken: Vec<Vec<(u32, BreakMode)>> = (0..nb.div_ceil(PAIR_BALL_CHUNK))
             .into_par_iter()
             .map(|c| {
                 let mut out = Vec::new();
-                let lo = c * PAIR_CHUNK;
-                let hi = (lo + PAIR_CHUNK).min(np);
-                for k in lo..hi {
-                    let i = pairs.i[k] as usize;
-                    let j = pairs.j[k] as usize;
-                    let xj = if periodic {
-                        balls.pos[j] + pairs.shift[k]
-                    } else {
-                        balls.pos[j]
-                    };
-                    let pb = PairBalls {
-                        xi: balls.pos[i],
-                        xj,
-                        vi: balls.vel[i],
-                        vj: balls.vel[j],
-                        wi: balls.omega[i],
-                        wj: balls.omega[j],
-                        ri: balls.radius[i],
-                        rj: balls.radius[j],
-                        mi: &balls.mat[i],
-                        mj: &balls.mat[j],
-                    };
-                    let bidx = pairs.bond[k];
-                    // SAFETY: pair k is handled by this task only, and each bond belongs to
-                    // exactly one pair of the list.
-                    let (s, slot) = unsafe { (st.at(k), sl.at(k)) };
-                    let bond = if bidx == NO_BOND {
-                        None
-                    } else {
-                        Some(unsafe { bp.at(bidx as usize) })
-                    };
-                    let mut local = PairDissipation::default();
-                    let (pf, brk) =
-                        pair_interaction::<E>(s, bond, contact_bond, &pb, &law, dt, &mut local);
-                    *slot = pf;
-                    if E {
-                        // SAFETY: as above, slot k is this task's.
-                        unsafe { *dp.at(k) = local };
+                let b0 = c * PAIR_BALL_CHUNK;
+                let b1 = (b0 + PAIR_BALL_CHUNK).min(nb);
+                for i in b0..b1 {
+                    let xi = balls.pos[i];
+                    let vi = balls.vel[i];
+                    let wi = balls.omega[i];
+                    let ri = balls.radius[i];
+                    let mi = &balls.mat[i];
+                    let mut fi = DVec3::ZERO;
+                    let mut ti = DVec3::ZERO;
+                    for k in pairs.start[i] as usize..pairs.start[i + 1] as usize {
+                        let j = pairs.j[k] as usize;
+                        let xj = if periodic {
+                            balls.pos[j] + pairs.shift[k]
+                        } else {
+                            balls.pos[j]
+                        };
+                        let pb = PairBalls {
+                            xi,
+                            xj,
+                            vi,
+                            vj: balls.vel[j],
+                            wi,
+                            wj: balls.omega[j],
+                            ri,
+                            rj: balls.radius[j],
+                            mi,
+                            mj: &balls.mat[j],
+                        };
+                        let bidx = pairs.bond[k];
+                        // SAFETY: the pairs of ball i belong to this task only, and each bond
+                        // belongs to exactly one pair of the list.
+                        let (s, slot) = unsafe { (st.at(k), sl.at(k)) };
+                        let bond = if bidx == NO_BOND {
+                            None
+                        } else {
+                            Some(unsafe { bp.at(bidx as usize) })
+                        };
+                        let mut local = PairDissipation::default();
+                        let (pf, brk) =
+                            pair_interaction::<E>(s, bond, contact_bond, &pb, &law, dt, &mut local);
+                        fi -= pf.f;
+                        ti += pf.ti;
+                        *slot = JSlot { f: pf.f, t: pf.tj };
+                        if E {
+                            // SAFETY: as above, slot k is this task's.
+                            unsafe { *dp.at(k) = local };
+                        }
+                        if let Some(m) = brk {
+                            out.push((bidx, m));
+                        }
                     }
-                    if let Some(m) = brk {
-                        out.push((bidx, m));
-                    }
+                    // SAFETY: ball i belongs to this task.
+                    unsafe { *own.at(i) = (fi, ti) };
                 }
                 out
             })
@@ -735,6 +761,7 @@ impl World {
         let alpha = self.params.local_damping;
         let h = 0.5 * dt;
         let slots = &self.slots;
+        let own_forces = &self.own;
         let tslots = &self.tool_slots;
         let tstart = &self.tool_list.ball_start;
         let b = &mut self.balls;
@@ -753,14 +780,13 @@ impl World {
                     let m = &mat[i];
                     let mut f = g * m.mass;
                     let mut t = DVec3::ZERO;
-                    for s in &slots[pairs.start[i] as usize..pairs.start[i + 1] as usize] {
-                        f -= s.f;
-                        t += s.ti;
-                    }
+                    let (fo_i, to_i) = own_forces[i];
+                    f += fo_i;
+                    t += to_i;
                     for &p in &pairs.as_j[pairs.as_j_start[i] as usize..pairs.as_j_start[i + 1] as usize] {
                         let s = &slots[p as usize];
                         f += s.f;
-                        t += s.tj;
+                        t += s.t;
                     }
                     for s in &tslots[tstart[i] as usize..tstart[i + 1] as usize] {
                         f += s.f;

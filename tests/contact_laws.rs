@@ -1,0 +1,415 @@
+//! Contact-law verification against closed forms (physics.md, "Linear contact", "Dashpots",
+//! "Local (Cundall) damping"): free fall with local damping, elastic normal impacts with
+//! series springs, restitution with local damping and with normal dashpots, and the stability
+//! of a critically damped contact at the automatic time step.
+//!
+//! Tolerance: 0.5 % relative unless a test says otherwise.
+
+mod common;
+
+use common::*;
+use glam::DVec3;
+use soilbin::engine::*;
+use std::f64::consts::PI;
+
+const TOL: f64 = 0.005;
+
+fn params(gravity: DVec3, alpha: f64, law: ContactLaw, dt: TimeStep) -> SimParams {
+    SimParams {
+        gravity,
+        local_damping: alpha,
+        law,
+        time_step: dt,
+        ..SimParams::default()
+    }
+}
+
+fn dashpot_law(beta: f64, mode: DashpotMode) -> ContactLaw {
+    ContactLaw {
+        dashpot: Dashpot::Critical {
+            beta_n: beta,
+            beta_s: 0.0,
+        },
+        mode,
+        rolling_mu: 0.0,
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Free fall with local damping: a = (1 - alpha) g.
+// ---------------------------------------------------------------------------------------
+
+/// Drops one ball (no tools) for 1 s; returns (velocity z, drop height) at t = 1 s and the
+/// velocity z at t = 0.5 s.
+fn free_fall(alpha: f64) -> (f64, f64, f64, f64) {
+    let ball = BallSpec::new(DVec3::new(0.0, 0.0, 10.0), CL_R, CL_RHO, CL_KN, CL_KN, 0.5);
+    let dt = 1e-4;
+    let p = params(DVec3::new(0.0, 0.0, -CL_G), alpha, ContactLaw::default(), TimeStep::Fixed(dt));
+    let mut w = World::new(p, &[ball], vec![], None).unwrap();
+    w.run(5000).unwrap();
+    let v_half = w.balls.vel[0].z;
+    w.run(5000).unwrap();
+    (w.time, w.balls.vel[0].z, 10.0 - w.balls.pos[0].z, v_half)
+}
+
+#[test]
+fn free_fall_no_damping_matches_g_t() {
+    // Tolerance 0.5 %: v = -g t, drop = g t^2 / 2 (velocity Verlet is exact for a constant force).
+    let (t, v, drop, _) = free_fall(0.0);
+    assert!((t - 1.0).abs() < 1e-9, "t = {t}");
+    assert!(cl_rel(v, -CL_G * t) < TOL, "v = {v}, expected {}", -CL_G * t);
+    assert!(cl_rel(drop, 0.5 * CL_G * t * t) < TOL, "drop = {drop}, expected {}", 0.5 * CL_G * t * t);
+}
+
+#[test]
+fn free_fall_local_damping_alpha_0_5_accelerates_at_half_g() {
+    // Tolerance 0.5 %: with alpha = 0.5 the ball falls at (1 - alpha) g = g / 2:
+    // v = -g t / 2, drop = g t^2 / 4, and the mean acceleration over [0.5 s, 1 s] is g / 2.
+    let (t, v, drop, v_half) = free_fall(0.5);
+    let g2 = 0.5 * CL_G;
+    assert!(cl_rel(v, -g2 * t) < TOL, "v = {v}, expected {}", -g2 * t);
+    assert!(cl_rel(drop, 0.5 * g2 * t * t) < TOL, "drop = {drop}, expected {}", 0.5 * g2 * t * t);
+    let a = -(v - v_half) / 0.5;
+    assert!(cl_rel(a, g2) < TOL, "a = {a}, expected {g2}");
+}
+
+// ---------------------------------------------------------------------------------------
+// One normal impact, gravity off.
+// ---------------------------------------------------------------------------------------
+
+/// The outcome of one normal impact.
+#[derive(Debug)]
+struct Impact {
+    /// Normal approach speed before the contact [m/s] (> 0).
+    v_in: f64,
+    /// Normal separation speed after the contact [m/s] (> 0 for a rebound).
+    v_out: f64,
+    /// Duration of the overlap, from the interpolated zero crossings of the gap [s].
+    t_overlap: f64,
+    /// Steps with overlap.
+    steps: u64,
+}
+
+/// Runs until the gap has closed and opened again, sampling `gap(world)` and the normal
+/// approach velocity `vn(world)` (positive when closing).
+fn run_impact(w: &mut World, gap: impl Fn(&World) -> f64, vn: impl Fn(&World) -> f64) -> Impact {
+    let dt = w.dt_info.dt;
+    let mut g_prev = gap(w);
+    let mut t_prev = w.time;
+    assert!(g_prev > 0.0, "must start apart");
+    let mut v_in = None;
+    let mut t_in = 0.0;
+    let mut steps = 0;
+    let mut v_before = vn(w);
+    for _ in 0..2_000_000 {
+        w.step().unwrap();
+        let g = gap(w);
+        if v_in.is_none() && g <= 0.0 {
+            // Velocity at the last step before the contact (constant while apart).
+            v_in = Some(v_before);
+            t_in = cl_cross(t_prev, g_prev, w.time, g);
+        }
+        if v_in.is_some() {
+            if g <= 0.0 {
+                steps += 1;
+            } else {
+                let t_out = cl_cross(t_prev, g_prev, w.time, g);
+                // Velocity at the first step after the contact (constant while apart).
+                let v_out = -vn(w);
+                return Impact {
+                    v_in: v_in.unwrap(),
+                    v_out,
+                    t_overlap: t_out - t_in,
+                    steps,
+                };
+            }
+        }
+        v_before = vn(w);
+        g_prev = g;
+        t_prev = w.time;
+        assert!(w.step < 2_000_000, "no rebound");
+    }
+    // With beta >= 1 in full mode the balls may never separate: report no rebound.
+    Impact {
+        v_in: v_in.unwrap_or(0.0),
+        v_out: 0.0,
+        t_overlap: f64::INFINITY,
+        steps,
+    }
+}
+
+/// A ball of stiffness `ball_kn` hits a wall of stiffness `wall_kn` (plane z = 0, normal +z)
+/// at speed `v0`, gravity off, with `dt` = (elastic contact time) / `steps_per_contact`.
+fn wall_impact(ball_kn: f64, wall_kn: f64, v0: f64, alpha: f64, law: ContactLaw, steps_per_contact: f64) -> (Impact, f64) {
+    let mut ball = BallSpec::new(DVec3::ZERO, CL_R, CL_RHO, ball_kn, ball_kn, 0.5);
+    let m = ball.mass();
+    let k = ball_kn * wall_kn / (ball_kn + wall_kn);
+    let t0 = PI * (m / k).sqrt();
+    let dt = t0 / steps_per_contact;
+    ball.pos = DVec3::new(0.0, 0.0, CL_R + 20.0 * v0 * dt);
+    ball.vel = DVec3::new(0.0, 0.0, -v0);
+    let wall = cl_plane(DVec3::ZERO, DVec3::Z, ToolMaterial::new(wall_kn, wall_kn, 0.5));
+    let p = params(DVec3::ZERO, alpha, law, TimeStep::Fixed(dt));
+    let mut w = World::new(p, &[ball], vec![wall], None).unwrap();
+    let imp = run_impact(&mut w, |w| w.balls.pos[0].z - w.balls.radius[0], |w| -w.balls.vel[0].z);
+    (imp, t0)
+}
+
+/// Two balls A (radius ra, stiffness ka) and B (rb, kb, density rho_b) collide head-on along
+/// x at relative speed `v0`, gravity off. Returns the impact, the elastic contact time
+/// pi sqrt(m_eff / K) and the total momentum before and after.
+#[allow(clippy::too_many_arguments)]
+fn ball_ball_impact(
+    ra: f64,
+    ka: f64,
+    rb: f64,
+    kb: f64,
+    rho_b: f64,
+    v0: f64,
+    law: ContactLaw,
+    time_step: Option<TimeStep>,
+    steps_per_contact: f64,
+) -> (Impact, f64, DVec3, DVec3) {
+    let mut a = BallSpec::new(DVec3::ZERO, ra, CL_RHO, ka, ka, 0.5);
+    let mut b = BallSpec::new(DVec3::ZERO, rb, rho_b, kb, kb, 0.5);
+    let (ma, mb) = (a.mass(), b.mass());
+    let m_eff = ma * mb / (ma + mb);
+    let k = ka * kb / (ka + kb);
+    let t0 = PI * (m_eff / k).sqrt();
+    let dt = t0 / steps_per_contact;
+    // Centre-of-mass frame: the total momentum is zero.
+    a.vel = DVec3::new(v0 * mb / (ma + mb), 0.0, 0.0);
+    b.vel = DVec3::new(-v0 * ma / (ma + mb), 0.0, 0.0);
+    let gap0 = 20.0 * v0 * dt;
+    a.pos = DVec3::new(-ra - 0.5 * gap0, 0.0, 0.0);
+    b.pos = DVec3::new(rb + 0.5 * gap0, 0.0, 0.0);
+    let ts = time_step.unwrap_or(TimeStep::Fixed(dt));
+    let p = params(DVec3::ZERO, 0.0, law, ts);
+    let mut w = World::new(p, &[a, b], vec![], None).unwrap();
+    let p0 = w.balls.momentum();
+    let imp = run_impact(
+        &mut w,
+        |w| (w.balls.pos[1] - w.balls.pos[0]).length() - w.balls.radius[0] - w.balls.radius[1],
+        |w| (w.balls.vel[0] - w.balls.vel[1]).x,
+    );
+    let p1 = w.balls.momentum();
+    (imp, t0, p0, p1)
+}
+
+#[test]
+fn normal_impact_ball_wall_series_stiffness_contact_time_and_rebound() {
+    // Tolerance 0.5 %: contact time pi sqrt(m / K) with K = kn_ball kn_wall / (kn_ball + kn_wall)
+    // (1e4 in series with 4e4: K = 8e3 N/m), rebound speed = impact speed.
+    let (imp, t0) = wall_impact(1e4, 4e4, 0.5, 0.0, ContactLaw::default(), 2000.0);
+    assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
+    assert!(cl_rel(imp.t_overlap, t0) < TOL, "contact time {} s, expected {t0} s", imp.t_overlap);
+    assert!(cl_rel(imp.v_out, imp.v_in) < TOL, "rebound {} m/s, impact {} m/s", imp.v_out, imp.v_in);
+}
+
+#[test]
+fn normal_impact_ball_on_stiff_tool_uses_ball_stiffness() {
+    // Tolerance 0.5 %: a 1e4 N/m ball on a 1e9 N/m tool: K = 9999.9 N/m, contact time
+    // pi sqrt(m / K) (the stiff tool neither changes the physics nor the time step).
+    let (imp, t0) = wall_impact(1e4, 1e9, 0.5, 0.0, ContactLaw::default(), 2000.0);
+    let m = BallSpec::new(DVec3::ZERO, CL_R, CL_RHO, 1.0, 1.0, 0.5).mass();
+    assert!(cl_rel(t0, PI * (m / 1e4).sqrt()) < 1e-4);
+    assert!(cl_rel(imp.t_overlap, t0) < TOL, "contact time {} s, expected {t0} s", imp.t_overlap);
+    assert!(cl_rel(imp.v_out, imp.v_in) < TOL, "rebound {} m/s, impact {} m/s", imp.v_out, imp.v_in);
+}
+
+#[test]
+fn normal_impact_two_balls_series_stiffness_and_effective_mass() {
+    // Tolerance 0.5 %: balls of 1e4 and 3e4 N/m (K = 7500 N/m) and radii 10 and 15 mm:
+    // contact time pi sqrt(m_eff / K), m_eff = m_A m_B / (m_A + m_B); relative rebound speed
+    // equals the approach speed; momentum conserved.
+    let (imp, t0, p0, p1) =
+        ball_ball_impact(0.01, 1e4, 0.015, 3e4, CL_RHO, 0.4, ContactLaw::default(), None, 2000.0);
+    assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
+    assert!(cl_rel(imp.t_overlap, t0) < TOL, "contact time {} s, expected {t0} s", imp.t_overlap);
+    assert!(cl_rel(imp.v_out, imp.v_in) < TOL, "rebound {} m/s, impact {} m/s", imp.v_out, imp.v_in);
+    assert!((p1 - p0).length() < 1e-12, "momentum {p0} -> {p1}");
+}
+
+// ---------------------------------------------------------------------------------------
+// Restitution with local damping: e = sqrt((1 - alpha) / (1 + alpha)).
+// ---------------------------------------------------------------------------------------
+
+fn check_local_damping_restitution(alpha: f64, e_published: f64) {
+    let e_exact = ((1.0 - alpha) / (1.0 + alpha)).sqrt();
+    assert!((e_exact - e_published).abs() < 1e-4, "closed form {e_exact}");
+    let (imp, _) = wall_impact(1e4, 4e4, 0.5, alpha, ContactLaw::default(), 2000.0);
+    assert!(imp.steps >= 200);
+    let e = imp.v_out / imp.v_in;
+    assert!(cl_rel(e, e_exact) < TOL, "alpha {alpha}: e = {e}, expected {e_exact}");
+}
+
+#[test]
+fn restitution_local_damping_alpha_0_3() {
+    // Tolerance 0.5 %: e = sqrt(0.7 / 1.3) = 0.7338.
+    check_local_damping_restitution(0.3, 0.7338);
+}
+
+#[test]
+fn restitution_local_damping_alpha_0_7() {
+    // Tolerance 0.5 %: e = sqrt(0.3 / 1.7) = 0.4201.
+    check_local_damping_restitution(0.7, 0.4201);
+}
+
+// ---------------------------------------------------------------------------------------
+// Restitution with a normal dashpot.
+// ---------------------------------------------------------------------------------------
+
+fn e_full(b: f64) -> f64 {
+    (-PI * b / (1.0 - b * b).sqrt()).exp()
+}
+
+fn e_no_tension(b: f64) -> f64 {
+    (-b * (PI - 2.0 * b.asin()) / (1.0 - b * b).sqrt()).exp()
+}
+
+#[test]
+fn restitution_closed_forms_match_published_values() {
+    // The closed forms themselves against physics.md's quoted values (3 digits).
+    assert!((e_full(0.2) - 0.527).abs() < 5e-4);
+    assert!((e_full(0.5) - 0.163).abs() < 5e-4);
+    assert!((e_no_tension(0.2) - 0.572).abs() < 5e-4);
+    assert!((e_no_tension(0.5) - 0.298).abs() < 5e-4);
+}
+
+fn check_dashpot_wall(beta: f64, mode: DashpotMode) {
+    let expected = match mode {
+        DashpotMode::Full => e_full(beta),
+        DashpotMode::NoTension => e_no_tension(beta),
+    };
+    let (imp, _) = wall_impact(1e4, 4e4, 0.5, 0.0, dashpot_law(beta, mode), 2000.0);
+    assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
+    let e = imp.v_out / imp.v_in;
+    assert!(cl_rel(e, expected) < TOL, "ball-wall beta {beta} {mode:?}: e = {e}, expected {expected}");
+}
+
+fn check_dashpot_pair(beta: f64, mode: DashpotMode) {
+    let expected = match mode {
+        DashpotMode::Full => e_full(beta),
+        DashpotMode::NoTension => e_no_tension(beta),
+    };
+    // Unequal balls: radii 10 and 14 mm, densities 2650 and 1500 kg/m^3, stiffness 1e4 and 3e4.
+    let (imp, _, p0, p1) =
+        ball_ball_impact(0.01, 1e4, 0.014, 3e4, 1500.0, 0.4, dashpot_law(beta, mode), None, 2000.0);
+    assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
+    let e = imp.v_out / imp.v_in;
+    assert!(cl_rel(e, expected) < TOL, "ball-ball beta {beta} {mode:?}: e = {e}, expected {expected}");
+    assert!((p1 - p0).length() < 1e-12, "momentum {p0} -> {p1}");
+}
+
+#[test]
+fn restitution_dashpot_full_beta_0_2_ball_wall() {
+    // Tolerance 0.5 %: e = exp(-pi b / sqrt(1 - b^2)) = 0.527.
+    check_dashpot_wall(0.2, DashpotMode::Full);
+}
+
+#[test]
+fn restitution_dashpot_full_beta_0_5_ball_wall() {
+    // Tolerance 0.5 %: e = 0.163.
+    check_dashpot_wall(0.5, DashpotMode::Full);
+}
+
+#[test]
+fn restitution_dashpot_no_tension_beta_0_2_ball_wall() {
+    // Tolerance 0.5 %: e = exp(-b (pi - 2 asin b) / sqrt(1 - b^2)) = 0.572.
+    check_dashpot_wall(0.2, DashpotMode::NoTension);
+}
+
+#[test]
+fn restitution_dashpot_no_tension_beta_0_5_ball_wall() {
+    // Tolerance 0.5 %: e = 0.298.
+    check_dashpot_wall(0.5, DashpotMode::NoTension);
+}
+
+#[test]
+fn restitution_dashpot_full_beta_0_2_unequal_balls() {
+    // Tolerance 0.5 %: e = 0.527 with c = 2 beta sqrt(m_eff K).
+    check_dashpot_pair(0.2, DashpotMode::Full);
+}
+
+#[test]
+fn restitution_dashpot_full_beta_0_5_unequal_balls() {
+    // Tolerance 0.5 %: e = 0.163.
+    check_dashpot_pair(0.5, DashpotMode::Full);
+}
+
+#[test]
+fn restitution_dashpot_no_tension_beta_0_2_unequal_balls() {
+    // Tolerance 0.5 %: e = 0.572.
+    check_dashpot_pair(0.2, DashpotMode::NoTension);
+}
+
+#[test]
+fn restitution_dashpot_no_tension_beta_0_5_unequal_balls() {
+    // Tolerance 0.5 %: e = 0.298.
+    check_dashpot_pair(0.5, DashpotMode::NoTension);
+}
+
+#[test]
+fn dashpot_full_contact_time_beta_0_5_ball_wall() {
+    // Tolerance 0.5 %: in full mode the overlap lasts pi / (omega0 sqrt(1 - b^2)), i.e. the
+    // elastic contact time divided by sqrt(1 - b^2).
+    let beta = 0.5;
+    let (imp, t0) = wall_impact(1e4, 4e4, 0.5, 0.0, dashpot_law(beta, DashpotMode::Full), 2000.0);
+    let expected = t0 / (1.0 - beta * beta).sqrt();
+    assert!(cl_rel(imp.t_overlap, expected) < TOL, "full contact time {} s, expected {expected} s", imp.t_overlap);
+}
+
+// ---------------------------------------------------------------------------------------
+// beta = 1 at the automatic time step: bounded.
+// ---------------------------------------------------------------------------------------
+
+fn strain_plus_kinetic(w: &World) -> f64 {
+    let e = w.energy_state();
+    e.kinetic + e.contact_strain + e.bond_strain
+}
+
+fn check_beta_1_bounded(mode: DashpotMode) {
+    // Unequal balls (radii 10 and 14 mm, 1e4 and 3e4 N/m) at the automatic step, 1e5 steps.
+    let law = dashpot_law(1.0, mode);
+    let ra = 0.01;
+    let rb = 0.014;
+    let mut a = BallSpec::new(DVec3::new(-ra - 1e-4, 0.0, 0.0), ra, CL_RHO, 1e4, 1e4, 0.5);
+    let mut b = BallSpec::new(DVec3::new(rb + 1e-4, 0.0, 0.0), rb, 1500.0, 3e4, 3e4, 0.5);
+    // Centre-of-mass frame (closing at 0.6 m/s), so all kinetic energy can be dissipated.
+    let (ma, mb) = (a.mass(), b.mass());
+    a.vel = DVec3::new(0.6 * mb / (ma + mb), 0.0, 0.0);
+    b.vel = DVec3::new(-0.6 * ma / (ma + mb), 0.0, 0.0);
+    let p = params(DVec3::ZERO, 0.0, law, TimeStep::Auto { safety: 0.8 });
+    let mut w = World::new(p, &[a, b], vec![], None).unwrap();
+    assert!(!w.dt_info.fixed);
+    let e0 = strain_plus_kinetic(&w);
+    let mut e_max: f64 = 0.0;
+    let mut touched = false;
+    for _ in 0..100_000 {
+        w.step().unwrap_or_else(|u| panic!("{mode:?}: {u}"));
+        let e = strain_plus_kinetic(&w);
+        assert!(e.is_finite());
+        e_max = e_max.max(e);
+        let gap = (w.balls.pos[1] - w.balls.pos[0]).length() - ra - rb;
+        touched |= gap < 0.0;
+    }
+    assert!(touched, "the balls never met");
+    for k in 0..2 {
+        assert!(w.balls.pos[k].is_finite() && w.balls.vel[k].is_finite());
+    }
+    // No energy growth: kinetic + strain never exceeds the initial kinetic energy (0.5 %
+    // allowance for the explicit scheme's energy ripple), and most of it is dissipated.
+    assert!(e_max <= e0 * (1.0 + TOL), "{mode:?}: energy grew from {e0} J to {e_max} J");
+    let e_end = strain_plus_kinetic(&w);
+    assert!(e_end < 0.1 * e0, "{mode:?}: energy {e_end} J of {e0} J left");
+}
+
+#[test]
+fn critical_dashpot_beta_1_full_bounded_at_auto_dt() {
+    check_beta_1_bounded(DashpotMode::Full);
+}
+
+#[test]
+fn critical_dashpot_beta_1_no_tension_bounded_at_auto_dt() {
+    check_beta_1_bounded(DashpotMode::NoTension);
+}
