@@ -15,13 +15,16 @@ pub fn init_threads(threads: Option<usize>) -> usize {
             .map(|n| n.get())
             .unwrap_or(1)
     });
-    let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+    let _ = rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build_global();
     rayon::current_num_threads()
 }
 
 /// Read and parse a scenario file.
 pub fn load_scenario(path: &Path) -> Result<Scenario, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
@@ -71,7 +74,12 @@ impl Observer for Bar {
 }
 
 /// `soilbin run`.
-pub fn run_command(path: &Path, out: &Path, threads: Option<usize>, quiet: bool) -> Result<ExitCode, String> {
+pub fn run_command(
+    path: &Path,
+    out: &Path,
+    threads: Option<usize>,
+    quiet: bool,
+) -> Result<ExitCode, String> {
     let threads = init_threads(threads);
     let sc = load_scenario(path)?;
     let base = path.parent().unwrap_or(Path::new("."));
@@ -89,7 +97,8 @@ pub fn run_command(path: &Path, out: &Path, threads: Option<usize>, quiet: bool)
         threads,
         scenario: sc,
     };
-    let doc = write_outputs(out, &res, &prov).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    let doc = write_outputs(out, &res, &prov)
+        .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
     if let Some(ws) = doc["sanity"]["warnings"].as_array() {
         for w in ws {
             eprintln!("warning: {}", w.as_str().unwrap_or(""));
@@ -98,9 +107,15 @@ pub fn run_command(path: &Path, out: &Path, threads: Option<usize>, quiet: bool)
     match &res.status {
         Status::Done => {
             if let Some(d) = doc["summary"].get("draft_n") {
-                println!("draft_n mean={} std={} passes={}", d["mean"], d["std"], d["passes"]);
+                println!(
+                    "draft_n mean={} std={} passes={}",
+                    d["mean"], d["std"], d["passes"]
+                );
                 let vv = &doc["summary"]["vertical_n"];
-                println!("vertical_n mean={} std={} passes={}", vv["mean"], vv["std"], vv["passes"]);
+                println!(
+                    "vertical_n mean={} std={} passes={}",
+                    vv["mean"], vv["std"], vv["passes"]
+                );
             }
             println!("wrote {}", out.join("result.json").display());
             Ok(ExitCode::SUCCESS)
@@ -143,7 +158,12 @@ pub fn bench_scenario(data: &Path, steps: u64, bonded: bool) -> Scenario {
 }
 
 /// `soilbin bench`.
-pub fn bench_command(data: &Path, steps: u64, threads: usize, bonded: bool) -> Result<ExitCode, String> {
+pub fn bench_command(
+    data: &Path,
+    steps: u64,
+    threads: usize,
+    bonded: bool,
+) -> Result<ExitCode, String> {
     let threads = init_threads(Some(threads));
     let sc = bench_scenario(data, steps, bonded);
     let built = scenario::build_world(&sc, Path::new(".")).map_err(|e| e.to_string())?;
@@ -157,21 +177,44 @@ pub fn bench_command(data: &Path, steps: u64, threads: usize, bonded: bool) -> R
          dashpot 3.463 N s/m, total normal force clipped at 0, Coulomb mu 0.5 on the clipped force, \
          tangential history spring, no tangential dashpot, no local damping, no rolling resistance; \
          5 planes; g = 9.81 m/s^2; dt = 1e-4 s; skin 2 mm{}",
-        if bonded { "; parallel bonds on every touching pair (lambda 0.5, kn_bar = ks_bar = 1e8 Pa/m, unbreakable)" } else { "" }
+        if bonded {
+            "; parallel bonds on every touching pair (lambda 0.5, kn_bar = ks_bar = 1e8 Pa/m, unbreakable)"
+        } else {
+            ""
+        }
     );
-    println!("balls={} threads={threads} steps={steps}", world.balls.len());
-    println!("step0_ball_ball_contacts={contacts} pairs_listed={} bonds={}", world.pairs.len(), world.bonds.len());
+    println!(
+        "balls={} threads={threads} steps={steps}",
+        world.balls.len()
+    );
+    println!(
+        "step0_ball_ball_contacts={contacts} pairs_listed={} bonds={}",
+        world.pairs.len(),
+        world.bonds.len()
+    );
     // The first build and force evaluation stay outside the timer.
     world.prime();
     let t0 = Instant::now();
     world.run(steps).map_err(|e| e.to_string())?;
     let secs = t0.elapsed().as_secs_f64();
     #[allow(static_mut_refs)]
-    unsafe { eprintln!("PROF pairs={:.3} tools={:.3} gather={:.3} kick+build={:.3} stab={:.3}", crate::engine::world::PROF[0], crate::engine::world::PROF[1], crate::engine::world::PROF[2], crate::engine::world::PROF[3], crate::engine::world::PROF[4]); }
+    unsafe {
+        eprintln!(
+            "PROF pairs={:.3} tools={:.3} gather={:.3} kick+build={:.3} stab={:.3}",
+            crate::engine::world::PROF[0],
+            crate::engine::world::PROF[1],
+            crate::engine::world::PROF[2],
+            crate::engine::world::PROF[3],
+            crate::engine::world::PROF[4]
+        );
+    }
     let ke = world.balls.kinetic_energy();
     println!("kinetic_energy_j={ke:.6e} (after {steps} steps)");
     println!("neighbour_builds={} loop_time_s={secs:.4}", world.rebuilds);
-    println!("particle_steps_per_s={:.0}", world.balls.len() as f64 * steps as f64 / secs);
+    println!(
+        "particle_steps_per_s={:.0}",
+        world.balls.len() as f64 * steps as f64 / secs
+    );
     Ok(ExitCode::SUCCESS)
 }
 

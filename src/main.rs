@@ -6,7 +6,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "soilbin", version, about = "A virtual soil bin: bonded-particle DEM of soil-tool interaction")]
+#[command(
+    name = "soilbin",
+    version,
+    about = "A virtual soil bin: bonded-particle DEM of soil-tool interaction"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,

@@ -64,7 +64,10 @@ impl ContactConstants {
             Dashpot::Absolute { cn, cs } => (cn, cs),
             Dashpot::Critical { beta_n, beta_s } => {
                 let m = m_eff();
-                (2.0 * beta_n * (m * kn).sqrt(), 2.0 * beta_s * (m * ks).sqrt())
+                (
+                    2.0 * beta_n * (m * kn).sqrt(),
+                    2.0 * beta_s * (m * ks).sqrt(),
+                )
             }
         };
         let r_eff = if law.rolling_mu > 0.0 { r_eff() } else { 0.0 };

@@ -60,7 +60,10 @@ impl PairList {
             return None;
         }
         let r = self.start[a] as usize..self.start[a + 1] as usize;
-        self.j[r.clone()].binary_search(&b).ok().map(|k| r.start + k)
+        self.j[r.clone()]
+            .binary_search(&b)
+            .ok()
+            .map(|k| r.start + k)
     }
 }
 

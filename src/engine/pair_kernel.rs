@@ -79,7 +79,11 @@ pub fn pair_interaction<const ENERGY: bool>(
         return (PairForce::default(), None);
     }
     let dist = dist2.sqrt();
-    let n = if dist > 0.0 { d * (1.0 / dist) } else { DVec3::Z };
+    let n = if dist > 0.0 {
+        d * (1.0 / dist)
+    } else {
+        DVec3::Z
+    };
     let overlap = sum_r - dist;
     let li = b.ri - 0.5 * overlap;
     let lj = b.rj - 0.5 * overlap;
@@ -145,14 +149,13 @@ pub fn pair_interaction<const ENERGY: bool>(
                 diss.dashpot += cf.dashpot_j;
             }
         }
-        if contact_bond.is_none() && bond_intact {
-            if let Some(bd) = bond {
+        if contact_bond.is_none() && bond_intact
+            && let Some(bd) = bond {
                 let (fb, mb, mode) = bd.update(n, cm.dv, cm.dw, &rot, dt);
                 f += fb;
                 m += mb;
                 broke = mode;
             }
-        }
     } else {
         st.hist = ContactHistory::default();
         if let (true, Some(bd)) = (bond_intact, bond) {

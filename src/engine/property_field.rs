@@ -55,7 +55,11 @@ impl PropertyField {
                     Some(k) => {
                         let (d0, v0) = points[k - 1];
                         let (d1, v1) = points[k];
-                        if d1 > d0 { v0 + (v1 - v0) * (d - d0) / (d1 - d0) } else { v1 }
+                        if d1 > d0 {
+                            v0 + (v1 - v0) * (d - d0) / (d1 - d0)
+                        } else {
+                            v1
+                        }
                     }
                 }
             }
@@ -67,16 +71,21 @@ impl PropertyField {
     pub fn range(&self, z_lo: f64, z_hi: f64) -> (f64, f64) {
         let mut zs = vec![z_lo, z_hi];
         if let PropertyField::DepthTable { surface_z, points } = self {
-            zs.extend(points.iter().map(|p| surface_z - p.0).filter(|z| *z > z_lo && *z < z_hi));
+            zs.extend(
+                points
+                    .iter()
+                    .map(|p| surface_z - p.0)
+                    .filter(|z| *z > z_lo && *z < z_hi),
+            );
         }
-        if let PropertyField::LinearDepth { surface_z, .. } = self {
-            if *surface_z > z_lo && *surface_z < z_hi {
+        if let PropertyField::LinearDepth { surface_z, .. } = self
+            && *surface_z > z_lo && *surface_z < z_hi {
                 zs.push(*surface_z);
             }
-        }
-        zs.iter().map(|z| self.at(DVec3::new(0.0, 0.0, *z))).fold(
-            (f64::INFINITY, f64::NEG_INFINITY),
-            |(l, h), v| (l.min(v), h.max(v)),
-        )
+        zs.iter()
+            .map(|z| self.at(DVec3::new(0.0, 0.0, *z)))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+                (l.min(v), h.max(v))
+            })
     }
 }

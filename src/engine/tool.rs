@@ -74,7 +74,11 @@ impl Motion {
             inv_rot: rot.conjugate(),
             pivot0: self.pivot,
             pivot: self.pivot + self.velocity * ta,
-            velocity: if vel_active { self.velocity } else { DVec3::ZERO },
+            velocity: if vel_active {
+                self.velocity
+            } else {
+                DVec3::ZERO
+            },
             omega: if vel_active {
                 self.angular_velocity
             } else {

@@ -135,11 +135,10 @@ pub fn build_tool_candidates(
                     let pose = &poses[ti];
                     for (pi, part) in tool.parts.iter().enumerate() {
                         let reach = r + skin + part_gap(tool, pi);
-                        if let Some((c, rad)) = spheres[ti][pi] {
-                            if (x - c).length_squared() > (rad + reach) * (rad + reach) {
+                        if let Some((c, rad)) = spheres[ti][pi]
+                            && (x - c).length_squared() > (rad + reach) * (rad + reach) {
                                 continue;
                             }
-                        }
                         let y = pose.to_body(x);
                         let tri_start = out.tris.len() as u32;
                         let near = match &part.shape {
@@ -272,9 +271,9 @@ pub fn tool_interaction<const ENERGY: bool>(
         // Match to the old contact with the closest normal (carries shear across triangles).
         let mut best = None;
         let mut best_dot = 0.5;
-        for kk in 0..old.len as usize {
+        for (kk, was_used) in used.iter().enumerate().take(old.len as usize) {
             let dd = old.n_prev[kk].dot(n);
-            if !used[kk] && dd > best_dot {
+            if !*was_used && dd > best_dot {
                 best_dot = dd;
                 best = Some(kk);
             }

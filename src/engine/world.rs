@@ -32,7 +32,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 /// Pairs per parallel work unit (fixed: results never depend on the thread count).
-pub static mut PROF: [f64;5] = [0.0;5];
+pub static mut PROF: [f64; 5] = [0.0; 5];
 /// Balls whose pairs form one parallel work unit (fixed: results never depend on the
 /// thread count).
 const PAIR_BALL_CHUNK: usize = 512;
@@ -82,7 +82,11 @@ pub struct Unstable {
 
 impl std::fmt::Display for Unstable {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "unstable at step {} (t = {:.6} s): {}", self.step, self.time, self.reason)
+        write!(
+            f,
+            "unstable at step {} (t = {:.6} s): {}",
+            self.step, self.time, self.reason
+        )
     }
 }
 
@@ -170,7 +174,10 @@ impl World {
         periodic: Option<PeriodicBox>,
     ) -> Result<Self, ConfigError> {
         if !(params.skin > 0.0 && params.skin.is_finite()) {
-            return Err(ConfigError(format!("skin must be > 0 m, got {}", params.skin)));
+            return Err(ConfigError(format!(
+                "skin must be > 0 m, got {}",
+                params.skin
+            )));
         }
         if !(0.0..1.0).contains(&params.local_damping) {
             return Err(ConfigError(format!(
@@ -178,11 +185,12 @@ impl World {
                 params.local_damping
             )));
         }
-        if let TimeStep::Fixed(dt) = params.time_step {
-            if !(dt > 0.0 && dt.is_finite()) {
-                return Err(ConfigError(format!("dt must be > 0 s and finite, got {dt}")));
+        if let TimeStep::Fixed(dt) = params.time_step
+            && !(dt > 0.0 && dt.is_finite()) {
+                return Err(ConfigError(format!(
+                    "dt must be > 0 s and finite, got {dt}"
+                )));
             }
-        }
         for (k, b) in balls.iter().enumerate() {
             let ok = b.radius > 0.0
                 && b.density > 0.0
@@ -316,7 +324,12 @@ impl World {
         self.install_bonds(gap_tol, |_| dummy, BondModel::Contact(props));
     }
 
-    fn install_bonds(&mut self, gap_tol: f64, props_at: impl Fn(DVec3) -> BondProps, model: BondModel) {
+    fn install_bonds(
+        &mut self,
+        gap_tol: f64,
+        props_at: impl Fn(DVec3) -> BondProps,
+        model: BondModel,
+    ) {
         self.bonds.clear();
         self.bond_start.clear();
         // Make sure the list reaches the gap tolerance.
@@ -331,7 +344,8 @@ impl World {
         for k in 0..self.pairs.len() {
             let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
             let xj = self.balls.pos[j] + self.pair_shift(k);
-            let gap = (xj - self.balls.pos[i]).length() - self.balls.radius[i] - self.balls.radius[j];
+            let gap =
+                (xj - self.balls.pos[i]).length() - self.balls.radius[i] - self.balls.radius[j];
             if gap <= gap_tol {
                 let mid = 0.5 * (self.balls.pos[i] + xj);
                 self.bonds.push(ParallelBond::new(
@@ -389,11 +403,13 @@ impl World {
             &old_tools,
         );
         self.slots.resize(self.pairs.len(), JSlot::default());
-        self.own.resize(self.balls.len(), (DVec3::ZERO, DVec3::ZERO));
+        self.own
+            .resize(self.balls.len(), (DVec3::ZERO, DVec3::ZERO));
         self.tool_slots
             .resize(self.tool_list.cands.len(), ToolSlot::default());
         if self.params.track_energy {
-            self.diss.resize(self.pairs.len(), PairDissipation::default());
+            self.diss
+                .resize(self.pairs.len(), PairDissipation::default());
         }
         self.x_build.clone_from(&self.balls.pos);
         self.poses_build.clone_from(&self.poses);
@@ -438,7 +454,11 @@ impl World {
                 if let Dashpot::Absolute { cn, cs } = law.dashpot {
                     let meff = mi.mass * mj.mass / (mi.mass + mj.mass);
                     let bn = cn / (2.0 * (meff * kn).sqrt());
-                    let bs = if ks > 0.0 { cs / (2.0 * (meff * ks).sqrt()) } else { 0.0 };
+                    let bs = if ks > 0.0 {
+                        cs / (2.0 * (meff * ks).sqrt())
+                    } else {
+                        0.0
+                    };
                     beta_max = beta_max.max(bn).max(bs);
                 }
             }
@@ -489,7 +509,11 @@ impl World {
             TimeStep::Fixed(dt) => (dt, true),
         };
         // A run keeps its first step when the estimate is not finite (no balls).
-        let dt = if dt.is_finite() { dt } else { self.dt_info.dt.max(1e-6) };
+        let dt = if dt.is_finite() {
+            dt
+        } else {
+            self.dt_info.dt.max(1e-6)
+        };
         self.dt_info = TimeStepInfo {
             dt,
             auto_dt: auto,
@@ -574,7 +598,9 @@ impl World {
             })
             .collect::<Vec<_>>()
             .into_iter()
-            .fold((0.0f64, false, 0.0), |a, x| (a.0.max(x.0), a.1 | x.1, a.2 + x.2));
+            .fold((0.0f64, false, 0.0), |a, x| {
+                (a.0.max(x.0), a.1 | x.1, a.2 + x.2)
+            });
         if E {
             self.energy.work_gravity += wg;
         }
@@ -591,8 +617,9 @@ impl World {
         let mut tool_disp: f64 = 0.0;
         for k in 0..self.tools.len() {
             if self.tools[k].moves() {
-                tool_disp = tool_disp
-                    .max(self.poses[k].max_displacement_from(&self.poses_build[k], self.tool_reach[k]));
+                tool_disp = tool_disp.max(
+                    self.poses[k].max_displacement_from(&self.poses_build[k], self.tool_reach[k]),
+                );
             }
         }
         let skin = self.params.skin;
@@ -615,7 +642,10 @@ impl World {
             .vel
             .par_chunks(BALL_CHUNK)
             .any(|c| c.iter().any(|v| !v.is_finite()));
-        unsafe { PROF[3] += (_s1-_s0).as_secs_f64(); PROF[4] += _s2.elapsed().as_secs_f64(); }
+        unsafe {
+            PROF[3] += (_s1 - _s0).as_secs_f64();
+            PROF[4] += _s2.elapsed().as_secs_f64();
+        }
         if anybad {
             return Err(self.unstable("a ball velocity became NaN or infinite".into()));
         }
@@ -753,7 +783,9 @@ impl World {
             .for_each(|(k, (slot, s))| {
                 let c = &cands[k];
                 let t = c.tool as usize;
-                *slot = tool_interaction::<E>(c, s, tris, balls, &tools[t], &poses[t], refs[t], &law, dt);
+                *slot = tool_interaction::<E>(
+                    c, s, tris, balls, &tools[t], &poses[t], refs[t], &law, dt,
+                );
             });
         let _t2 = std::time::Instant::now();
         // 6. Sums, gravity, damping, second half-kick.
@@ -783,7 +815,9 @@ impl World {
                     let (fo_i, to_i) = own_forces[i];
                     f += fo_i;
                     t += to_i;
-                    for &p in &pairs.as_j[pairs.as_j_start[i] as usize..pairs.as_j_start[i + 1] as usize] {
+                    for &p in
+                        &pairs.as_j[pairs.as_j_start[i] as usize..pairs.as_j_start[i + 1] as usize]
+                    {
                         let s = &slots[p as usize];
                         f += s.f;
                         t += s.t;
@@ -823,7 +857,11 @@ impl World {
                 }
             });
         let _t3 = std::time::Instant::now();
-        unsafe { PROF[0] += (_t1-_t0).as_secs_f64(); PROF[1] += (_t2-_t1).as_secs_f64(); PROF[2] += (_t3-_t2).as_secs_f64(); }
+        unsafe {
+            PROF[0] += (_t1 - _t0).as_secs_f64();
+            PROF[1] += (_t2 - _t1).as_secs_f64();
+            PROF[2] += (_t3 - _t2).as_secs_f64();
+        }
         // 7. Tool loads and the ledger, in fixed order.
         for loads in self.part_loads.iter_mut() {
             for l in loads.iter_mut() {
@@ -875,7 +913,16 @@ impl World {
             let (ri, rj) = (self.balls.radius[i], self.balls.radius[j]);
             let overlap = ri + rj - (xj - self.balls.pos[i]).length();
             let (mi, mj) = (&self.balls.mat[i], &self.balls.mat[j]);
-            let k = ContactConstants::resolve(&law, mi.kn, mj.kn, mi.ks, mj.ks, 0.0, || 1.0, || ri * rj / (ri + rj));
+            let k = ContactConstants::resolve(
+                &law,
+                mi.kn,
+                mj.kn,
+                mi.ks,
+                mj.ks,
+                0.0,
+                || 1.0,
+                || ri * rj / (ri + rj),
+            );
             contact += strain(&k, overlap, s.hist.fs, s.hist.mr);
         }
         for (c, s) in self.tool_list.cands.iter().zip(&self.tool_list.state) {
@@ -883,7 +930,16 @@ impl World {
             let part = &self.tools[c.tool as usize].parts[c.part as usize];
             let m = &self.balls.mat[b];
             let r = self.balls.radius[b];
-            let k = ContactConstants::resolve(&law, part.material.kn, m.kn, part.material.ks, m.ks, 0.0, || 1.0, || r);
+            let k = ContactConstants::resolve(
+                &law,
+                part.material.kn,
+                m.kn,
+                part.material.ks,
+                m.ks,
+                0.0,
+                || 1.0,
+                || r,
+            );
             for q in 0..s.len as usize {
                 contact += strain(&k, s.overlap[q], s.hist[q].fs, s.hist[q].mr);
             }

@@ -109,7 +109,10 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
 pub fn write_outputs(dir: &Path, out: &RunOutput, prov: &Provenance) -> std::io::Result<Value> {
     std::fs::create_dir_all(dir)?;
     let doc = result_json(out, prov);
-    std::fs::write(dir.join("result.json"), serde_json::to_string_pretty(&doc)? + "\n")?;
+    std::fs::write(
+        dir.join("result.json"),
+        serde_json::to_string_pretty(&doc)? + "\n",
+    )?;
     std::fs::write(dir.join("timeseries.csv"), out.series.to_csv())?;
     Ok(doc)
 }

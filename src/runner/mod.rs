@@ -1,8 +1,8 @@
 //! Running one scenario: settling, bonding, the run, and what is recorded along the way.
 //! The CLI, the service and the tests all watch a run through the same [`Observer`].
 
-mod series;
 pub mod sanity;
+mod series;
 
 pub use series::{PassStats, TimeSeries};
 
@@ -129,7 +129,9 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
     let mut settle_report = None;
     let mut status = Status::Done;
     let dt0 = world.dt_info.dt;
-    let est_run_steps = run_steps.unwrap_or_else(|| (run_duration_s.unwrap_or(0.0) / dt0).ceil() as u64).max(1);
+    let est_run_steps = run_steps
+        .unwrap_or_else(|| (run_duration_s.unwrap_or(0.0) / dt0).ceil() as u64)
+        .max(1);
     let est_settle_steps = settle.map(|s| (s.max_s / dt0).ceil() as u64).unwrap_or(0);
     let total = (est_run_steps + est_settle_steps).max(1) as f64;
 
@@ -144,14 +146,13 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
                 break;
             }
             steps += 1;
-            if steps % check_every == 0 {
+            if steps.is_multiple_of(check_every) {
                 ke = world.balls.kinetic_energy();
-                if let Some(lim) = st.ke_per_ball_j {
-                    if ke / n < lim && world.time > 0.05 * st.max_s {
+                if let Some(lim) = st.ke_per_ball_j
+                    && ke / n < lim && world.time > 0.05 * st.max_s {
                         converged = true;
                         break;
                     }
-                }
                 let p = Progress {
                     stage: Stage::Settle,
                     step: steps,
@@ -184,35 +185,47 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
     }
     world.params.local_damping = run_damping;
     let mut bonds_installed = 0;
-    if status == Status::Done {
-        if let Some(b) = &bonds {
+    if status == Status::Done
+        && let Some(b) = &bonds {
             install_bonds(&mut world, b);
             bonds_installed = world.bonds.len();
         }
-    }
     let dt = world.dt_info.dt;
-    let steps = run_steps.unwrap_or_else(|| (run_duration_s.unwrap_or(0.0) / dt).round().max(1.0) as u64);
-    let every = record_every.unwrap_or((steps / 1000).max(1));
+    // Run length: a step count, or simulated time (the automatic step may change on the way).
+    let steps_est =
+        run_steps.unwrap_or_else(|| (run_duration_s.unwrap_or(0.0) / dt).round().max(1.0) as u64);
+    let every = record_every.unwrap_or((steps_est / 1000).max(1));
     let mut series = TimeSeries::new(&world, &tools);
     let mut done = 0u64;
+    let settle_steps = settle_report.map(|r| r.steps).unwrap_or(0);
+    let finished = |w: &World, done: u64| match (run_steps, run_duration_s) {
+        (Some(n), _) => done >= n,
+        (None, Some(d)) => w.time >= d - 0.5 * w.dt_info.dt,
+        (None, None) => true,
+    };
     if status == Status::Done {
-        let before = world.step;
-        for s in 0..steps {
+        while !finished(&world, done) {
             if let Err(e) = world.step() {
                 status = Status::Unstable(e.to_string());
                 break;
             }
             series.accumulate(&world);
-            done = s + 1;
-            if done % every == 0 || done == steps {
+            done += 1;
+            let last = finished(&world, done);
+            if done.is_multiple_of(every) || last {
                 let row = series.push_row(&world);
+                let frac = match (run_steps, run_duration_s) {
+                    (Some(n), _) => done as f64 / n as f64,
+                    (None, Some(d)) => (world.time / d).min(1.0),
+                    _ => 1.0,
+                };
                 let p = Progress {
                     stage: Stage::Run,
                     step: done,
-                    steps_total: steps,
+                    steps_total: steps_est.max(done),
                     time_s: world.time,
-                    fraction: (est_settle_steps.min(settle_report.map(|r| r.steps).unwrap_or(0)) + done) as f64
-                        / (settle_report.map(|r| r.steps).unwrap_or(0) + steps) as f64,
+                    fraction: (settle_steps as f64 + frac * steps_est as f64)
+                        / (settle_steps + steps_est) as f64,
                     draft_n: row.draft_n,
                     vertical_n: row.vertical_n,
                     bonds_broken: world.breaks.len(),
@@ -225,7 +238,6 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
                 }
             }
         }
-        debug_assert_eq!(world.step - before, done);
     }
     RunOutput {
         status,

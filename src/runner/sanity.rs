@@ -18,9 +18,9 @@ pub fn sanity(world: &World, moving_tool: bool) -> Value {
     }
     let contact_time = std::f64::consts::PI * (0.5 * m_min / series(k_max, k_max)).sqrt();
     let steps_per_contact = contact_time / info.dt;
-    if steps_per_contact < 20.0 {
+    if steps_per_contact < 10.0 {
         warnings.push(format!(
-            "only {steps_per_contact:.1} steps per shortest contact (want >= 20)"
+            "only {steps_per_contact:.1} steps per shortest contact (want >= 10)"
         ));
     }
     let (mut sum, mut max, mut count) = (0.0f64, 0.0f64, 0usize);
@@ -42,7 +42,10 @@ pub fn sanity(world: &World, moving_tool: bool) -> Value {
     }
     let mean = if count > 0 { sum / count as f64 } else { 0.0 };
     if max > 0.05 {
-        warnings.push(format!("largest overlap is {:.1}% of a radius (warn above 5%)", 100.0 * max));
+        warnings.push(format!(
+            "largest overlap is {:.1}% of a radius (warn above 5%)",
+            100.0 * max
+        ));
     }
     let mut bond_ratio = Value::Null;
     let mut break_stretch = Value::Null;

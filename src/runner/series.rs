@@ -68,7 +68,9 @@ impl TimeSeries {
                 part_names.push(part.name.clone());
             }
         }
-        let primary = metas.iter().position(|m| m.travel.is_some() && m.speed_m_s > 0.0);
+        let primary = metas
+            .iter()
+            .position(|m| m.travel.is_some() && m.speed_m_s > 0.0);
         let (travel, pass_time, start_s) = match primary {
             Some(k) => (
                 metas[k].travel.unwrap_or(DVec3::X),

@@ -90,13 +90,22 @@ pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldErro
         let p = b.pos;
         let (kn, ks, mu) = (kn.at(p), ks.at(p), mu.at(p));
         if !(kn > 0.0 && kn.is_finite()) {
-            return Err(field_err("soil.kn_n_m", format!("evaluates to {kn} at ball {k} (z = {} m); must be > 0", p.z)));
+            return Err(field_err(
+                "soil.kn_n_m",
+                format!("evaluates to {kn} at ball {k} (z = {} m); must be > 0", p.z),
+            ));
         }
         if !(ks >= 0.0 && ks.is_finite()) {
-            return Err(field_err("soil.ks_n_m", format!("evaluates to {ks} at ball {k}; must be >= 0")));
+            return Err(field_err(
+                "soil.ks_n_m",
+                format!("evaluates to {ks} at ball {k}; must be >= 0"),
+            ));
         }
         if !(mu >= 0.0 && mu.is_finite()) {
-            return Err(field_err("soil.mu", format!("evaluates to {mu} at ball {k}; must be >= 0")));
+            return Err(field_err(
+                "soil.mu",
+                format!("evaluates to {mu} at ball {k}; must be >= 0"),
+            ));
         }
         specs.push(BallSpec {
             pos: p,
@@ -129,7 +138,10 @@ pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldErro
     };
     let params = SimParams {
         gravity: v3(s.gravity_m_s2),
-        local_damping: s.settle.map(|st| st.local_damping).unwrap_or(s.run.local_damping),
+        local_damping: s
+            .settle
+            .map(|st| st.local_damping)
+            .unwrap_or(s.run.local_damping),
         law,
         time_step: match s.run.time_step {
             TimeStepSpec::Auto { safety } => TimeStep::Auto { safety },
@@ -170,7 +182,8 @@ pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldErro
             t.motion = Motion::fixed();
         }
     }
-    let world = World::new(params, &specs, tools, periodic).map_err(|e| field_err("scenario", e.0))?;
+    let world =
+        World::new(params, &specs, tools, periodic).map_err(|e| field_err("scenario", e.0))?;
 
     let bonds = s.bonds.as_ref().map(|b| match b {
         BondSpec::Parallel {
@@ -251,7 +264,10 @@ fn make_balls(s: &Scenario, base: &Path) -> Result<Vec<RawBall>, FieldError> {
             })?;
             let atoms = parse_granular_data(&text, "soil.packing.path")?;
             if atoms.len() > MAX_BALLS {
-                return Err(field_err("soil.packing.path", format!("more than {MAX_BALLS} balls")));
+                return Err(field_err(
+                    "soil.packing.path",
+                    format!("more than {MAX_BALLS} balls"),
+                ));
             }
             Ok(atoms
                 .into_iter()
@@ -260,7 +276,11 @@ fn make_balls(s: &Scenario, base: &Path) -> Result<Vec<RawBall>, FieldError> {
                     vel: DVec3::ZERO,
                     omega: DVec3::ZERO,
                     radius: a.radius,
-                    density: if s.soil.override_density { rho } else { a.density },
+                    density: if s.soil.override_density {
+                        rho
+                    } else {
+                        a.density
+                    },
                 })
                 .collect())
         }
@@ -290,11 +310,17 @@ fn make_balls(s: &Scenario, base: &Path) -> Result<Vec<RawBall>, FieldError> {
             if want > cap {
                 return Err(field_err(
                     "soil.packing.count",
-                    format!("the box holds at most {cap} balls of radius {} m on its lattice, asked for {want}", radius_m.max),
+                    format!(
+                        "the box holds at most {cap} balls of radius {} m on its lattice, asked for {want}",
+                        radius_m.max
+                    ),
                 ));
             }
             if want > MAX_BALLS {
-                return Err(field_err("soil.packing", format!("more than {MAX_BALLS} balls")));
+                return Err(field_err(
+                    "soil.packing",
+                    format!("more than {MAX_BALLS} balls"),
+                ));
             }
             let mut rng = Rng::new(s.seed);
             let jitter = 0.5 * (spacing - 2.0 * radius_m.max);
@@ -420,7 +446,9 @@ fn make_tool(t: &ToolSpec, cell: f64) -> Result<(Tool, ToolMeta), FieldError> {
     let mut parts = Vec::new();
     for p in &t.parts {
         let shape = match &p.shape {
-            ShapeSpec::Plane { point_m, normal } => Shape::Plane(Plane::new(v3(*point_m), v3(*normal))),
+            ShapeSpec::Plane { point_m, normal } => {
+                Shape::Plane(Plane::new(v3(*point_m), v3(*normal)))
+            }
             ShapeSpec::Box {
                 center_m,
                 size_m,
@@ -436,7 +464,12 @@ fn make_tool(t: &ToolSpec, cell: f64) -> Result<(Tool, ToolMeta), FieldError> {
                 axis,
                 radius_m,
                 length_m,
-            } => Shape::Revolved(Revolved::cylinder(v3(*base_m), v3(*axis), *radius_m, *length_m)),
+            } => Shape::Revolved(Revolved::cylinder(
+                v3(*base_m),
+                v3(*axis),
+                *radius_m,
+                *length_m,
+            )),
             ShapeSpec::Cone {
                 apex_m,
                 axis,

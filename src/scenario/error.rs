@@ -39,7 +39,13 @@ pub fn in_range(field: &str, x: f64, lo: f64, hi: f64, unit: &str) -> Result<(),
 }
 
 /// Check `lo < x <= hi`.
-pub fn in_range_open_low(field: &str, x: f64, lo: f64, hi: f64, unit: &str) -> Result<(), FieldError> {
+pub fn in_range_open_low(
+    field: &str,
+    x: f64,
+    lo: f64,
+    hi: f64,
+    unit: &str,
+) -> Result<(), FieldError> {
     if !x.is_finite() || x <= lo || x > hi {
         return Err(field_err(
             field,
@@ -55,7 +61,10 @@ pub fn finite_vec(field: &str, v: [f64; 3], lim: f64, unit: &str) -> Result<(), 
         if !x.is_finite() || x.abs() > lim {
             return Err(field_err(
                 format!("{field}[{k}]"),
-                format!("must be finite and in [-{lim}, {lim}]{}, got {x}", unit_suffix(unit)),
+                format!(
+                    "must be finite and in [-{lim}, {lim}]{}, got {x}",
+                    unit_suffix(unit)
+                ),
             ));
         }
     }

@@ -11,7 +11,10 @@ pub fn validate(s: &Scenario) -> Result<(), FieldError> {
     if s.schema_version != SCENARIO_SCHEMA_VERSION {
         return Err(field_err(
             "schema_version",
-            format!("must be {SCENARIO_SCHEMA_VERSION}, got {}", s.schema_version),
+            format!(
+                "must be {SCENARIO_SCHEMA_VERSION}, got {}",
+                s.schema_version
+            ),
         ));
     }
     finite_vec("gravity_m_s2", s.gravity_m_s2, 1e3, "m/s^2")?;
@@ -37,7 +40,10 @@ pub fn validate(s: &Scenario) -> Result<(), FieldError> {
         finite_vec("periodic.lo_m", p.lo_m, 1e4, "m")?;
         finite_vec("periodic.hi_m", p.hi_m, 1e4, "m")?;
         if !p.x && !p.y {
-            return Err(field_err("periodic", "set x or y (or both) to true, or leave periodic out"));
+            return Err(field_err(
+                "periodic",
+                "set x or y (or both) to true, or leave periodic out",
+            ));
         }
         for (k, on) in [(0, p.x), (1, p.y)] {
             if on && p.hi_m[k] <= p.lo_m[k] {
@@ -67,7 +73,14 @@ pub fn validate(s: &Scenario) -> Result<(), FieldError> {
     validate_run(&s.run)
 }
 
-fn validate_field(name: &str, f: &Field, lo: f64, hi: f64, open_low: bool, unit: &str) -> Result<(), FieldError> {
+fn validate_field(
+    name: &str,
+    f: &Field,
+    lo: f64,
+    hi: f64,
+    open_low: bool,
+    unit: &str,
+) -> Result<(), FieldError> {
     let check = |field: &str, x: f64| {
         if open_low {
             in_range_open_low(field, x, lo, hi, unit)
@@ -90,13 +103,19 @@ fn validate_field(name: &str, f: &Field, lo: f64, hi: f64, open_low: bool, unit:
         Field::Field(PropertyField::DepthTable { surface_z, points }) => {
             in_range(&format!("{name}.surface_z"), *surface_z, -1e4, 1e4, "m")?;
             if points.is_empty() {
-                return Err(field_err(format!("{name}.points"), "needs at least one (depth, value) point"));
+                return Err(field_err(
+                    format!("{name}.points"),
+                    "needs at least one (depth, value) point",
+                ));
             }
             let mut last = f64::NEG_INFINITY;
             for (k, (d, v)) in points.iter().enumerate() {
                 in_range(&format!("{name}.points[{k}][0]"), *d, 0.0, 1e4, "m")?;
                 if *d < last {
-                    return Err(field_err(format!("{name}.points[{k}][0]"), "depths must increase"));
+                    return Err(field_err(
+                        format!("{name}.points[{k}][0]"),
+                        "depths must increase",
+                    ));
                 }
                 last = *d;
                 check(&format!("{name}.points[{k}][1]"), *v)?;
@@ -144,14 +163,13 @@ fn validate_soil(s: &Soil) -> Result<(), FieldError> {
                     ));
                 }
             }
-            if let Some(n) = count {
-                if *n == 0 || *n > MAX_BALLS {
+            if let Some(n) = count
+                && (*n == 0 || *n > MAX_BALLS) {
                     return Err(field_err(
                         "soil.packing.count",
                         format!("must be in [1, {MAX_BALLS}], got {n}"),
                     ));
                 }
-            }
         }
         Packing::List { balls } => {
             if balls.is_empty() || balls.len() > MAX_BALLS {
@@ -162,9 +180,25 @@ fn validate_soil(s: &Soil) -> Result<(), FieldError> {
             }
             for (k, b) in balls.iter().enumerate() {
                 finite_vec(&format!("soil.packing.balls[{k}].pos_m"), b.pos_m, 1e4, "m")?;
-                finite_vec(&format!("soil.packing.balls[{k}].vel_m_s"), b.vel_m_s, 1e4, "m/s")?;
-                finite_vec(&format!("soil.packing.balls[{k}].omega_rad_s"), b.omega_rad_s, 1e6, "rad/s")?;
-                in_range_open_low(&format!("soil.packing.balls[{k}].radius_m"), b.radius_m, 0.0, 10.0, "m")?;
+                finite_vec(
+                    &format!("soil.packing.balls[{k}].vel_m_s"),
+                    b.vel_m_s,
+                    1e4,
+                    "m/s",
+                )?;
+                finite_vec(
+                    &format!("soil.packing.balls[{k}].omega_rad_s"),
+                    b.omega_rad_s,
+                    1e6,
+                    "rad/s",
+                )?;
+                in_range_open_low(
+                    &format!("soil.packing.balls[{k}].radius_m"),
+                    b.radius_m,
+                    0.0,
+                    10.0,
+                    "m",
+                )?;
             }
         }
     }
@@ -224,8 +258,20 @@ fn validate_material(name: &str, m: &MaterialSpec) -> Result<(), FieldError> {
     in_range_open_low(&format!("{name}.kn_n_m"), m.kn_n_m, 0.0, 1e13, "N/m")?;
     in_range(&format!("{name}.ks_n_m"), m.ks_n_m, 0.0, 1e13, "N/m")?;
     in_range(&format!("{name}.mu"), m.mu, 0.0, 10.0, "")?;
-    in_range(&format!("{name}.adhesion_pa"), m.adhesion_pa, 0.0, 1e8, "Pa")?;
-    in_range(&format!("{name}.adhesion_gap_m"), m.adhesion_gap_m, 0.0, 1.0, "m")
+    in_range(
+        &format!("{name}.adhesion_pa"),
+        m.adhesion_pa,
+        0.0,
+        1e8,
+        "Pa",
+    )?;
+    in_range(
+        &format!("{name}.adhesion_gap_m"),
+        m.adhesion_gap_m,
+        0.0,
+        1.0,
+        "m",
+    )
 }
 
 fn valid_name(s: &str) -> bool {
@@ -244,7 +290,10 @@ fn validate_tool(
         ));
     }
     if t.parts.is_empty() {
-        return Err(field_err(format!("{name}.parts"), "needs at least one part"));
+        return Err(field_err(
+            format!("{name}.parts"),
+            "needs at least one part",
+        ));
     }
     for (k, p) in t.parts.iter().enumerate() {
         let pn = format!("{name}.parts[{k}]");
@@ -255,13 +304,21 @@ fn validate_tool(
             ));
         }
         if !names.insert(p.name.clone()) {
-            return Err(field_err(format!("{pn}.name"), format!("`{}` is used twice", p.name)));
+            return Err(field_err(
+                format!("{pn}.name"),
+                format!("`{}` is used twice", p.name),
+            ));
         }
         validate_material(&format!("{pn}.material"), &p.material)?;
         validate_shape(&format!("{pn}.shape"), &p.shape)?;
     }
     let m = &t.motion;
-    finite_vec(&format!("{name}.motion.velocity_m_s"), m.velocity_m_s, 1e3, "m/s")?;
+    finite_vec(
+        &format!("{name}.motion.velocity_m_s"),
+        m.velocity_m_s,
+        1e3,
+        "m/s",
+    )?;
     finite_vec(
         &format!("{name}.motion.angular_velocity_rad_s"),
         m.angular_velocity_rad_s,
@@ -271,7 +328,13 @@ fn validate_tool(
     finite_vec(&format!("{name}.motion.pivot_m"), m.pivot_m, 1e4, "m")?;
     in_range(&format!("{name}.motion.start_s"), m.start_s, 0.0, 1e4, "s")?;
     if let Some(stop) = m.stop_s {
-        in_range(&format!("{name}.motion.stop_s"), stop, m.start_s, 1e4, "s (at least start_s)")?;
+        in_range(
+            &format!("{name}.motion.stop_s"),
+            stop,
+            m.start_s,
+            1e4,
+            "s (at least start_s)",
+        )?;
     }
     if let Some(r) = t.reference_m {
         finite_vec(&format!("{name}.reference_m"), r, 1e4, "m")?;
@@ -279,7 +342,10 @@ fn validate_tool(
     if let Some(d) = t.travel_direction {
         finite_vec(&format!("{name}.travel_direction"), d, 1e6, "")?;
         if d.iter().all(|x| *x == 0.0) {
-            return Err(field_err(format!("{name}.travel_direction"), "must not be zero"));
+            return Err(field_err(
+                format!("{name}.travel_direction"),
+                "must not be zero",
+            ));
         }
     }
     if let Some(p) = t.pass_length_m {
@@ -308,8 +374,8 @@ fn validate_shape(name: &str, s: &ShapeSpec) -> Result<(), FieldError> {
             rotation_deg,
         } => {
             finite_vec(&format!("{name}.center_m"), *center_m, 1e4, "m")?;
-            for k in 0..3 {
-                in_range_open_low(&format!("{name}.size_m[{k}]"), size_m[k], 0.0, 1e3, "m")?;
+            for (k, size) in size_m.iter().enumerate() {
+                in_range_open_low(&format!("{name}.size_m[{k}]"), *size, 0.0, 1e3, "m")?;
             }
             finite_vec(&format!("{name}.rotation_deg"), *rotation_deg, 360.0, "deg")
         }
@@ -334,7 +400,13 @@ fn validate_shape(name: &str, s: &ShapeSpec) -> Result<(), FieldError> {
         } => {
             finite_vec(&format!("{name}.apex_m"), *apex_m, 1e4, "m")?;
             nonzero(&format!("{name}.axis"), *axis)?;
-            in_range_open_low(&format!("{name}.base_radius_m"), *base_radius_m, 0.0, 1e3, "m")?;
+            in_range_open_low(
+                &format!("{name}.base_radius_m"),
+                *base_radius_m,
+                0.0,
+                1e3,
+                "m",
+            )?;
             in_range_open_low(&format!("{name}.height_m"), *height_m, 0.0, 1e3, "m")?;
             in_range(
                 &format!("{name}.shaft_radius_m"),
@@ -343,14 +415,23 @@ fn validate_shape(name: &str, s: &ShapeSpec) -> Result<(), FieldError> {
                 *base_radius_m,
                 "m (at most base_radius_m)",
             )?;
-            in_range(&format!("{name}.shaft_length_m"), *shaft_length_m, 0.0, 1e3, "m")
+            in_range(
+                &format!("{name}.shaft_length_m"),
+                *shaft_length_m,
+                0.0,
+                1e3,
+                "m",
+            )
         }
         ShapeSpec::Mesh {
             vertices_m,
             triangles,
         } => {
             if vertices_m.len() < 3 || triangles.is_empty() {
-                return Err(field_err(name, "a mesh needs at least 3 vertices and 1 triangle"));
+                return Err(field_err(
+                    name,
+                    "a mesh needs at least 3 vertices and 1 triangle",
+                ));
             }
             for (k, v) in vertices_m.iter().enumerate() {
                 finite_vec(&format!("{name}.vertices_m[{k}]"), *v, 1e4, "m")?;
@@ -375,7 +456,10 @@ fn validate_run(r: &RunSpec) -> Result<(), FieldError> {
         (Some(d), None) => in_range_open_low("run.duration_s", d, 0.0, 1e4, "s")?,
         (None, Some(n)) => {
             if n == 0 || n > 1_000_000_000 {
-                return Err(field_err("run.steps", format!("must be in [1, 1e9], got {n}")));
+                return Err(field_err(
+                    "run.steps",
+                    format!("must be in [1, 1e9], got {n}"),
+                ));
             }
         }
         _ => {
@@ -386,8 +470,12 @@ fn validate_run(r: &RunSpec) -> Result<(), FieldError> {
         }
     }
     match r.time_step {
-        TimeStepSpec::Auto { safety } => in_range_open_low("run.time_step.safety", safety, 0.0, 1.0, "")?,
-        TimeStepSpec::Fixed { dt_s } => in_range_open_low("run.time_step.dt_s", dt_s, 0.0, 1.0, "s")?,
+        TimeStepSpec::Auto { safety } => {
+            in_range_open_low("run.time_step.safety", safety, 0.0, 1.0, "")?
+        }
+        TimeStepSpec::Fixed { dt_s } => {
+            in_range_open_low("run.time_step.dt_s", dt_s, 0.0, 1.0, "s")?
+        }
     }
     if !(0.0..1.0).contains(&r.local_damping) {
         return Err(field_err(
@@ -398,11 +486,10 @@ fn validate_run(r: &RunSpec) -> Result<(), FieldError> {
     if let Some(s) = r.skin_m {
         in_range_open_low("run.skin_m", s, 0.0, 10.0, "m")?;
     }
-    if let Some(k) = r.record_every {
-        if k == 0 {
+    if let Some(k) = r.record_every
+        && k == 0 {
             return Err(field_err("run.record_every", "must be at least 1 step"));
         }
-    }
     if let Some(v) = r.max_speed_m_s {
         in_range_open_low("run.max_speed_m_s", v, 0.0, 1e6, "m/s")?;
     }

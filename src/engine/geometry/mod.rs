@@ -86,7 +86,11 @@ impl PointSet {
 /// surface every other point lies on or behind that plane, so a ball gets exactly one contact
 /// there, whichever triangles or segments report it; in a concave corner the other face lies in
 /// front and gives a second contact.
-pub fn select_contacts(cands: &PointSet, tol: f64, out: &mut [SurfacePoint; MAX_PART_CONTACTS]) -> usize {
+pub fn select_contacts(
+    cands: &PointSet,
+    tol: f64,
+    out: &mut [SurfacePoint; MAX_PART_CONTACTS],
+) -> usize {
     let mut idx = [0usize; 8];
     let m = cands.len;
     for (k, v) in idx.iter_mut().enumerate().take(m) {

@@ -32,7 +32,13 @@ impl Revolved {
     /// A cone with its apex at `apex`, opening along `axis` to base radius `r_base` at
     /// `height`, optionally followed by a coaxial shaft of radius `r_shaft` and length
     /// `shaft_len` [m].
-    pub fn cone(apex: DVec3, axis: DVec3, r_base: f64, height: f64, shaft: Option<(f64, f64)>) -> Self {
+    pub fn cone(
+        apex: DVec3,
+        axis: DVec3,
+        r_base: f64,
+        height: f64,
+        shaft: Option<(f64, f64)>,
+    ) -> Self {
         let mut profile = vec![DVec2::new(0.0, 0.0), DVec2::new(height, r_base)];
         match shaft {
             Some((r_shaft, len)) if len > 0.0 && r_shaft > 0.0 => {
@@ -54,7 +60,9 @@ impl Revolved {
         let (lo, hi) = self
             .profile
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| (l.min(p.x), h.max(p.x)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+                (l.min(p.x), h.max(p.x))
+            });
         let mid = 0.5 * (lo + hi);
         let r = self
             .profile

@@ -87,7 +87,14 @@ impl TriMesh {
         let ext = hi - lo;
         let mut cell = cell.max(1e-9);
         // At most ~2 million cells.
-        while (ext / cell).floor().to_array().iter().map(|x| x + 1.0).product::<f64>() > 2e6 {
+        while (ext / cell)
+            .floor()
+            .to_array()
+            .iter()
+            .map(|x| x + 1.0)
+            .product::<f64>()
+            > 2e6
+        {
             cell *= 1.5;
         }
         let dims = [
