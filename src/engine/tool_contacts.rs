@@ -249,7 +249,13 @@ pub fn tool_interaction<const ENERGY: bool>(
         }
     };
     let mut slot = ToolSlot::default();
-    let old = *st;
+    if count == 0 {
+        if st.len != 0 {
+            st.len = 0;
+        }
+        return slot;
+    }
+    let old: &PartContacts = st;
     let mut used = [false; MAX_PART_CONTACTS];
     let mut next = PartContacts::default();
     let mat = &balls.mat[b];

@@ -162,6 +162,9 @@ pub struct World {
     pub rebuilds: u64,
     primed: bool,
     needs_build: bool,
+    /// Largest squared ball speed and whether any velocity or spin was not finite, from
+    /// the last force evaluation.
+    last_speed: (f64, bool),
 }
 
 impl World {
@@ -262,6 +265,7 @@ impl World {
             rebuilds: 0,
             primed: false,
             needs_build: true,
+            last_speed: (0.0, false),
         };
         w.tool_reach = w.compute_tool_reach();
         w.build();
@@ -631,17 +635,7 @@ impl World {
         let _s2 = std::time::Instant::now();
         self.step += 1;
         // 7. Stability.
-        let vmax2 = self
-            .balls
-            .vel
-            .par_chunks(BALL_CHUNK)
-            .map(|c| c.iter().fold(0.0f64, |a, v| a.max(v.length_squared())))
-            .reduce(|| 0.0, f64::max);
-        let anybad = self
-            .balls
-            .vel
-            .par_chunks(BALL_CHUNK)
-            .any(|c| c.iter().any(|v| !v.is_finite()));
+        let (vmax2, anybad) = self.last_speed;
         unsafe {
             PROF[3] += (_s1 - _s0).as_secs_f64();
             PROF[4] += _s2.elapsed().as_secs_f64();
@@ -691,66 +685,26 @@ impl World {
         let periodic = !pairs.shift.is_empty();
         let own = SyncPtr(self.own.as_mut_ptr());
         let nb = balls.len();
+        let pass = PairPass {
+            pairs,
+            balls,
+            periodic,
+            law,
+            contact_bond,
+            dt,
+            st,
+            sl,
+            bp,
+            dp,
+            own,
+        };
+        let simd = cpu_has_avx2();
         let broken: Vec<Vec<(u32, BreakMode)>> = (0..nb.div_ceil(PAIR_BALL_CHUNK))
             .into_par_iter()
             .map(|c| {
-                let mut out = Vec::new();
                 let b0 = c * PAIR_BALL_CHUNK;
                 let b1 = (b0 + PAIR_BALL_CHUNK).min(nb);
-                for i in b0..b1 {
-                    let xi = balls.pos[i];
-                    let vi = balls.vel[i];
-                    let wi = balls.omega[i];
-                    let ri = balls.radius[i];
-                    let mi = &balls.mat[i];
-                    let mut fi = DVec3::ZERO;
-                    let mut ti = DVec3::ZERO;
-                    for k in pairs.start[i] as usize..pairs.start[i + 1] as usize {
-                        let j = pairs.j[k] as usize;
-                        let xj = if periodic {
-                            balls.pos[j] + pairs.shift[k]
-                        } else {
-                            balls.pos[j]
-                        };
-                        let pb = PairBalls {
-                            xi,
-                            xj,
-                            vi,
-                            vj: balls.vel[j],
-                            wi,
-                            wj: balls.omega[j],
-                            ri,
-                            rj: balls.radius[j],
-                            mi,
-                            mj: &balls.mat[j],
-                        };
-                        let bidx = pairs.bond[k];
-                        // SAFETY: the pairs of ball i belong to this task only, and each bond
-                        // belongs to exactly one pair of the list.
-                        let (s, slot) = unsafe { (st.at(k), sl.at(k)) };
-                        let bond = if bidx == NO_BOND {
-                            None
-                        } else {
-                            Some(unsafe { bp.at(bidx as usize) })
-                        };
-                        let mut local = PairDissipation::default();
-                        let (pf, brk) =
-                            pair_interaction::<E>(s, bond, contact_bond, &pb, &law, dt, &mut local);
-                        fi -= pf.f;
-                        ti += pf.ti;
-                        *slot = JSlot { f: pf.f, t: pf.tj };
-                        if E {
-                            // SAFETY: as above, slot k is this task's.
-                            unsafe { *dp.at(k) = local };
-                        }
-                        if let Some(m) = brk {
-                            out.push((bidx, m));
-                        }
-                    }
-                    // SAFETY: ball i belongs to this task.
-                    unsafe { *own.at(i) = (fi, ti) };
-                }
-                out
+                pass.run::<E>(b0, b1, simd)
             })
             .collect();
         for (bidx, mode) in broken.into_iter().flatten() {
@@ -799,14 +753,17 @@ impl World {
         let b = &mut self.balls;
         let mat = &b.mat;
         let damp = SyncPtr(self.damp_diss.as_mut_ptr());
-        b.vel
+        let speeds = b
+            .vel
             .par_chunks_mut(BALL_CHUNK)
             .zip(b.omega.par_chunks_mut(BALL_CHUNK))
             .zip(b.force.par_chunks_mut(BALL_CHUNK))
             .zip(b.torque.par_chunks_mut(BALL_CHUNK))
             .enumerate()
-            .for_each(|(c, (((vel, om), fo), to))| {
+            .map(|(c, (((vel, om), fo), to))| {
                 let base = c * BALL_CHUNK;
+                let mut vmax2: f64 = 0.0;
+                let mut bad = false;
                 for k in 0..vel.len() {
                     let i = base + k;
                     let m = &mat[i];
@@ -854,8 +811,16 @@ impl World {
                         // SAFETY: ball i is this task's.
                         unsafe { *damp.at(i) = -(fd.dot(vel[k]) + td.dot(om[k])) * dt };
                     }
+                    let v2 = vel[k].length_squared();
+                    vmax2 = vmax2.max(v2);
+                    bad |= !(v2.is_finite() && om[k].is_finite());
                 }
-            });
+                (vmax2, bad)
+            })
+            .collect::<Vec<_>>();
+        self.last_speed = speeds
+            .into_iter()
+            .fold((0.0, false), |a, x| (a.0.max(x.0), a.1 | x.1));
         let _t3 = std::time::Instant::now();
         unsafe {
             PROF[0] += (_t1 - _t0).as_secs_f64();
@@ -1015,6 +980,111 @@ fn strain(k: &ContactConstants, overlap: f64, fs: DVec3, mr: DVec3) -> f64 {
         }
     }
     e
+}
+
+/// The ball-ball pass over one range of first balls: each task owns the pairs of its balls.
+struct PairPass<'a> {
+    pairs: &'a PairList,
+    balls: &'a Balls,
+    periodic: bool,
+    law: super::params::ContactLaw,
+    contact_bond: Option<ContactBondProps>,
+    dt: f64,
+    st: SyncPtr<super::neighbor::PairState>,
+    sl: SyncPtr<JSlot>,
+    bp: SyncPtr<ParallelBond>,
+    dp: SyncPtr<PairDissipation>,
+    own: SyncPtr<(DVec3, DVec3)>,
+}
+
+/// Whether this processor runs the AVX2 build of the hot loops (same results bit for bit:
+/// no fused multiply-adds are formed).
+fn cpu_has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+impl PairPass<'_> {
+    fn run<const E: bool>(&self, b0: usize, b1: usize, simd: bool) -> Vec<(u32, BreakMode)> {
+        #[cfg(target_arch = "x86_64")]
+        if simd {
+            // SAFETY: the processor has AVX2 (checked by the caller).
+            return unsafe { self.run_avx2::<E>(b0, b1) };
+        }
+        let _ = simd;
+        self.run_plain::<E>(b0, b1)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2<const E: bool>(&self, b0: usize, b1: usize) -> Vec<(u32, BreakMode)> {
+        self.run_plain::<E>(b0, b1)
+    }
+
+    #[inline(always)]
+    fn run_plain<const E: bool>(&self, b0: usize, b1: usize) -> Vec<(u32, BreakMode)> {
+        let mut out = Vec::new();
+            for i in b0..b1 {
+                let xi = self.balls.pos[i];
+                let vi = self.balls.vel[i];
+                let wi = self.balls.omega[i];
+                let ri = self.balls.radius[i];
+                let mi = &self.balls.mat[i];
+                let mut fi = DVec3::ZERO;
+                let mut ti = DVec3::ZERO;
+                for k in self.pairs.start[i] as usize..self.pairs.start[i + 1] as usize {
+                    let j = self.pairs.j[k] as usize;
+                    let xj = if self.periodic {
+                        self.balls.pos[j] + self.pairs.shift[k]
+                    } else {
+                        self.balls.pos[j]
+                    };
+                    let pb = PairBalls {
+                        xi,
+                        xj,
+                        vi,
+                        vj: self.balls.vel[j],
+                        wi,
+                        wj: self.balls.omega[j],
+                        ri,
+                        rj: self.balls.radius[j],
+                        mi,
+                        mj: &self.balls.mat[j],
+                    };
+                    let bidx = self.pairs.bond[k];
+                    // SAFETY: the pairs of ball i belong to this task only, and each bond
+                    // belongs to exactly one pair of the list.
+                    let (s, slot) = unsafe { (self.st.at(k), self.sl.at(k)) };
+                    let bond = if bidx == NO_BOND {
+                        None
+                    } else {
+                        Some(unsafe { self.bp.at(bidx as usize) })
+                    };
+                    let mut local = PairDissipation::default();
+                    let (pf, brk) =
+                        pair_interaction::<E>(s, bond, self.contact_bond, &pb, &self.law, self.dt, &mut local);
+                    fi -= pf.f;
+                    ti += pf.ti;
+                    *slot = JSlot { f: pf.f, t: pf.tj };
+                    if E {
+                        // SAFETY: as above, slot k is this task's.
+                        unsafe { *self.dp.at(k) = local };
+                    }
+                    if let Some(m) = brk {
+                        out.push((bidx, m));
+                    }
+                }
+                // SAFETY: ball i belongs to this task.
+                unsafe { *self.own.at(i) = (fi, ti) };
+            }
+        out
+    }
 }
 
 struct Fnv(u64);
