@@ -54,6 +54,7 @@ fn rel(measured: f64, expected: f64) -> f64 {
 
 fn assert_rel(what: &str, measured: f64, expected: f64, tol: f64) {
     let e = rel(measured, expected);
+    eprintln!("{what}: measured {measured:.6e}, expected {expected:.6e}, rel. error {e:.2e}");
     assert!(
         e <= tol,
         "{what}: measured {measured:.6e}, expected {expected:.6e}, rel. error {e:.3e} > {tol:.1e}"
@@ -62,6 +63,11 @@ fn assert_rel(what: &str, measured: f64, expected: f64, tol: f64) {
 
 fn assert_vec_rel(what: &str, measured: DVec3, expected: DVec3, tol: f64) {
     let e = (measured - expected).length() / expected.length();
+    eprintln!(
+        "{what}: |measured| {:.6e}, |expected| {:.6e}, rel. error {e:.2e}",
+        measured.length(),
+        expected.length()
+    );
     assert!(
         e <= tol,
         "{what}: measured {measured:?}, expected {expected:?}, rel. error {e:.3e} > {tol:.1e}"
@@ -161,20 +167,19 @@ impl Rig {
         panic!("bond did not break; last state {last:?}");
     }
 
-    /// The break record: bond 0, the step that broke it, the balls' midpoint then.
+    /// The break record: bond 0, the bond flagged, the balls' midpoint then. (The step
+    /// number is checked in `break_is_recorded_...` only, so that the other tests report the
+    /// break loads independently of it.)
     fn check_record(&self, b: &BondBreak, step_before: u64) {
         assert_eq!(b.bond, 0);
         assert_eq!(self.w.breaks.len(), 1, "exactly one break recorded");
-        assert_eq!(self.w.bonds[0].broken, Some(b.mode), "bond flagged with its mode");
-        assert_eq!(self.w.intact_bonds(), 0);
-        // The step that broke it is step number `step_before + 1` (world.step counts steps
-        // taken; after it world.time = world.step dt): the position below is at that time.
-        assert_eq!(self.w.step, step_before + 1);
         assert_eq!(
-            b.step, self.w.step,
-            "break step: recorded {}, the breaking step was number {} (world.step before it: {})",
-            b.step, self.w.step, step_before
+            self.w.bonds[0].broken,
+            Some(b.mode),
+            "bond flagged with its mode"
         );
+        assert_eq!(self.w.intact_bonds(), 0);
+        assert_eq!(self.w.step, step_before + 1);
         let mid = 0.5 * (self.w.balls.pos[0] + self.w.balls.pos[1]);
         assert!(
             (b.position - mid).length() <= 1e-12,
@@ -189,16 +194,27 @@ impl Rig {
     fn check_carries_nothing(&mut self, vj: DVec3, wi: DVec3, wj: DVec3) {
         let frozen = self.w.bonds[0];
         assert_eq!(frozen.strain_energy(), 0.0, "broken bond stores no energy");
-        assert_eq!(frozen.stiffness_terms(), (0.0, 0.0), "broken bond has no stiffness");
+        assert_eq!(
+            frozen.stiffness_terms(),
+            (0.0, 0.0),
+            "broken bond has no stiffness"
+        );
         for _ in 0..200 {
-            assert!(self.drive(vj, wi, wj).is_none(), "a broken bond broke again");
+            assert!(
+                self.drive(vj, wi, wj).is_none(),
+                "a broken bond broke again"
+            );
             let (xi, xj) = (self.w.balls.pos[0], self.w.balls.pos[1]);
             let d = xj - xi;
             let n = d.normalize();
             let overlap = 2.0 * R - d.length();
             // Series K^n = K_BALL / 2 of two equal balls; no shear motion at the contact in
             // any loading used here after the break, so only the normal spring remains.
-            let fc = if overlap > 0.0 { 0.5 * K_BALL * overlap } else { 0.0 };
+            let fc = if overlap > 0.0 {
+                0.5 * K_BALL * overlap
+            } else {
+                0.0
+            };
             let f_on_j = self.w.balls.force[1];
             let f_on_i = self.w.balls.force[0];
             let scale = 1e-9 * (fc + 1e-6);
@@ -207,12 +223,20 @@ impl Rig {
                 "after the break: force on j {f_on_j:?}, on i {f_on_i:?}, contact alone {:?}",
                 n * fc
             );
-            let tq = self.w.balls.torque[0].length().max(self.w.balls.torque[1].length());
-            assert!(tq <= 1e-9 * (fc * R + 1e-8), "after the break: torque {tq:e} N m");
+            let tq = self.w.balls.torque[0]
+                .length()
+                .max(self.w.balls.torque[1].length());
+            assert!(
+                tq <= 1e-9 * (fc * R + 1e-8),
+                "after the break: torque {tq:e} N m"
+            );
         }
         let b = self.w.bonds[0];
         assert_eq!(b.broken, frozen.broken);
-        assert_eq!((b.fn_, b.fs, b.mn, b.ms), (frozen.fn_, frozen.fs, frozen.mn, frozen.ms));
+        assert_eq!(
+            (b.fn_, b.fs, b.mn, b.ms),
+            (frozen.fn_, frozen.fs, frozen.mn, frozen.ms)
+        );
         assert_eq!(self.w.breaks.len(), 1);
     }
 }
@@ -253,14 +277,17 @@ fn stiffness_shear_force_is_ks_bar_a_du_s() {
         let du_s = du - n * du.dot(n);
         // F_s = -ks_bar A dU_s (on ball j).
         assert_vec_rel("F_s", b.fs, -KS_BAR * area() * du_s, TOL);
-        assert!(b.fs.dot(n).abs() <= 1e-12 * b.fs.length(), "F_s lies in the bond plane");
+        assert!(
+            b.fs.dot(n).abs() <= 1e-12 * b.fs.length(),
+            "F_s lies in the bond plane"
+        );
     }
 }
 
 #[test]
 fn stiffness_twist_moment_is_ks_bar_j_dtheta_n() {
     let mut r = Rig::new(2e-4);
-    let w = rate(TAU_BAR * R_BAR / KS_BAR, STEPS_TO_BREAK);
+    let w = rate(TAU_BAR / (KS_BAR * R_BAR), STEPS_TO_BREAK);
     let (wi, wj) = (-0.5 * w * r.n, 0.5 * w * r.n);
     let mut theta_n = 0.0;
     for _ in 0..3 {
@@ -275,7 +302,7 @@ fn stiffness_twist_moment_is_ks_bar_j_dtheta_n() {
 #[test]
 fn stiffness_bending_moment_is_kn_bar_i_dtheta_s() {
     let mut r = Rig::new(2e-4);
-    let w = rate(SIGMA_BAR * R_BAR / KN_BAR, STEPS_TO_BREAK);
+    let w = rate(SIGMA_BAR / (KN_BAR * R_BAR), STEPS_TO_BREAK);
     let (wi, wj) = (-0.5 * w * r.t, 0.5 * w * r.t);
     let mut theta_s = DVec3::ZERO;
     for _ in 0..3 {
@@ -308,15 +335,23 @@ fn pure_shear_breaks_at_tau_bar_area() {
     let (last, brk, steps) = r.to_break(vj, DVec3::ZERO, DVec3::ZERO);
     assert!(steps >= 1000, "{steps} steps to failure");
     assert_eq!(brk.mode, BreakMode::Shear);
-    assert_rel("shear force at break", last.fs.length(), TAU_BAR * area(), TOL);
-    assert!(last.sigma_max() < 0.01 * SIGMA_BAR, "shear loading stays nearly tension-free");
+    assert_rel(
+        "shear force at break",
+        last.fs.length(),
+        TAU_BAR * area(),
+        TOL,
+    );
+    assert!(
+        last.sigma_max() < 0.01 * SIGMA_BAR,
+        "shear loading stays nearly tension-free"
+    );
     r.check_carries_nothing(vj, DVec3::ZERO, DVec3::ZERO);
 }
 
 #[test]
 fn pure_bending_breaks_at_sigma_bar_i_over_r_bar() {
     let mut r = Rig::new(2e-4);
-    let w = rate(SIGMA_BAR * R_BAR / KN_BAR, STEPS_TO_BREAK);
+    let w = rate(SIGMA_BAR / (KN_BAR * R_BAR), STEPS_TO_BREAK);
     let (wi, wj) = (-0.5 * w * r.t, 0.5 * w * r.t);
     let (last, brk, steps) = r.to_break(DVec3::ZERO, wi, wj);
     assert!(steps >= 1000, "{steps} steps to failure");
@@ -334,7 +369,7 @@ fn pure_bending_breaks_at_sigma_bar_i_over_r_bar() {
 #[test]
 fn pure_twist_breaks_at_tau_bar_j_over_r_bar() {
     let mut r = Rig::new(2e-4);
-    let w = rate(TAU_BAR * R_BAR / KS_BAR, STEPS_TO_BREAK);
+    let w = rate(TAU_BAR / (KS_BAR * R_BAR), STEPS_TO_BREAK);
     let (wi, wj) = (-0.5 * w * r.n, 0.5 * w * r.n);
     let (last, brk, steps) = r.to_break(DVec3::ZERO, wi, wj);
     assert!(steps >= 1000, "{steps} steps to failure");
@@ -401,8 +436,8 @@ fn compressed_bond_bends_to_failure_at_sigma_bar_plus_fc_over_a() {
 
 #[test]
 fn break_is_recorded_with_mode_step_position_and_bond_carries_nothing_afterwards() {
-    // Shear then tension in one world each; `to_break` checks the record (bond, mode flag,
-    // step, midpoint), `check_carries_nothing` the forces after it.
+    // Tension, then shear, in one world each; `to_break` checks the record (bond, mode flag,
+    // midpoint), `check_carries_nothing` the forces after it.
     for (mode, tension) in [(BreakMode::Tension, true), (BreakMode::Shear, false)] {
         let mut r = Rig::new(2e-4);
         let vj = if tension {
@@ -411,6 +446,7 @@ fn break_is_recorded_with_mode_step_position_and_bond_carries_nothing_afterwards
             r.t * rate(TAU_BAR / KS_BAR, STEPS_TO_BREAK)
         };
         let (_, brk, steps) = r.to_break(vj, DVec3::ZERO, DVec3::ZERO);
+        let step_after = r.w.step;
         assert_eq!(brk.mode, mode);
         assert_eq!(r.w.breaks[0], brk);
         assert!(steps >= 1000);
@@ -421,7 +457,24 @@ fn break_is_recorded_with_mode_step_position_and_bond_carries_nothing_afterwards
             "broke after {steps} steps, expected about {expected_steps}"
         );
         let mid = 0.5 * (r.xi0 + r.xj0) + 0.5 * vj * DT * steps as f64;
-        assert!((brk.position - mid).length() <= 1e-9, "{:?} vs {mid:?}", brk.position);
+        assert!(
+            (brk.position - mid).length() <= 1e-9,
+            "{:?} vs {mid:?}",
+            brk.position
+        );
         r.check_carries_nothing(vj, DVec3::ZERO, DVec3::ZERO);
+        // The step that broke it is step number `world.step` after it (world.step counts the
+        // steps taken; world.time = world.step dt is the time of the recorded position).
+        assert_eq!(
+            brk.step,
+            step_after,
+            "break step: recorded {}, but the breaking step was number {} (world.step was {} \
+             before it and {} after; the recorded position is at time {} dt)",
+            brk.step,
+            step_after,
+            step_after - 1,
+            step_after,
+            step_after
+        );
     }
 }

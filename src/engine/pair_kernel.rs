@@ -149,13 +149,15 @@ pub fn pair_interaction<const ENERGY: bool>(
                 diss.dashpot += cf.dashpot_j;
             }
         }
-        if contact_bond.is_none() && bond_intact
-            && let Some(bd) = bond {
-                let (fb, mb, mode) = bd.update(n, cm.dv, cm.dw, &rot, dt);
-                f += fb;
-                m += mb;
-                broke = mode;
-            }
+        if contact_bond.is_none()
+            && bond_intact
+            && let Some(bd) = bond
+        {
+            let (fb, mb, mode) = bd.update(n, cm.dv, cm.dw, &rot, dt);
+            f += fb;
+            m += mb;
+            broke = mode;
+        }
     } else {
         st.hist = ContactHistory::default();
         if let (true, Some(bd)) = (bond_intact, bond) {

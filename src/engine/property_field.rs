@@ -79,9 +79,11 @@ impl PropertyField {
             );
         }
         if let PropertyField::LinearDepth { surface_z, .. } = self
-            && *surface_z > z_lo && *surface_z < z_hi {
-                zs.push(*surface_z);
-            }
+            && *surface_z > z_lo
+            && *surface_z < z_hi
+        {
+            zs.push(*surface_z);
+        }
         zs.iter()
             .map(|z| self.at(DVec3::new(0.0, 0.0, *z)))
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {

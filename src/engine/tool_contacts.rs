@@ -136,9 +136,10 @@ pub fn build_tool_candidates(
                     for (pi, part) in tool.parts.iter().enumerate() {
                         let reach = r + skin + part_gap(tool, pi);
                         if let Some((c, rad)) = spheres[ti][pi]
-                            && (x - c).length_squared() > (rad + reach) * (rad + reach) {
-                                continue;
-                            }
+                            && (x - c).length_squared() > (rad + reach) * (rad + reach)
+                        {
+                            continue;
+                        }
                         let y = pose.to_body(x);
                         let tri_start = out.tris.len() as u32;
                         let near = match &part.shape {

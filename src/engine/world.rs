@@ -57,6 +57,10 @@ pub struct BondBreak {
     pub step: u64,
     /// Midpoint of the two balls then [m].
     pub position: DVec3,
+    /// Largest tensile stress in the bond when it broke [Pa].
+    pub sigma_max: f64,
+    /// Largest shear stress in the bond when it broke [Pa].
+    pub tau_max: f64,
 }
 
 /// Which kind of bond the world's bond records are.
@@ -189,11 +193,12 @@ impl World {
             )));
         }
         if let TimeStep::Fixed(dt) = params.time_step
-            && !(dt > 0.0 && dt.is_finite()) {
-                return Err(ConfigError(format!(
-                    "dt must be > 0 s and finite, got {dt}"
-                )));
-            }
+            && !(dt > 0.0 && dt.is_finite())
+        {
+            return Err(ConfigError(format!(
+                "dt must be > 0 s and finite, got {dt}"
+            )));
+        }
         for (k, b) in balls.iter().enumerate() {
             let ok = b.radius > 0.0
                 && b.density > 0.0
@@ -612,6 +617,7 @@ impl World {
             return Err(self.unstable("a ball position became NaN or infinite".into()));
         }
         self.time += dt;
+        self.step += 1;
         // 2. Tool poses.
         for (k, t) in self.tools.iter().enumerate() {
             self.poses[k] = t.motion.pose(self.time);
@@ -633,7 +639,6 @@ impl World {
         let _s1 = std::time::Instant::now();
         self.forces::<E>(dt, true);
         let _s2 = std::time::Instant::now();
-        self.step += 1;
         // 7. Stability.
         let (vmax2, anybad) = self.last_speed;
         unsafe {
@@ -699,7 +704,7 @@ impl World {
             own,
         };
         let simd = cpu_has_avx2();
-        let broken: Vec<Vec<(u32, BreakMode)>> = (0..nb.div_ceil(PAIR_BALL_CHUNK))
+        let broken: Vec<Vec<(u32, BreakMode, u32)>> = (0..nb.div_ceil(PAIR_BALL_CHUNK))
             .into_par_iter()
             .map(|c| {
                 let b0 = c * PAIR_BALL_CHUNK;
@@ -707,15 +712,23 @@ impl World {
                 pass.run::<E>(b0, b1, simd)
             })
             .collect();
-        for (bidx, mode) in broken.into_iter().flatten() {
-            let bd = &self.bonds[bidx as usize];
-            let mid = 0.5 * (self.balls.pos[bd.i as usize] + self.balls.pos[bd.j as usize]);
+        for (bidx, mode, k) in broken.into_iter().flatten() {
+            let shift = self.pair_shift(k as usize);
+            let bd = &mut self.bonds[bidx as usize];
+            let mid = 0.5 * (self.balls.pos[bd.i as usize] + self.balls.pos[bd.j as usize] + shift);
             self.breaks.push(BondBreak {
                 bond: bidx,
                 mode,
                 step: self.step,
                 position: mid,
+                sigma_max: bd.sigma_max(),
+                tau_max: bd.tau_max(),
             });
+            // A broken bond carries nothing.
+            bd.fn_ = 0.0;
+            bd.fs = DVec3::ZERO;
+            bd.mn = 0.0;
+            bd.ms = DVec3::ZERO;
         }
         let _t1 = std::time::Instant::now();
         // 5. Tools.
@@ -1011,7 +1024,7 @@ fn cpu_has_avx2() -> bool {
 }
 
 impl PairPass<'_> {
-    fn run<const E: bool>(&self, b0: usize, b1: usize, simd: bool) -> Vec<(u32, BreakMode)> {
+    fn run<const E: bool>(&self, b0: usize, b1: usize, simd: bool) -> Vec<(u32, BreakMode, u32)> {
         #[cfg(target_arch = "x86_64")]
         if simd {
             // SAFETY: the processor has AVX2 (checked by the caller).
@@ -1023,66 +1036,73 @@ impl PairPass<'_> {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn run_avx2<const E: bool>(&self, b0: usize, b1: usize) -> Vec<(u32, BreakMode)> {
+    unsafe fn run_avx2<const E: bool>(&self, b0: usize, b1: usize) -> Vec<(u32, BreakMode, u32)> {
         self.run_plain::<E>(b0, b1)
     }
 
     #[inline(always)]
-    fn run_plain<const E: bool>(&self, b0: usize, b1: usize) -> Vec<(u32, BreakMode)> {
+    fn run_plain<const E: bool>(&self, b0: usize, b1: usize) -> Vec<(u32, BreakMode, u32)> {
         let mut out = Vec::new();
-            for i in b0..b1 {
-                let xi = self.balls.pos[i];
-                let vi = self.balls.vel[i];
-                let wi = self.balls.omega[i];
-                let ri = self.balls.radius[i];
-                let mi = &self.balls.mat[i];
-                let mut fi = DVec3::ZERO;
-                let mut ti = DVec3::ZERO;
-                for k in self.pairs.start[i] as usize..self.pairs.start[i + 1] as usize {
-                    let j = self.pairs.j[k] as usize;
-                    let xj = if self.periodic {
-                        self.balls.pos[j] + self.pairs.shift[k]
-                    } else {
-                        self.balls.pos[j]
-                    };
-                    let pb = PairBalls {
-                        xi,
-                        xj,
-                        vi,
-                        vj: self.balls.vel[j],
-                        wi,
-                        wj: self.balls.omega[j],
-                        ri,
-                        rj: self.balls.radius[j],
-                        mi,
-                        mj: &self.balls.mat[j],
-                    };
-                    let bidx = self.pairs.bond[k];
-                    // SAFETY: the pairs of ball i belong to this task only, and each bond
-                    // belongs to exactly one pair of the list.
-                    let (s, slot) = unsafe { (self.st.at(k), self.sl.at(k)) };
-                    let bond = if bidx == NO_BOND {
-                        None
-                    } else {
-                        Some(unsafe { self.bp.at(bidx as usize) })
-                    };
-                    let mut local = PairDissipation::default();
-                    let (pf, brk) =
-                        pair_interaction::<E>(s, bond, self.contact_bond, &pb, &self.law, self.dt, &mut local);
-                    fi -= pf.f;
-                    ti += pf.ti;
-                    *slot = JSlot { f: pf.f, t: pf.tj };
-                    if E {
-                        // SAFETY: as above, slot k is this task's.
-                        unsafe { *self.dp.at(k) = local };
-                    }
-                    if let Some(m) = brk {
-                        out.push((bidx, m));
-                    }
+        for i in b0..b1 {
+            let xi = self.balls.pos[i];
+            let vi = self.balls.vel[i];
+            let wi = self.balls.omega[i];
+            let ri = self.balls.radius[i];
+            let mi = &self.balls.mat[i];
+            let mut fi = DVec3::ZERO;
+            let mut ti = DVec3::ZERO;
+            for k in self.pairs.start[i] as usize..self.pairs.start[i + 1] as usize {
+                let j = self.pairs.j[k] as usize;
+                let xj = if self.periodic {
+                    self.balls.pos[j] + self.pairs.shift[k]
+                } else {
+                    self.balls.pos[j]
+                };
+                let pb = PairBalls {
+                    xi,
+                    xj,
+                    vi,
+                    vj: self.balls.vel[j],
+                    wi,
+                    wj: self.balls.omega[j],
+                    ri,
+                    rj: self.balls.radius[j],
+                    mi,
+                    mj: &self.balls.mat[j],
+                };
+                let bidx = self.pairs.bond[k];
+                // SAFETY: the pairs of ball i belong to this task only, and each bond
+                // belongs to exactly one pair of the list.
+                let (s, slot) = unsafe { (self.st.at(k), self.sl.at(k)) };
+                let bond = if bidx == NO_BOND {
+                    None
+                } else {
+                    Some(unsafe { self.bp.at(bidx as usize) })
+                };
+                let mut local = PairDissipation::default();
+                let (pf, brk) = pair_interaction::<E>(
+                    s,
+                    bond,
+                    self.contact_bond,
+                    &pb,
+                    &self.law,
+                    self.dt,
+                    &mut local,
+                );
+                fi -= pf.f;
+                ti += pf.ti;
+                *slot = JSlot { f: pf.f, t: pf.tj };
+                if E {
+                    // SAFETY: as above, slot k is this task's.
+                    unsafe { *self.dp.at(k) = local };
                 }
-                // SAFETY: ball i belongs to this task.
-                unsafe { *self.own.at(i) = (fi, ti) };
+                if let Some(m) = brk {
+                    out.push((bidx, m, k as u32));
+                }
             }
+            // SAFETY: ball i belongs to this task.
+            unsafe { *self.own.at(i) = (fi, ti) };
+        }
         out
     }
 }

@@ -149,10 +149,12 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
             if steps.is_multiple_of(check_every) {
                 ke = world.balls.kinetic_energy();
                 if let Some(lim) = st.ke_per_ball_j
-                    && ke / n < lim && world.time > 0.05 * st.max_s {
-                        converged = true;
-                        break;
-                    }
+                    && ke / n < lim
+                    && world.time > 0.05 * st.max_s
+                {
+                    converged = true;
+                    break;
+                }
                 let p = Progress {
                     stage: Stage::Settle,
                     step: steps,
@@ -186,10 +188,11 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
     world.params.local_damping = run_damping;
     let mut bonds_installed = 0;
     if status == Status::Done
-        && let Some(b) = &bonds {
-            install_bonds(&mut world, b);
-            bonds_installed = world.bonds.len();
-        }
+        && let Some(b) = &bonds
+    {
+        install_bonds(&mut world, b);
+        bonds_installed = world.bonds.len();
+    }
     let dt = world.dt_info.dt;
     // Run length: a step count, or simulated time (the automatic step may change on the way).
     let steps_est =

@@ -71,15 +71,16 @@ pub fn parse_granular_data(text: &str, field: &str) -> Result<Vec<DataAtom>, Fie
         });
     }
     if let Some(n) = declared
-        && n != atoms.len() {
-            return Err(field_err(
-                field,
-                format!(
-                    "header declares {n} atoms, the Atoms section has {}",
-                    atoms.len()
-                ),
-            ));
-        }
+        && n != atoms.len()
+    {
+        return Err(field_err(
+            field,
+            format!(
+                "header declares {n} atoms, the Atoms section has {}",
+                atoms.len()
+            ),
+        ));
+    }
     if atoms.is_empty() {
         return Err(field_err(field, "no atoms found"));
     }

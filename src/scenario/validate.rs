@@ -164,12 +164,13 @@ fn validate_soil(s: &Soil) -> Result<(), FieldError> {
                 }
             }
             if let Some(n) = count
-                && (*n == 0 || *n > MAX_BALLS) {
-                    return Err(field_err(
-                        "soil.packing.count",
-                        format!("must be in [1, {MAX_BALLS}], got {n}"),
-                    ));
-                }
+                && (*n == 0 || *n > MAX_BALLS)
+            {
+                return Err(field_err(
+                    "soil.packing.count",
+                    format!("must be in [1, {MAX_BALLS}], got {n}"),
+                ));
+            }
         }
         Packing::List { balls } => {
             if balls.is_empty() || balls.len() > MAX_BALLS {
@@ -487,9 +488,10 @@ fn validate_run(r: &RunSpec) -> Result<(), FieldError> {
         in_range_open_low("run.skin_m", s, 0.0, 10.0, "m")?;
     }
     if let Some(k) = r.record_every
-        && k == 0 {
-            return Err(field_err("run.record_every", "must be at least 1 step"));
-        }
+        && k == 0
+    {
+        return Err(field_err("run.record_every", "must be at least 1 step"));
+    }
     if let Some(v) = r.max_speed_m_s {
         in_range_open_low("run.max_speed_m_s", v, 0.0, 1e6, "m/s")?;
     }
