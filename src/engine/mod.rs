@@ -8,6 +8,7 @@ pub mod balls;
 pub mod contact;
 pub mod energy;
 pub mod geometry;
+pub mod lanes;
 pub mod math;
 pub mod neighbor;
 pub mod pair_kernel;

@@ -87,13 +87,14 @@ impl ParallelBond {
     /// Second moment I = pi R_bar^4 / 4 [m^4].
     #[inline(always)]
     pub fn inertia(&self) -> f64 {
-        0.25 * PI * self.radius.powi(4)
+        let r2 = self.radius * self.radius;
+        0.25 * PI * (r2 * r2)
     }
 
     /// Polar moment J = pi R_bar^4 / 2 [m^4].
     #[inline(always)]
     pub fn polar(&self) -> f64 {
-        0.5 * PI * self.radius.powi(4)
+        2.0 * self.inertia()
     }
 
     /// Maximum tensile stress sigma_max = -F_n / A + |M_s| R_bar / I [Pa].

@@ -21,7 +21,8 @@ use super::contact::{ContactConstants, series};
 use super::energy::{EnergyLedger, EnergyState};
 use super::math::sgn0;
 use super::neighbor::{BuildInput, NO_BOND, PairList, build_pairs};
-use super::pair_kernel::{PairBalls, PairDissipation, pair_interaction};
+use super::lanes::{BondIn, F, LaneIn, V, W, pairs4};
+use super::pair_kernel::{PairBalls, PairDissipation, PairForce, pair_interaction};
 use super::parallel_bond::{BondProps, BreakMode, ContactBondProps, ParallelBond};
 use super::params::{Dashpot, SimParams, TimeStep};
 use super::periodic::PeriodicBox;
@@ -37,12 +38,7 @@ pub static mut PROF: [f64; 5] = [0.0; 5];
 /// thread count).
 const PAIR_BALL_CHUNK: usize = 512;
 
-/// What a pair leaves for its second ball; the first ball sums its pairs directly.
-#[derive(Clone, Copy, Debug, Default)]
-struct JSlot {
-    f: DVec3,
-    t: DVec3,
-}
+
 /// Balls per parallel work unit.
 const BALL_CHUNK: usize = 1024;
 
@@ -140,8 +136,7 @@ pub struct World {
     pub pairs: PairList,
     /// Ball-tool candidates.
     pub tool_list: ToolContactList,
-    slots: Vec<JSlot>,
-    own: Vec<(DVec3, DVec3)>,
+    slots: Vec<PairForce>,
     diss: Vec<PairDissipation>,
     tool_slots: Vec<ToolSlot>,
     damp_diss: Vec<f64>,
@@ -242,7 +237,6 @@ impl World {
             pairs: PairList::default(),
             tool_list: ToolContactList::default(),
             slots: Vec::new(),
-            own: vec![(DVec3::ZERO, DVec3::ZERO); n],
             diss: Vec::new(),
             tool_slots: Vec::new(),
             damp_diss: vec![0.0; n],
@@ -411,9 +405,7 @@ impl World {
             self.params.skin,
             &old_tools,
         );
-        self.slots.resize(self.pairs.len(), JSlot::default());
-        self.own
-            .resize(self.balls.len(), (DVec3::ZERO, DVec3::ZERO));
+        self.slots.resize(self.pairs.len(), PairForce::default());
         self.tool_slots
             .resize(self.tool_list.cands.len(), ToolSlot::default());
         if self.params.track_energy {
@@ -688,7 +680,6 @@ impl World {
         let pairs = &self.pairs;
         let balls = &self.balls;
         let periodic = !pairs.shift.is_empty();
-        let own = SyncPtr(self.own.as_mut_ptr());
         let nb = balls.len();
         let pass = PairPass {
             pairs,
@@ -701,7 +692,6 @@ impl World {
             sl,
             bp,
             dp,
-            own,
         };
         let simd = cpu_has_avx2();
         let broken: Vec<Vec<(u32, BreakMode, u32)>> = (0..nb.div_ceil(PAIR_BALL_CHUNK))
@@ -760,7 +750,6 @@ impl World {
         let alpha = self.params.local_damping;
         let h = 0.5 * dt;
         let slots = &self.slots;
-        let own_forces = &self.own;
         let tslots = &self.tool_slots;
         let tstart = &self.tool_list.ball_start;
         let b = &mut self.balls;
@@ -782,15 +771,16 @@ impl World {
                     let m = &mat[i];
                     let mut f = g * m.mass;
                     let mut t = DVec3::ZERO;
-                    let (fo_i, to_i) = own_forces[i];
-                    f += fo_i;
-                    t += to_i;
+                    for s in &slots[pairs.start[i] as usize..pairs.start[i + 1] as usize] {
+                        f -= s.f;
+                        t += s.ti;
+                    }
                     for &p in
                         &pairs.as_j[pairs.as_j_start[i] as usize..pairs.as_j_start[i + 1] as usize]
                     {
                         let s = &slots[p as usize];
                         f += s.f;
-                        t += s.t;
+                        t += s.tj;
                     }
                     for s in &tslots[tstart[i] as usize..tstart[i + 1] as usize] {
                         f += s.f;
@@ -1004,10 +994,9 @@ struct PairPass<'a> {
     contact_bond: Option<ContactBondProps>,
     dt: f64,
     st: SyncPtr<super::neighbor::PairState>,
-    sl: SyncPtr<JSlot>,
+    sl: SyncPtr<PairForce>,
     bp: SyncPtr<ParallelBond>,
     dp: SyncPtr<PairDissipation>,
-    own: SyncPtr<(DVec3, DVec3)>,
 }
 
 /// Whether this processor runs the AVX2 build of the hot loops (same results bit for bit:
@@ -1040,68 +1029,226 @@ impl PairPass<'_> {
         self.run_plain::<E>(b0, b1)
     }
 
+    /// One pair through the general path.
     #[inline(always)]
-    fn run_plain<const E: bool>(&self, b0: usize, b1: usize) -> Vec<(u32, BreakMode, u32)> {
-        let mut out = Vec::new();
-        for i in b0..b1 {
-            let xi = self.balls.pos[i];
-            let vi = self.balls.vel[i];
-            let wi = self.balls.omega[i];
-            let ri = self.balls.radius[i];
-            let mi = &self.balls.mat[i];
-            let mut fi = DVec3::ZERO;
-            let mut ti = DVec3::ZERO;
-            for k in self.pairs.start[i] as usize..self.pairs.start[i + 1] as usize {
-                let j = self.pairs.j[k] as usize;
-                let xj = if self.periodic {
-                    self.balls.pos[j] + self.pairs.shift[k]
-                } else {
-                    self.balls.pos[j]
-                };
-                let pb = PairBalls {
-                    xi,
-                    xj,
-                    vi,
-                    vj: self.balls.vel[j],
-                    wi,
-                    wj: self.balls.omega[j],
-                    ri,
-                    rj: self.balls.radius[j],
-                    mi,
-                    mj: &self.balls.mat[j],
-                };
-                let bidx = self.pairs.bond[k];
-                // SAFETY: the pairs of ball i belong to this task only, and each bond
-                // belongs to exactly one pair of the list.
-                let (s, slot) = unsafe { (self.st.at(k), self.sl.at(k)) };
-                let bond = if bidx == NO_BOND {
-                    None
-                } else {
-                    Some(unsafe { self.bp.at(bidx as usize) })
-                };
-                let mut local = PairDissipation::default();
-                let (pf, brk) = pair_interaction::<E>(
-                    s,
-                    bond,
-                    self.contact_bond,
-                    &pb,
-                    &self.law,
-                    self.dt,
-                    &mut local,
-                );
-                fi -= pf.f;
-                ti += pf.ti;
-                *slot = JSlot { f: pf.f, t: pf.tj };
-                if E {
-                    // SAFETY: as above, slot k is this task's.
-                    unsafe { *self.dp.at(k) = local };
+    fn scalar_pair<const E: bool>(&self, k: usize, out: &mut Vec<(u32, BreakMode, u32)>) {
+        let b = self.balls;
+        let i = self.pairs.i[k] as usize;
+        let j = self.pairs.j[k] as usize;
+        let xj = if self.periodic {
+            b.pos[j] + self.pairs.shift[k]
+        } else {
+            b.pos[j]
+        };
+        let pb = PairBalls {
+            xi: b.pos[i],
+            xj,
+            vi: b.vel[i],
+            vj: b.vel[j],
+            wi: b.omega[i],
+            wj: b.omega[j],
+            ri: b.radius[i],
+            rj: b.radius[j],
+            mi: &b.mat[i],
+            mj: &b.mat[j],
+        };
+        let bidx = self.pairs.bond[k];
+        // SAFETY: pair k belongs to this task only, and each bond to exactly one pair.
+        let (s, slot) = unsafe { (self.st.at(k), self.sl.at(k)) };
+        let bond = if bidx == NO_BOND {
+            None
+        } else {
+            Some(unsafe { self.bp.at(bidx as usize) })
+        };
+        let mut local = PairDissipation::default();
+        let (pf, brk) = pair_interaction::<E>(
+            s,
+            bond,
+            self.contact_bond,
+            &pb,
+            &self.law,
+            self.dt,
+            &mut local,
+        );
+        *slot = pf;
+        if E {
+            // SAFETY: as above, slot k is this task's.
+            unsafe { *self.dp.at(k) = local };
+        }
+        if let Some(m) = brk {
+            out.push((bidx, m, k as u32));
+        }
+    }
+
+    /// Four pairs through the lane path (the general path when a lane needs it).
+    #[inline(always)]
+    fn group(&self, ks: &[u32; W], bonded: bool, out: &mut Vec<(u32, BreakMode, u32)>) {
+        let b = self.balls;
+        // Build each lane vector from its four values at once (no store-to-load stalls).
+        let kk = ks.map(|k| k as usize);
+        let ii = kk.map(|k| self.pairs.i[k] as usize);
+        let jj = kk.map(|k| self.pairs.j[k] as usize);
+        let shift = |l: usize| {
+            if self.periodic {
+                self.pairs.shift[kk[l]]
+            } else {
+                DVec3::ZERO
+            }
+        };
+        let sh = [shift(0), shift(1), shift(2), shift(3)];
+        macro_rules! f4 {
+            (|$l:ident| $e:expr) => {
+                F([
+                    { let $l = 0; $e },
+                    { let $l = 1; $e },
+                    { let $l = 2; $e },
+                    { let $l = 3; $e },
+                ])
+            };
+        }
+        macro_rules! v4 {
+            (|$l:ident| $e:expr) => {
+                V {
+                    x: f4!(|$l| ($e).x),
+                    y: f4!(|$l| ($e).y),
+                    z: f4!(|$l| ($e).z),
                 }
-                if let Some(m) = brk {
+            };
+        }
+        // SAFETY (for the reads below): the pairs and bonds of this group belong to this
+        // task only.
+        let st = kk.map(|k| unsafe { &*self.st.at(k) });
+        let inp = LaneIn {
+            xi: v4!(|l| b.pos[ii[l]]),
+            xj: v4!(|l| b.pos[jj[l]] + sh[l]),
+            vi: v4!(|l| b.vel[ii[l]]),
+            vj: v4!(|l| b.vel[jj[l]]),
+            wi: v4!(|l| b.omega[ii[l]]),
+            wj: v4!(|l| b.omega[jj[l]]),
+            ri: f4!(|l| b.radius[ii[l]]),
+            rj: f4!(|l| b.radius[jj[l]]),
+            kni: f4!(|l| b.mat[ii[l]].kn),
+            knj: f4!(|l| b.mat[jj[l]].kn),
+            ksi: f4!(|l| b.mat[ii[l]].ks),
+            ksj: f4!(|l| b.mat[jj[l]].ks),
+            mui: f4!(|l| b.mat[ii[l]].mu),
+            muj: f4!(|l| b.mat[jj[l]].mu),
+            mi: f4!(|l| b.mat[ii[l]].mass),
+            mj: f4!(|l| b.mat[jj[l]].mass),
+            fs: v4!(|l| st[l].hist.fs),
+            n_prev: v4!(|l| st[l].n_prev),
+        };
+        let bin = if bonded {
+            let bd = kk.map(|k| unsafe { &*self.bp.at(self.pairs.bond[k] as usize) });
+            BondIn {
+                radius: f4!(|l| bd[l].radius),
+                kn: f4!(|l| bd[l].props.kn),
+                ks: f4!(|l| bd[l].props.ks),
+                tensile: f4!(|l| bd[l].props.tensile),
+                shear: f4!(|l| bd[l].props.shear),
+                fn_: f4!(|l| bd[l].fn_),
+                fs: v4!(|l| bd[l].fs),
+                mn: f4!(|l| bd[l].mn),
+                ms: v4!(|l| bd[l].ms),
+            }
+        } else {
+            BondIn::default()
+        };
+        let Some(o) = pairs4(&inp, bonded.then_some(&bin), &self.law, self.dt) else {
+            for &k in ks {
+                self.scalar_pair::<false>(k as usize, out);
+            }
+            return;
+        };
+        let g = |v: &V, l: usize| DVec3::new(v.x.0[l], v.y.0[l], v.z.0[l]);
+        for (l, &k) in ks.iter().enumerate() {
+            let k = k as usize;
+            // SAFETY: pair k, its slot and its bond belong to this task only.
+            let (st, slot) = unsafe { (self.st.at(k), self.sl.at(k)) };
+            *slot = PairForce {
+                f: g(&o.f, l),
+                ti: g(&o.ti, l),
+                tj: g(&o.tj, l),
+            };
+            st.hist.fs = g(&o.fs, l);
+            st.n_prev = g(&o.n, l);
+            if bonded {
+                let bidx = self.pairs.bond[k];
+                let bd = unsafe { self.bp.at(bidx as usize) };
+                bd.fn_ = o.bond.fn_.0[l];
+                bd.fs = g(&o.bond.fs, l);
+                bd.mn = o.bond.mn.0[l];
+                bd.ms = g(&o.bond.ms, l);
+                let mode = if o.tension.0[l] {
+                    Some(BreakMode::Tension)
+                } else if o.shear.0[l] {
+                    Some(BreakMode::Shear)
+                } else {
+                    None
+                };
+                if let Some(m) = mode {
+                    bd.broken = Some(m);
                     out.push((bidx, m, k as u32));
                 }
             }
-            // SAFETY: ball i belongs to this task.
-            unsafe { *self.own.at(i) = (fi, ti) };
+        }
+    }
+
+    #[inline(always)]
+    fn run_plain<const E: bool>(&self, b0: usize, b1: usize) -> Vec<(u32, BreakMode, u32)> {
+        let mut out = Vec::new();
+        let p0 = self.pairs.start[b0] as usize;
+        let p1 = self.pairs.start[b1] as usize;
+        let lanes_ok = !E && self.law.rolling_mu == 0.0 && self.contact_bond.is_none();
+        if !lanes_ok {
+            for k in p0..p1 {
+                self.scalar_pair::<E>(k, &mut out);
+            }
+            return out;
+        }
+        let b = self.balls;
+        let mut plain = [0u32; W];
+        let mut np = 0;
+        let mut bonded = [0u32; W];
+        let mut nbd = 0;
+        for k in p0..p1 {
+            let i = self.pairs.i[k] as usize;
+            let j = self.pairs.j[k] as usize;
+            let xj = if self.periodic {
+                b.pos[j] + self.pairs.shift[k]
+            } else {
+                b.pos[j]
+            };
+            let d2 = (xj - b.pos[i]).length_squared();
+            let sum_r = b.radius[i] + b.radius[j];
+            let bidx = self.pairs.bond[k];
+            // SAFETY: each bond belongs to exactly one pair of this task.
+            let intact = bidx != NO_BOND && unsafe { self.bp.at(bidx as usize) }.broken.is_none();
+            if intact {
+                bonded[nbd] = k as u32;
+                nbd += 1;
+                if nbd == W {
+                    self.group(&bonded, true, &mut out);
+                    nbd = 0;
+                }
+            } else if d2 < sum_r * sum_r {
+                plain[np] = k as u32;
+                np += 1;
+                if np == W {
+                    self.group(&plain, false, &mut out);
+                    np = 0;
+                }
+            } else {
+                // SAFETY: pair k and its slot belong to this task only.
+                let (st, slot) = unsafe { (self.st.at(k), self.sl.at(k)) };
+                if st.n_prev != DVec3::ZERO {
+                    *st = super::neighbor::PairState::default();
+                }
+                *slot = PairForce::default();
+            }
+        }
+        for &k in plain[..np].iter().chain(&bonded[..nbd]) {
+            self.scalar_pair::<false>(k as usize, &mut out);
         }
         out
     }
