@@ -1,0 +1,277 @@
+//! The scenario format and the `soilbin run` command: validation messages, outputs, the
+//! result schema, instability, property fields and reruns.
+
+use serde_json::{Value, json};
+use soilbin::scenario::{self, Scenario};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("soilbin-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small bed of balls on a floor with a blade moving through it (about 200 balls).
+fn small_blade() -> Value {
+    json!({
+        "name": "small blade",
+        "seed": 3,
+        "soil": {
+            "packing": {"kind": "box", "lo_m": [0.0, 0.0, 0.0], "hi_m": [0.15, 0.06, 0.06],
+                        "radius_m": {"min": 0.005, "max": 0.006}},
+            "kn_n_m": 1e4, "ks_n_m": 1e4, "mu": 0.5
+        },
+        "contact": {"dashpot": {"kind": "critical", "beta_n": 0.3}},
+        "container": {"lo_m": [0.0, 0.0, 0.0], "hi_m": [0.15, 0.06, 0.2],
+                      "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.4}},
+        "tools": [{
+            "name": "blade",
+            "parts": [{"name": "blade",
+                       "shape": {"kind": "box", "center_m": [0.02, 0.03, 0.05], "size_m": [0.006, 0.04, 0.06]},
+                       "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.4}}],
+            "motion": {"velocity_m_s": [0.5, 0.0, 0.0], "pivot_m": [0.02, 0.03, 0.05]},
+            "pass_length_m": 0.02
+        }],
+        "settle": {"max_s": 0.15, "local_damping": 0.7},
+        "run": {"duration_s": 0.12, "record_every": 20}
+    })
+}
+
+fn parse(v: Value) -> Result<Scenario, String> {
+    serde_json::from_value(v).map_err(|e| e.to_string())
+}
+
+fn build_err(v: Value) -> String {
+    let sc = parse(v).expect("parses");
+    match scenario::build_world(&sc, Path::new(".")) {
+        Ok(_) => panic!("expected a validation error"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn unknown_field_is_rejected_with_its_name() {
+    let mut v = small_blade();
+    v["soil"]["kn_typo"] = json!(1.0);
+    let e = parse(v).unwrap_err();
+    assert!(e.contains("kn_typo"), "{e}");
+}
+
+#[test]
+fn out_of_range_value_names_field_and_range() {
+    let mut v = small_blade();
+    v["soil"]["packing"]["radius_m"]["min"] = json!(-0.001);
+    let e = build_err(v);
+    assert!(e.contains("soil.packing.radius_m.min"), "{e}");
+    assert!(e.contains("(0, 10]"), "{e}");
+
+    let mut v = small_blade();
+    v["run"]["local_damping"] = json!(1.5);
+    let e = build_err(v);
+    assert!(
+        e.contains("run.local_damping") && e.contains("[0, 1)"),
+        "{e}"
+    );
+
+    let mut v = small_blade();
+    v["tools"][0]["parts"][0]["material"]["mu"] = json!(-1);
+    let e = build_err(v);
+    assert!(e.contains("tools[0].parts[0].material.mu"), "{e}");
+
+    let mut v = small_blade();
+    v["run"]["time_step"] = json!({"kind": "fixed", "dt_s": 0.0});
+    let e = build_err(v);
+    assert!(e.contains("run.time_step.dt_s"), "{e}");
+}
+
+#[test]
+fn non_finite_and_huge_numbers_are_rejected() {
+    // JSON has no NaN or infinity; a number too large for f64 is a parse error.
+    let text = serde_json::to_string(&small_blade())
+        .unwrap()
+        .replace("\"kn_n_m\":10000.0", "\"kn_n_m\":1e400");
+    assert!(serde_json::from_str::<Scenario>(&text).is_err());
+    let mut v = small_blade();
+    v["soil"]["kn_n_m"] = json!(1e13);
+    let e = build_err(v);
+    assert!(e.contains("soil.kn_n_m"), "{e}");
+}
+
+#[test]
+fn a_box_too_small_for_the_requested_count_is_reported() {
+    let mut v = small_blade();
+    v["soil"]["packing"]["count"] = json!(1_000_000);
+    let e = build_err(v);
+    assert!(
+        e.contains("soil.packing.count") && e.contains("holds at most"),
+        "{e}"
+    );
+}
+
+fn run_cli(v: &Value, dir: &Path, threads: usize) -> (i32, Value, String) {
+    let sc = dir.join("scenario.json");
+    std::fs::write(&sc, serde_json::to_string_pretty(v).unwrap()).unwrap();
+    let out = dir.join("out");
+    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .args([
+            "run",
+            sc.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .args(["--threads", &threads.to_string()])
+        .output()
+        .unwrap();
+    let code = o.status.code().unwrap_or(-1);
+    let doc = std::fs::read_to_string(out.join("result.json"))
+        .map(|t| serde_json::from_str(&t).unwrap())
+        .unwrap_or(Value::Null);
+    let csv = std::fs::read_to_string(out.join("timeseries.csv")).unwrap_or_default();
+    (code, doc, csv)
+}
+
+/// Every key the schema marks required, checked in a document.
+fn check_required(schema: &Value, doc: &Value, path: &str) {
+    if let Some(req) = schema.get("required").and_then(|r| r.as_array()) {
+        for k in req {
+            let k = k.as_str().unwrap();
+            assert!(
+                doc.get(k).is_some(),
+                "result.json lacks `{path}{k}` required by the schema"
+            );
+        }
+    }
+    if let (Some(props), Some(obj)) = (
+        schema.get("properties").and_then(|p| p.as_object()),
+        doc.as_object(),
+    ) {
+        for (k, sub) in props {
+            if let Some(d) = obj.get(k) {
+                if d.is_object() {
+                    check_required(sub, d, &format!("{path}{k}."));
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn run_writes_result_and_timeseries_as_the_schema_says() {
+    let dir = tmp("run");
+    let (code, doc, csv) = run_cli(&small_blade(), &dir, 2);
+    assert_eq!(code, 0, "exit code");
+    let schema: Value = serde_json::from_str(
+        &std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/api/result.schema.json"
+        ))
+        .unwrap(),
+    )
+    .unwrap();
+    check_required(&schema, &doc, "");
+    assert_eq!(doc["status"], "done");
+    let d = &doc["summary"]["draft_n"];
+    assert!(d["passes"].as_u64().unwrap() >= 3, "{d}");
+    // The blade pushes soil: the draft is positive and of a plausible size for ~200 balls.
+    let draft = d["mean"].as_f64().unwrap();
+    assert!(draft > 0.0 && draft < 100.0, "draft {draft}");
+    let header = csv.lines().next().unwrap();
+    for col in [
+        "t_s",
+        "blade_fx_n",
+        "blade_tz_nm",
+        "floor_fz_n",
+        "draft_n",
+        "vertical_n",
+        "lateral_n",
+        "ke_j",
+        "bonds_broken",
+    ] {
+        assert!(
+            header.split(',').any(|c| c == col),
+            "missing column {col} in {header}"
+        );
+    }
+    assert!(csv.lines().count() > 10);
+}
+
+#[test]
+fn same_scenario_same_result_on_one_and_two_threads_and_on_rerun() {
+    let a = run_cli(&small_blade(), &tmp("t1"), 1).1;
+    let b = run_cli(&small_blade(), &tmp("t2"), 2).1;
+    assert_eq!(a["provenance"]["state_hash"], b["provenance"]["state_hash"]);
+    assert_eq!(a["summary"]["draft_n"], b["summary"]["draft_n"]);
+    // The resolved scenario in the provenance reruns bit for bit.
+    let c = run_cli(&a["provenance"]["scenario"], &tmp("rerun"), 2).1;
+    assert_eq!(a["provenance"]["state_hash"], c["provenance"]["state_hash"]);
+}
+
+#[test]
+fn unstable_run_stops_with_status_and_reason() {
+    let mut v = small_blade();
+    // A step 50 times the stable one: the contacts explode.
+    v["run"]["time_step"] = json!({"kind": "fixed", "dt_s": 0.02});
+    v["settle"] = Value::Null;
+    let (code, doc, _) = run_cli(&v, &tmp("unstable"), 1);
+    assert_eq!(code, 3, "exit code of an unstable run");
+    assert_eq!(doc["status"], "unstable");
+    let r = doc["reason"].as_str().unwrap();
+    assert!(r.contains("runaway") || r.contains("NaN"), "{r}");
+}
+
+#[test]
+fn property_fields_set_ball_and_bond_properties_by_depth() {
+    let balls: Vec<Value> = (0..6)
+        .map(|k| json!({"pos_m": [0.0, 0.0, 0.01 + 0.0199 * k as f64], "radius_m": 0.01}))
+        .collect();
+    let v = json!({
+        "soil": {
+            "packing": {"kind": "list", "balls": balls},
+            "kn_n_m": {"kind": "linear_depth", "at_surface": 1e4, "per_m": 1e5, "surface_z": 0.2},
+            "ks_n_m": 1e4, "mu": 0.5
+        },
+        "bonds": {"kind": "parallel", "kn_pa_m": {"kind": "linear_depth", "at_surface": 1e6, "per_m": 1e7, "surface_z": 0.2},
+                  "ks_pa_m": 1e6, "tensile_pa": 1e5, "shear_pa": 1e5, "gap_tol_m": 0.001},
+        "run": {"steps": 1}
+    });
+    let sc = parse(v).unwrap();
+    let mut built = scenario::build_world(&sc, Path::new(".")).unwrap();
+    for k in 0..6 {
+        let z = built.world.balls.pos[k].z;
+        let want = 1e4 + 1e5 * (0.2 - z);
+        assert!(
+            (built.world.balls.mat[k].kn - want).abs() <= 1e-9 * want,
+            "ball {k}"
+        );
+    }
+    scenario::build::install_bonds(&mut built.world, built.bonds.as_ref().unwrap());
+    assert_eq!(
+        built.world.bonds.len(),
+        5,
+        "a column of 6 touching balls has 5 bonds"
+    );
+    for b in &built.world.bonds {
+        let zm =
+            0.5 * (built.world.balls.pos[b.i as usize].z + built.world.balls.pos[b.j as usize].z);
+        let want = 1e6 + 1e7 * (0.2 - zm);
+        assert!((b.props.kn - want).abs() <= 1e-9 * want);
+    }
+}
+
+#[test]
+fn examples_parse_and_validate() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples");
+    let mut n = 0;
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "json") {
+            let sc = soilbin::cli::load_scenario(&p).unwrap();
+            scenario::validate::validate(&sc).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            n += 1;
+        }
+    }
+    assert!(n >= 2);
+}
