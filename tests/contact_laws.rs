@@ -44,7 +44,12 @@ fn dashpot_law(beta: f64, mode: DashpotMode) -> ContactLaw {
 fn free_fall(alpha: f64) -> (f64, f64, f64, f64) {
     let ball = BallSpec::new(DVec3::new(0.0, 0.0, 10.0), CL_R, CL_RHO, CL_KN, CL_KN, 0.5);
     let dt = 1e-4;
-    let p = params(DVec3::new(0.0, 0.0, -CL_G), alpha, ContactLaw::default(), TimeStep::Fixed(dt));
+    let p = params(
+        DVec3::new(0.0, 0.0, -CL_G),
+        alpha,
+        ContactLaw::default(),
+        TimeStep::Fixed(dt),
+    );
     let mut w = World::new(p, &[ball], vec![], None).unwrap();
     w.run(5000).unwrap();
     let v_half = w.balls.vel[0].z;
@@ -56,9 +61,18 @@ fn free_fall(alpha: f64) -> (f64, f64, f64, f64) {
 fn free_fall_no_damping_matches_g_t() {
     // Tolerance 0.5 %: v = -g t, drop = g t^2 / 2 (velocity Verlet is exact for a constant force).
     let (t, v, drop, _) = free_fall(0.0);
+    eprintln!("alpha 0: t {t}, v {v:.6}, drop {drop:.6}");
     assert!((t - 1.0).abs() < 1e-9, "t = {t}");
-    assert!(cl_rel(v, -CL_G * t) < TOL, "v = {v}, expected {}", -CL_G * t);
-    assert!(cl_rel(drop, 0.5 * CL_G * t * t) < TOL, "drop = {drop}, expected {}", 0.5 * CL_G * t * t);
+    assert!(
+        cl_rel(v, -CL_G * t) < TOL,
+        "v = {v}, expected {}",
+        -CL_G * t
+    );
+    assert!(
+        cl_rel(drop, 0.5 * CL_G * t * t) < TOL,
+        "drop = {drop}, expected {}",
+        0.5 * CL_G * t * t
+    );
 }
 
 #[test]
@@ -68,8 +82,13 @@ fn free_fall_local_damping_alpha_0_5_accelerates_at_half_g() {
     let (t, v, drop, v_half) = free_fall(0.5);
     let g2 = 0.5 * CL_G;
     assert!(cl_rel(v, -g2 * t) < TOL, "v = {v}, expected {}", -g2 * t);
-    assert!(cl_rel(drop, 0.5 * g2 * t * t) < TOL, "drop = {drop}, expected {}", 0.5 * g2 * t * t);
+    assert!(
+        cl_rel(drop, 0.5 * g2 * t * t) < TOL,
+        "drop = {drop}, expected {}",
+        0.5 * g2 * t * t
+    );
     let a = -(v - v_half) / 0.5;
+    eprintln!("alpha 0.5: t {t}, v {v:.6}, drop {drop:.6}, a {a:.6}");
     assert!(cl_rel(a, g2) < TOL, "a = {a}, expected {g2}");
 }
 
@@ -93,7 +112,6 @@ struct Impact {
 /// Runs until the gap has closed and opened again, sampling `gap(world)` and the normal
 /// approach velocity `vn(world)` (positive when closing).
 fn run_impact(w: &mut World, gap: impl Fn(&World) -> f64, vn: impl Fn(&World) -> f64) -> Impact {
-    let dt = w.dt_info.dt;
     let mut g_prev = gap(w);
     let mut t_prev = w.time;
     assert!(g_prev > 0.0, "must start apart");
@@ -140,7 +158,14 @@ fn run_impact(w: &mut World, gap: impl Fn(&World) -> f64, vn: impl Fn(&World) ->
 
 /// A ball of stiffness `ball_kn` hits a wall of stiffness `wall_kn` (plane z = 0, normal +z)
 /// at speed `v0`, gravity off, with `dt` = (elastic contact time) / `steps_per_contact`.
-fn wall_impact(ball_kn: f64, wall_kn: f64, v0: f64, alpha: f64, law: ContactLaw, steps_per_contact: f64) -> (Impact, f64) {
+fn wall_impact(
+    ball_kn: f64,
+    wall_kn: f64,
+    v0: f64,
+    alpha: f64,
+    law: ContactLaw,
+    steps_per_contact: f64,
+) -> (Impact, f64) {
     let mut ball = BallSpec::new(DVec3::ZERO, CL_R, CL_RHO, ball_kn, ball_kn, 0.5);
     let m = ball.mass();
     let k = ball_kn * wall_kn / (ball_kn + wall_kn);
@@ -148,10 +173,18 @@ fn wall_impact(ball_kn: f64, wall_kn: f64, v0: f64, alpha: f64, law: ContactLaw,
     let dt = t0 / steps_per_contact;
     ball.pos = DVec3::new(0.0, 0.0, CL_R + 20.0 * v0 * dt);
     ball.vel = DVec3::new(0.0, 0.0, -v0);
-    let wall = cl_plane(DVec3::ZERO, DVec3::Z, ToolMaterial::new(wall_kn, wall_kn, 0.5));
+    let wall = cl_plane(
+        DVec3::ZERO,
+        DVec3::Z,
+        ToolMaterial::new(wall_kn, wall_kn, 0.5),
+    );
     let p = params(DVec3::ZERO, alpha, law, TimeStep::Fixed(dt));
     let mut w = World::new(p, &[ball], vec![wall], None).unwrap();
-    let imp = run_impact(&mut w, |w| w.balls.pos[0].z - w.balls.radius[0], |w| -w.balls.vel[0].z);
+    let imp = run_impact(
+        &mut w,
+        |w| w.balls.pos[0].z - w.balls.radius[0],
+        |w| -w.balls.vel[0].z,
+    );
     (imp, t0)
 }
 
@@ -202,8 +235,21 @@ fn normal_impact_ball_wall_series_stiffness_contact_time_and_rebound() {
     // (1e4 in series with 4e4: K = 8e3 N/m), rebound speed = impact speed.
     let (imp, t0) = wall_impact(1e4, 4e4, 0.5, 0.0, ContactLaw::default(), 2000.0);
     assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
-    assert!(cl_rel(imp.t_overlap, t0) < TOL, "contact time {} s, expected {t0} s", imp.t_overlap);
-    assert!(cl_rel(imp.v_out, imp.v_in) < TOL, "rebound {} m/s, impact {} m/s", imp.v_out, imp.v_in);
+    eprintln!(
+        "contact time {:.6e} s (expected {t0:.6e}), {} steps; speed in {:.6} out {:.6}",
+        imp.t_overlap, imp.steps, imp.v_in, imp.v_out
+    );
+    assert!(
+        cl_rel(imp.t_overlap, t0) < TOL,
+        "contact time {} s, expected {t0} s",
+        imp.t_overlap
+    );
+    assert!(
+        cl_rel(imp.v_out, imp.v_in) < TOL,
+        "rebound {} m/s, impact {} m/s",
+        imp.v_out,
+        imp.v_in
+    );
 }
 
 #[test]
@@ -213,8 +259,21 @@ fn normal_impact_ball_on_stiff_tool_uses_ball_stiffness() {
     let (imp, t0) = wall_impact(1e4, 1e9, 0.5, 0.0, ContactLaw::default(), 2000.0);
     let m = BallSpec::new(DVec3::ZERO, CL_R, CL_RHO, 1.0, 1.0, 0.5).mass();
     assert!(cl_rel(t0, PI * (m / 1e4).sqrt()) < 1e-4);
-    assert!(cl_rel(imp.t_overlap, t0) < TOL, "contact time {} s, expected {t0} s", imp.t_overlap);
-    assert!(cl_rel(imp.v_out, imp.v_in) < TOL, "rebound {} m/s, impact {} m/s", imp.v_out, imp.v_in);
+    eprintln!(
+        "contact time {:.6e} s (expected {t0:.6e}), {} steps; speed in {:.6} out {:.6}",
+        imp.t_overlap, imp.steps, imp.v_in, imp.v_out
+    );
+    assert!(
+        cl_rel(imp.t_overlap, t0) < TOL,
+        "contact time {} s, expected {t0} s",
+        imp.t_overlap
+    );
+    assert!(
+        cl_rel(imp.v_out, imp.v_in) < TOL,
+        "rebound {} m/s, impact {} m/s",
+        imp.v_out,
+        imp.v_in
+    );
 }
 
 #[test]
@@ -222,11 +281,33 @@ fn normal_impact_two_balls_series_stiffness_and_effective_mass() {
     // Tolerance 0.5 %: balls of 1e4 and 3e4 N/m (K = 7500 N/m) and radii 10 and 15 mm:
     // contact time pi sqrt(m_eff / K), m_eff = m_A m_B / (m_A + m_B); relative rebound speed
     // equals the approach speed; momentum conserved.
-    let (imp, t0, p0, p1) =
-        ball_ball_impact(0.01, 1e4, 0.015, 3e4, CL_RHO, 0.4, ContactLaw::default(), None, 2000.0);
+    let (imp, t0, p0, p1) = ball_ball_impact(
+        0.01,
+        1e4,
+        0.015,
+        3e4,
+        CL_RHO,
+        0.4,
+        ContactLaw::default(),
+        None,
+        2000.0,
+    );
     assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
-    assert!(cl_rel(imp.t_overlap, t0) < TOL, "contact time {} s, expected {t0} s", imp.t_overlap);
-    assert!(cl_rel(imp.v_out, imp.v_in) < TOL, "rebound {} m/s, impact {} m/s", imp.v_out, imp.v_in);
+    eprintln!(
+        "contact time {:.6e} s (expected {t0:.6e}), {} steps; speed in {:.6} out {:.6}",
+        imp.t_overlap, imp.steps, imp.v_in, imp.v_out
+    );
+    assert!(
+        cl_rel(imp.t_overlap, t0) < TOL,
+        "contact time {} s, expected {t0} s",
+        imp.t_overlap
+    );
+    assert!(
+        cl_rel(imp.v_out, imp.v_in) < TOL,
+        "rebound {} m/s, impact {} m/s",
+        imp.v_out,
+        imp.v_in
+    );
     assert!((p1 - p0).length() < 1e-12, "momentum {p0} -> {p1}");
 }
 
@@ -236,11 +317,21 @@ fn normal_impact_two_balls_series_stiffness_and_effective_mass() {
 
 fn check_local_damping_restitution(alpha: f64, e_published: f64) {
     let e_exact = ((1.0 - alpha) / (1.0 + alpha)).sqrt();
-    assert!((e_exact - e_published).abs() < 1e-4, "closed form {e_exact}");
+    assert!(
+        (e_exact - e_published).abs() < 1e-4,
+        "closed form {e_exact}"
+    );
     let (imp, _) = wall_impact(1e4, 4e4, 0.5, alpha, ContactLaw::default(), 2000.0);
     assert!(imp.steps >= 200);
     let e = imp.v_out / imp.v_in;
-    assert!(cl_rel(e, e_exact) < TOL, "alpha {alpha}: e = {e}, expected {e_exact}");
+    eprintln!(
+        "local damping alpha {alpha}: e = {e:.5}, expected {e_exact:.5}, {} steps",
+        imp.steps
+    );
+    assert!(
+        cl_rel(e, e_exact) < TOL,
+        "alpha {alpha}: e = {e}, expected {e_exact}"
+    );
 }
 
 #[test]
@@ -284,7 +375,14 @@ fn check_dashpot_wall(beta: f64, mode: DashpotMode) {
     let (imp, _) = wall_impact(1e4, 4e4, 0.5, 0.0, dashpot_law(beta, mode), 2000.0);
     assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
     let e = imp.v_out / imp.v_in;
-    assert!(cl_rel(e, expected) < TOL, "ball-wall beta {beta} {mode:?}: e = {e}, expected {expected}");
+    eprintln!(
+        "ball-wall beta {beta} {mode:?}: e = {e:.5}, expected {expected:.5}, {} steps",
+        imp.steps
+    );
+    assert!(
+        cl_rel(e, expected) < TOL,
+        "ball-wall beta {beta} {mode:?}: e = {e}, expected {expected}"
+    );
 }
 
 fn check_dashpot_pair(beta: f64, mode: DashpotMode) {
@@ -293,11 +391,27 @@ fn check_dashpot_pair(beta: f64, mode: DashpotMode) {
         DashpotMode::NoTension => e_no_tension(beta),
     };
     // Unequal balls: radii 10 and 14 mm, densities 2650 and 1500 kg/m^3, stiffness 1e4 and 3e4.
-    let (imp, _, p0, p1) =
-        ball_ball_impact(0.01, 1e4, 0.014, 3e4, 1500.0, 0.4, dashpot_law(beta, mode), None, 2000.0);
+    let (imp, _, p0, p1) = ball_ball_impact(
+        0.01,
+        1e4,
+        0.014,
+        3e4,
+        1500.0,
+        0.4,
+        dashpot_law(beta, mode),
+        None,
+        2000.0,
+    );
     assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
     let e = imp.v_out / imp.v_in;
-    assert!(cl_rel(e, expected) < TOL, "ball-ball beta {beta} {mode:?}: e = {e}, expected {expected}");
+    eprintln!(
+        "ball-ball beta {beta} {mode:?}: e = {e:.5}, expected {expected:.5}, {} steps",
+        imp.steps
+    );
+    assert!(
+        cl_rel(e, expected) < TOL,
+        "ball-ball beta {beta} {mode:?}: e = {e}, expected {expected}"
+    );
     assert!((p1 - p0).length() < 1e-12, "momentum {p0} -> {p1}");
 }
 
@@ -354,9 +468,24 @@ fn dashpot_full_contact_time_beta_0_5_ball_wall() {
     // Tolerance 0.5 %: in full mode the overlap lasts pi / (omega0 sqrt(1 - b^2)), i.e. the
     // elastic contact time divided by sqrt(1 - b^2).
     let beta = 0.5;
-    let (imp, t0) = wall_impact(1e4, 4e4, 0.5, 0.0, dashpot_law(beta, DashpotMode::Full), 2000.0);
+    let (imp, t0) = wall_impact(
+        1e4,
+        4e4,
+        0.5,
+        0.0,
+        dashpot_law(beta, DashpotMode::Full),
+        2000.0,
+    );
     let expected = t0 / (1.0 - beta * beta).sqrt();
-    assert!(cl_rel(imp.t_overlap, expected) < TOL, "full contact time {} s, expected {expected} s", imp.t_overlap);
+    eprintln!(
+        "full beta 0.5 contact time {:.6e} s, expected {expected:.6e} s",
+        imp.t_overlap
+    );
+    assert!(
+        cl_rel(imp.t_overlap, expected) < TOL,
+        "full contact time {} s, expected {expected} s",
+        imp.t_overlap
+    );
 }
 
 // ---------------------------------------------------------------------------------------
@@ -368,40 +497,72 @@ fn strain_plus_kinetic(w: &World) -> f64 {
     e.kinetic + e.contact_strain + e.bond_strain
 }
 
-fn check_beta_1_bounded(mode: DashpotMode) {
-    // Unequal balls (radii 10 and 14 mm, 1e4 and 3e4 N/m) at the automatic step, 1e5 steps.
+/// Two unequal balls (radii 10 and 14 mm, densities 2650 and 1500 kg/m^3, 1e4 and 3e4 N/m)
+/// start in contact (so the automatic step is evaluated with the contact, K = 7500 N/m) and
+/// closing at 0.6 m/s in their centre-of-mass frame, gravity off, critical dashpot beta = 1,
+/// for 1e5 steps at `time_step`. Shear stiffness 0, so the translational term sets the step
+/// and omega0 dt is as large as the rule allows. Returns (dt, E0, max E, final E) or the
+/// instability.
+fn beta_1_pair(mode: DashpotMode, time_step: TimeStep) -> Result<(f64, f64, f64, f64), Unstable> {
     let law = dashpot_law(1.0, mode);
     let ra = 0.01;
     let rb = 0.014;
-    let mut a = BallSpec::new(DVec3::new(-ra - 1e-4, 0.0, 0.0), ra, CL_RHO, 1e4, 1e4, 0.5);
-    let mut b = BallSpec::new(DVec3::new(rb + 1e-4, 0.0, 0.0), rb, 1500.0, 3e4, 3e4, 0.5);
-    // Centre-of-mass frame (closing at 0.6 m/s), so all kinetic energy can be dissipated.
+    let u0 = 1e-5;
+    let mut a = BallSpec::new(
+        DVec3::new(-ra + 0.5 * u0, 0.0, 0.0),
+        ra,
+        CL_RHO,
+        1e4,
+        0.0,
+        0.5,
+    );
+    let mut b = BallSpec::new(
+        DVec3::new(rb - 0.5 * u0, 0.0, 0.0),
+        rb,
+        1500.0,
+        3e4,
+        0.0,
+        0.5,
+    );
     let (ma, mb) = (a.mass(), b.mass());
     a.vel = DVec3::new(0.6 * mb / (ma + mb), 0.0, 0.0);
     b.vel = DVec3::new(-0.6 * ma / (ma + mb), 0.0, 0.0);
-    let p = params(DVec3::ZERO, 0.0, law, TimeStep::Auto { safety: 0.8 });
+    let p = params(DVec3::ZERO, 0.0, law, time_step);
     let mut w = World::new(p, &[a, b], vec![], None).unwrap();
-    assert!(!w.dt_info.fixed);
     let e0 = strain_plus_kinetic(&w);
     let mut e_max: f64 = 0.0;
-    let mut touched = false;
     for _ in 0..100_000 {
-        w.step().unwrap_or_else(|u| panic!("{mode:?}: {u}"));
+        w.step()?;
         let e = strain_plus_kinetic(&w);
         assert!(e.is_finite());
         e_max = e_max.max(e);
-        let gap = (w.balls.pos[1] - w.balls.pos[0]).length() - ra - rb;
-        touched |= gap < 0.0;
     }
-    assert!(touched, "the balls never met");
     for k in 0..2 {
         assert!(w.balls.pos[k].is_finite() && w.balls.vel[k].is_finite());
     }
-    // No energy growth: kinetic + strain never exceeds the initial kinetic energy (0.5 %
-    // allowance for the explicit scheme's energy ripple), and most of it is dissipated.
-    assert!(e_max <= e0 * (1.0 + TOL), "{mode:?}: energy grew from {e0} J to {e_max} J");
-    let e_end = strain_plus_kinetic(&w);
-    assert!(e_end < 0.1 * e0, "{mode:?}: energy {e_end} J of {e0} J left");
+    Ok((w.dt_info.dt, e0, e_max, strain_plus_kinetic(&w)))
+}
+
+fn check_beta_1_bounded(mode: DashpotMode) {
+    let (dt, e0, e_max, e_end) = beta_1_pair(mode, TimeStep::Auto { safety: 0.8 })
+        .unwrap_or_else(|u| panic!("{mode:?}: {u}"));
+    // omega0 dt of the contact at the automatic step (stable up to 2 (sqrt(2) - 1) = 0.83).
+    let ma = BallSpec::new(DVec3::ZERO, 0.01, CL_RHO, 1.0, 0.0, 0.0).mass();
+    let mb = BallSpec::new(DVec3::ZERO, 0.014, 1500.0, 1.0, 0.0, 0.0).mass();
+    let omega_dt = (7500.0 / (ma * mb / (ma + mb))).sqrt() * dt;
+    eprintln!(
+        "beta 1 {mode:?}: dt {dt:.3e} s, omega0 dt {omega_dt:.3}, E0 {e0:.4e} J, max {e_max:.4e} J, end {e_end:.4e} J"
+    );
+    // No energy growth: kinetic + strain never exceeds the initial energy (0.5 % allowance
+    // for the explicit scheme's energy ripple), and most of it is dissipated.
+    assert!(
+        e_max <= e0 * (1.0 + TOL),
+        "{mode:?}: energy grew from {e0} J to {e_max} J"
+    );
+    assert!(
+        e_end < 0.1 * e0,
+        "{mode:?}: energy {e_end} J of {e0} J left"
+    );
 }
 
 #[test]
@@ -412,4 +573,136 @@ fn critical_dashpot_beta_1_full_bounded_at_auto_dt() {
 #[test]
 fn critical_dashpot_beta_1_no_tension_bounded_at_auto_dt() {
     check_beta_1_bounded(DashpotMode::NoTension);
+}
+
+/// A ball B (r 14 mm, 1500 kg/m^3, 3e4 N/m) resting on a ball A (r 10 mm, 2650 kg/m^3,
+/// 1e4 N/m) resting on a plane (1e9 N/m), gravity on: permanently loaded contacts with a
+/// critical dashpot beta = 1, released at rest with 0.1 um overlaps (so the automatic step is
+/// evaluated with both contacts in place), for 1e5 steps. Shear
+/// stiffness 0 (no shear load in a vertical stack), so the translational term sets the step.
+/// Returns (dt, max (E - E0), E_end - E0, overlap A-B, overlap A-plane) with
+/// E = kinetic + strain + m g z.
+fn beta_1_stack(
+    mode: DashpotMode,
+    time_step: TimeStep,
+) -> Result<(f64, f64, f64, f64, f64), Unstable> {
+    let law = dashpot_law(1.0, mode);
+    let (ra, rb) = (0.01, 0.014);
+    let u0 = 1e-7;
+    let a = BallSpec::new(DVec3::new(0.0, 0.0, ra - u0), ra, CL_RHO, 1e4, 0.0, 0.5);
+    let b = BallSpec::new(
+        DVec3::new(0.0, 0.0, 2.0 * ra + rb - 2.0 * u0),
+        rb,
+        1500.0,
+        3e4,
+        0.0,
+        0.5,
+    );
+    let wall = cl_plane(DVec3::ZERO, DVec3::Z, ToolMaterial::new(1e9, 0.0, 0.5));
+    let p = params(DVec3::new(0.0, 0.0, -CL_G), 0.0, law, time_step);
+    let mut w = World::new(p, &[a, b], vec![wall], None).unwrap();
+    let energy = |w: &World| {
+        let pe: f64 = (0..2)
+            .map(|k| w.balls.mat[k].mass * CL_G * w.balls.pos[k].z)
+            .sum();
+        strain_plus_kinetic(w) + pe
+    };
+    let e0 = energy(&w);
+    let mut de_max = f64::NEG_INFINITY;
+    for _ in 0..100_000 {
+        w.step()?;
+        let e = energy(&w);
+        assert!(e.is_finite());
+        de_max = de_max.max(e - e0);
+    }
+    let u_ab = ra + rb - (w.balls.pos[1] - w.balls.pos[0]).length();
+    let u_aw = ra - w.balls.pos[0].z;
+    Ok((w.dt_info.dt, de_max, energy(&w) - e0, u_ab, u_aw))
+}
+
+fn check_beta_1_stack(mode: DashpotMode) {
+    let (dt, de_max, de_end, u_ab, u_aw) = beta_1_stack(mode, TimeStep::Auto { safety: 0.8 })
+        .unwrap_or_else(|u| panic!("{mode:?}: {u}"));
+    let ma = BallSpec::new(DVec3::ZERO, 0.01, CL_RHO, 1.0, 0.0, 0.0).mass();
+    let mb = BallSpec::new(DVec3::ZERO, 0.014, 1500.0, 1.0, 0.0, 0.0).mass();
+    let k_ab = 1e4 * 3e4 / 4e4;
+    let k_aw = 1e4 * 1e9 / (1e4 + 1e9);
+    let u_ab_exact = mb * CL_G / k_ab;
+    let u_aw_exact = (ma + mb) * CL_G / k_aw;
+    eprintln!(
+        "beta 1 stack {mode:?}: dt {dt:.3e} s, max dE {de_max:.3e} J, end dE {de_end:.3e} J, \
+         U_ab {u_ab:.6e} (exact {u_ab_exact:.6e}), U_aw {u_aw:.6e} (exact {u_aw_exact:.6e})"
+    );
+    // No energy growth: E never rises above its initial value by more than 0.5 % of the
+    // energy dissipated while settling.
+    assert!(de_end < 0.0);
+    assert!(
+        de_max <= TOL * de_end.abs(),
+        "{mode:?}: energy rose by {de_max} J"
+    );
+    // Settled at the static overlaps m g / K (0.5 %).
+    assert!(
+        cl_rel(u_ab, u_ab_exact) < TOL,
+        "{mode:?}: U_ab {u_ab}, expected {u_ab_exact}"
+    );
+    assert!(
+        cl_rel(u_aw, u_aw_exact) < TOL,
+        "{mode:?}: U_aw {u_aw}, expected {u_aw_exact}"
+    );
+}
+
+#[test]
+fn critical_dashpot_beta_1_full_loaded_stack_bounded_at_auto_dt() {
+    check_beta_1_stack(DashpotMode::Full);
+}
+
+#[test]
+fn critical_dashpot_beta_1_no_tension_loaded_stack_bounded_at_auto_dt() {
+    check_beta_1_stack(DashpotMode::NoTension);
+}
+
+#[test]
+fn auto_dt_counts_ball_wall_contacts_present_at_start() {
+    // Tolerance 0.5 %: physics.md, "Integration and time step": dt = s f min sqrt(m / k_t),
+    // k_t the sum of the ball's current series K^n. The stack of
+    // `beta_1_stack` starts with both contacts touching (0.1 um overlaps): ball A has
+    // k_t = K_ab + K_aw = 7500 + 9999.9 N/m, ball B k_t = K_ab; shear stiffness 0 (no
+    // rotational term); beta = 1 gives f = sqrt(2) - 1, s = 0.8. Checked on the step the
+    // first step takes (world.time after one step).
+    let (ra, rb) = (0.01, 0.014);
+    let u0 = 1e-7;
+    let a = BallSpec::new(DVec3::new(0.0, 0.0, ra - u0), ra, CL_RHO, 1e4, 0.0, 0.5);
+    let b = BallSpec::new(
+        DVec3::new(0.0, 0.0, 2.0 * ra + rb - 2.0 * u0),
+        rb,
+        1500.0,
+        3e4,
+        0.0,
+        0.5,
+    );
+    let (ma, mb) = (a.mass(), b.mass());
+    let wall = cl_plane(DVec3::ZERO, DVec3::Z, ToolMaterial::new(1e9, 0.0, 0.5));
+    let law = dashpot_law(1.0, DashpotMode::NoTension);
+    let p = params(
+        DVec3::new(0.0, 0.0, -CL_G),
+        0.0,
+        law,
+        TimeStep::Auto { safety: 0.8 },
+    );
+    let mut w = World::new(p, &[a, b], vec![wall], None).unwrap();
+    // The step the first step actually takes.
+    w.step().unwrap();
+    let dt1 = w.time;
+    let k_ab = 1e4 * 3e4 / 4e4;
+    let k_aw = 1e4 * 1e9 / (1e4 + 1e9);
+    let f = 2f64.sqrt() - 1.0;
+    let expected = 0.8 * f * (ma / (k_ab + k_aw)).sqrt().min((mb / k_ab).sqrt());
+    eprintln!(
+        "first step dt {dt1:.4e} s (ball {}), expected {expected:.4e} s",
+        w.dt_info.ball
+    );
+    assert!(
+        cl_rel(dt1, expected) < TOL,
+        "first step dt {dt1} s, expected {expected} s (ball-wall contact not counted?)"
+    );
 }

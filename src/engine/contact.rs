@@ -164,7 +164,20 @@ pub fn linear_contact<const ENERGY: bool>(
         fs = fs_new;
     }
     h.fs = fs;
-    let fs_dash = if sliding { DVec3::ZERO } else { -vs * k.cs };
+    // The shear dashpot acts only while sticking, and never takes the total shear force
+    // past the Coulomb limit.
+    let fs_dash = if sliding {
+        DVec3::ZERO
+    } else {
+        let d = -vs * k.cs;
+        let tot = fs + d;
+        let t2 = tot.length_squared();
+        if t2 > cap * cap {
+            tot * (cap / t2.sqrt()) - fs
+        } else {
+            d
+        }
+    };
 
     let mut m = DVec3::ZERO;
     if law.rolling_mu > 0.0 {

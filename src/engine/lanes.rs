@@ -416,7 +416,12 @@ pub fn pairs4(inp: &LaneIn, bond: Option<&BondIn>, law: &ContactLaw, dt: f64) ->
     let sliding = fs2.gt(cap * cap);
     let scale = F::sel(fs2.gt(zero), cap.div(fs2.sqrt()), zero);
     let fs = V::sel(sliding, fs_trial.s(scale), fs_trial);
-    let fs_dash = V::sel(sliding, V::default(), vs.neg().s(cs));
+    let dsh = vs.neg().s(cs);
+    let tot = fs + dsh;
+    let t2 = tot.dot(tot);
+    let clipped = tot.s(cap.div(t2.sqrt())) - fs;
+    let dsh = V::sel(t2.gt(cap * cap), clipped, dsh);
+    let fs_dash = V::sel(sliding, V::default(), dsh);
     let f_contact = n.s(fn_total) + fs + fs_dash;
     let zv = V::default();
     let mut out = LaneOut {

@@ -540,6 +540,8 @@ impl World {
             self.forces::<false>(0.0, false);
         }
         self.primed = true;
+        // The tool contacts are known only now.
+        self.update_time_step();
     }
 
     /// Advance one step.

@@ -55,6 +55,8 @@ pub struct TimeSeries {
     pass_sums: Vec<[f64; 3]>,
     pass_counts: Vec<u64>,
     sum_dvl: [f64; 3],
+    elapsed: f64,
+    last_dt: f64,
 }
 
 impl TimeSeries {
@@ -95,6 +97,8 @@ impl TimeSeries {
             pass_sums: Vec::new(),
             pass_counts: Vec::new(),
             sum_dvl: [0.0; 3],
+            elapsed: 0.0,
+            last_dt: 0.0,
         }
     }
 
@@ -128,6 +132,8 @@ impl TimeSeries {
                 *s += v;
             }
             let since = world.time - self.start_s;
+            self.elapsed = since;
+            self.last_dt = world.dt_info.dt;
             if since >= 0.0 && self.pass_time.is_finite() {
                 let k = (since / self.pass_time) as usize;
                 if self.pass_sums.len() <= k {
@@ -182,8 +188,13 @@ impl TimeSeries {
 
     /// Pass statistics of draft (0), vertical (1) and lateral (2) force.
     pub fn pass_stats(&self, which: usize) -> PassStats {
-        // Complete passes are all but the last bin, which the run may have cut short.
-        let full = self.pass_counts.len().saturating_sub(1);
+        // A pass is complete when the run covered its whole travel.
+        let covered = ((self.elapsed + 0.5 * self.last_dt) / self.pass_time).floor();
+        let full = if covered.is_finite() && covered > 0.0 {
+            (covered as usize).min(self.pass_counts.len())
+        } else {
+            0
+        };
         let means: Vec<f64> = (0..full)
             .filter(|&k| self.pass_counts[k] > 0)
             .map(|k| self.pass_sums[k][which] / self.pass_counts[k] as f64)

@@ -18,7 +18,12 @@ pub fn cl_plane(point: DVec3, normal: DVec3, material: ToolMaterial) -> Tool {
 }
 
 /// A plane wall with a prescribed motion.
-pub fn cl_plane_moving(point: DVec3, normal: DVec3, material: ToolMaterial, motion: Motion) -> Tool {
+pub fn cl_plane_moving(
+    point: DVec3,
+    normal: DVec3,
+    material: ToolMaterial,
+    motion: Motion,
+) -> Tool {
     Tool {
         name: "plane".into(),
         parts: vec![ToolPart {
