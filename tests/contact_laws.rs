@@ -127,7 +127,7 @@ fn run_impact(w: &mut World, gap: impl Fn(&World) -> f64, vn: impl Fn(&World) ->
             v_in = Some(v_before);
             t_in = cl_cross(t_prev, g_prev, w.time, g);
         }
-        if v_in.is_some() {
+        if let Some(v_in) = v_in {
             if g <= 0.0 {
                 steps += 1;
             } else {
@@ -135,7 +135,7 @@ fn run_impact(w: &mut World, gap: impl Fn(&World) -> f64, vn: impl Fn(&World) ->
                 // Velocity at the first step after the contact (constant while apart).
                 let v_out = -vn(w);
                 return Impact {
-                    v_in: v_in.unwrap(),
+                    v_in,
                     v_out,
                     t_overlap: t_out - t_in,
                     steps,

@@ -154,7 +154,12 @@ impl Rig {
 
     /// Drive until the bond breaks. Returns the bond's last intact state, the break and the
     /// number of steps this loading took.
-    fn to_break(&mut self, vj: DVec3, wi: DVec3, wj: DVec3) -> (ParallelBond, BondBreak, usize) {
+    fn drive_to_break(
+        &mut self,
+        vj: DVec3,
+        wi: DVec3,
+        wj: DVec3,
+    ) -> (ParallelBond, BondBreak, usize) {
         let mut last = self.w.bonds[0];
         for k in 1..=(3 * STEPS_TO_BREAK as usize) {
             let step_before = self.w.step;
@@ -321,7 +326,7 @@ fn stiffness_bending_moment_is_kn_bar_i_dtheta_s() {
 fn pure_tension_breaks_at_sigma_bar_area() {
     let mut r = Rig::new(2e-4);
     let vj = r.n * rate(SIGMA_BAR / KN_BAR, STEPS_TO_BREAK);
-    let (last, brk, steps) = r.to_break(vj, DVec3::ZERO, DVec3::ZERO);
+    let (last, brk, steps) = r.drive_to_break(vj, DVec3::ZERO, DVec3::ZERO);
     assert!(steps >= 1000, "{steps} steps to failure");
     assert_eq!(brk.mode, BreakMode::Tension);
     assert_rel("tensile force at break", -last.fn_, SIGMA_BAR * area(), TOL);
@@ -332,7 +337,7 @@ fn pure_tension_breaks_at_sigma_bar_area() {
 fn pure_shear_breaks_at_tau_bar_area() {
     let mut r = Rig::new(2e-4);
     let vj = r.t * rate(TAU_BAR / KS_BAR, STEPS_TO_BREAK);
-    let (last, brk, steps) = r.to_break(vj, DVec3::ZERO, DVec3::ZERO);
+    let (last, brk, steps) = r.drive_to_break(vj, DVec3::ZERO, DVec3::ZERO);
     assert!(steps >= 1000, "{steps} steps to failure");
     assert_eq!(brk.mode, BreakMode::Shear);
     assert_rel(
@@ -353,7 +358,7 @@ fn pure_bending_breaks_at_sigma_bar_i_over_r_bar() {
     let mut r = Rig::new(2e-4);
     let w = rate(SIGMA_BAR / (KN_BAR * R_BAR), STEPS_TO_BREAK);
     let (wi, wj) = (-0.5 * w * r.t, 0.5 * w * r.t);
-    let (last, brk, steps) = r.to_break(DVec3::ZERO, wi, wj);
+    let (last, brk, steps) = r.drive_to_break(DVec3::ZERO, wi, wj);
     assert!(steps >= 1000, "{steps} steps to failure");
     assert_eq!(brk.mode, BreakMode::Tension);
     assert_rel(
@@ -371,7 +376,7 @@ fn pure_twist_breaks_at_tau_bar_j_over_r_bar() {
     let mut r = Rig::new(2e-4);
     let w = rate(TAU_BAR / (KS_BAR * R_BAR), STEPS_TO_BREAK);
     let (wi, wj) = (-0.5 * w * r.n, 0.5 * w * r.n);
-    let (last, brk, steps) = r.to_break(DVec3::ZERO, wi, wj);
+    let (last, brk, steps) = r.drive_to_break(DVec3::ZERO, wi, wj);
     assert!(steps >= 1000, "{steps} steps to failure");
     assert_eq!(brk.mode, BreakMode::Shear);
     assert_rel(
@@ -395,7 +400,7 @@ fn tension_plus_bending_breaks_at_f_over_a_plus_m_r_over_i_equal_sigma_bar() {
     let m_expected = (SIGMA_BAR - f_t / area()) * inertia() / R_BAR;
     let w = rate(m_expected / (KN_BAR * inertia()), STEPS_TO_BREAK);
     let (wi, wj) = (-0.5 * w * r.t, 0.5 * w * r.t);
-    let (last, brk, steps) = r.to_break(DVec3::ZERO, wi, wj);
+    let (last, brk, steps) = r.drive_to_break(DVec3::ZERO, wi, wj);
     assert!(steps >= 1000, "{steps} steps to failure");
     assert_eq!(brk.mode, BreakMode::Tension);
     let f = -last.fn_;
@@ -425,7 +430,7 @@ fn compressed_bond_bends_to_failure_at_sigma_bar_plus_fc_over_a() {
     let m_expected = (SIGMA_BAR + f_c / area()) * inertia() / R_BAR;
     let w = rate(m_expected / (KN_BAR * inertia()), STEPS_TO_BREAK);
     let (wi, wj) = (-0.5 * w * r.t, 0.5 * w * r.t);
-    let (last, brk, steps) = r.to_break(DVec3::ZERO, wi, wj);
+    let (last, brk, steps) = r.drive_to_break(DVec3::ZERO, wi, wj);
     assert!(steps >= 1000, "{steps} steps to failure");
     assert_eq!(brk.mode, BreakMode::Tension);
     assert_rel("compression held while bending", last.fn_, f_c, 1e-9);
@@ -445,7 +450,7 @@ fn break_is_recorded_with_mode_step_position_and_bond_carries_nothing_afterwards
         } else {
             r.t * rate(TAU_BAR / KS_BAR, STEPS_TO_BREAK)
         };
-        let (_, brk, steps) = r.to_break(vj, DVec3::ZERO, DVec3::ZERO);
+        let (_, brk, steps) = r.drive_to_break(vj, DVec3::ZERO, DVec3::ZERO);
         let step_after = r.w.step;
         assert_eq!(brk.mode, mode);
         assert_eq!(r.w.breaks[0], brk);

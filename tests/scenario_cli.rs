@@ -149,10 +149,10 @@ fn check_required(schema: &Value, doc: &Value, path: &str) {
         doc.as_object(),
     ) {
         for (k, sub) in props {
-            if let Some(d) = obj.get(k) {
-                if d.is_object() {
-                    check_required(sub, d, &format!("{path}{k}."));
-                }
+            if let Some(d) = obj.get(k)
+                && d.is_object()
+            {
+                check_required(sub, d, &format!("{path}{k}."));
             }
         }
     }
@@ -274,4 +274,37 @@ fn examples_parse_and_validate() {
         }
     }
     assert!(n >= 2);
+}
+
+#[test]
+fn generated_balls_never_start_inside_a_tool() {
+    let mut v = small_blade();
+    v["tools"][0]["parts"].as_array_mut().unwrap().push(
+        json!({"name": "post", "shape": {"kind": "cylinder", "base_m": [0.1, 0.03, 0.0],
+                     "axis": [0.0, 0.0, 1.0], "radius_m": 0.012, "length_m": 0.08},
+                     "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.4}}),
+    );
+    let sc = parse(v).unwrap();
+    let built = scenario::build_world(&sc, Path::new(".")).unwrap();
+    let w = &built.world;
+    let tool = &w.tools[1];
+    assert!(w.balls.len() > 100);
+    for k in 0..w.balls.len() {
+        for p in &tool.parts {
+            assert!(
+                !p.shape.overlaps_ball(w.balls.pos[k], w.balls.radius[k]),
+                "ball {k} starts in {}",
+                p.name
+            );
+        }
+    }
+    // The blade box (6 mm x 40 mm x 60 mm) and the post took the place of some lattice balls.
+    let sc_free = parse({
+        let mut v = small_blade();
+        v["tools"] = json!([]);
+        v
+    })
+    .unwrap();
+    let free = scenario::build_world(&sc_free, Path::new(".")).unwrap();
+    assert!(free.world.balls.len() > w.balls.len());
 }

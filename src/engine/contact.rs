@@ -106,8 +106,8 @@ pub struct ContactForce {
     pub fn_: f64,
     /// Energy dissipated this step by slip (shear and rolling) [J].
     pub slip_j: f64,
-    /// Energy dissipated this step by the dashpots [J].
-    pub dashpot_j: f64,
+    /// Dashpot part of the force on B [N] (ENERGY only).
+    pub f_damp: DVec3,
 }
 
 /// Evaluate one linear contact that is touching (overlap > 0, or a gap held by adhesion).
@@ -199,19 +199,15 @@ pub fn linear_contact<const ENERGY: bool>(
         m = mr;
     }
 
-    let dashpot_j = if ENERGY {
-        // Power of the damping part of the normal force (after clipping) and the shear dashpot.
-        let fn_damp = fn_total - f_spring;
-        -(fn_damp * vn + fs_dash.dot(vs)) * dt
-    } else {
-        0.0
-    };
-
     ContactForce {
         f: n * fn_total + fs + fs_dash,
         m,
         fn_: fn_total,
         slip_j,
-        dashpot_j,
+        f_damp: if ENERGY {
+            n * (fn_total - f_spring) + fs_dash
+        } else {
+            DVec3::ZERO
+        },
     }
 }

@@ -345,7 +345,15 @@ pub fn pairs4(inp: &LaneIn, bond: Option<&BondIn>, law: &ContactLaw, dt: f64) ->
     let dist2 = d.dot(d);
     let dist = dist2.sqrt();
     let inv = F::splat(1.0).div(dist);
-    let n = V::sel(dist.gt(zero), d.s(inv), V { x: zero, y: zero, z: F::splat(1.0) });
+    let n = V::sel(
+        dist.gt(zero),
+        d.s(inv),
+        V {
+            x: zero,
+            y: zero,
+            z: F::splat(1.0),
+        },
+    );
     let sum_r = inp.ri + inp.rj;
     let overlap = sum_r - dist;
     let li = inp.ri - half * overlap;
@@ -372,8 +380,8 @@ pub fn pairs4(inp: &LaneIn, bond: Option<&BondIn>, law: &ContactLaw, dt: f64) ->
         * (one
             - x2 * F::splat(1.0 / 6.0)
                 * (one - x2 * F::splat(1.0 / 20.0) * (one - x2 * F::splat(1.0 / 42.0))));
-    let cos_t = one
-        - x2 * half * (one - x2 * F::splat(1.0 / 12.0) * (one - x2 * F::splat(1.0 / 30.0)));
+    let cos_t =
+        one - x2 * half * (one - x2 * F::splat(1.0 / 12.0) * (one - x2 * F::splat(1.0 / 30.0)));
     let rot = Rot {
         c,
         d: dd,

@@ -24,8 +24,14 @@ pub struct PairForce {
 pub struct PairDissipation {
     /// By slip.
     pub slip: f64,
-    /// By dashpots.
-    pub dashpot: f64,
+    /// Dashpot part of the force on j [N]; its loss is taken with the whole-step velocities.
+    pub fd: DVec3,
+    /// Normal of the contact.
+    pub n: DVec3,
+    /// Lever from i to the contact point [m].
+    pub li: f64,
+    /// Lever from j to the contact point [m].
+    pub lj: f64,
 }
 
 /// The data of the two balls of a pair.
@@ -146,7 +152,10 @@ pub fn pair_interaction<const ENERGY: bool>(
             m = cf.m;
             if ENERGY {
                 diss.slip += cf.slip_j;
-                diss.dashpot += cf.dashpot_j;
+                diss.fd = cf.f_damp;
+                diss.n = n;
+                diss.li = li;
+                diss.lj = lj;
             }
         }
         if contact_bond.is_none()

@@ -192,6 +192,26 @@ pub enum Shape {
 }
 
 impl Shape {
+    /// Whether a ball of radius `r` centred at `y` (body frame) overlaps the solid.
+    pub fn overlaps_ball(&self, y: DVec3, r: f64) -> bool {
+        use super::geometry::PointSet;
+        match self {
+            Shape::Plane(p) => p.closest(y, r).is_some(),
+            Shape::Revolved(rv) => {
+                let mut ps = PointSet::default();
+                rv.closest(y, r, &mut ps);
+                ps.len > 0 || rv.contains(y)
+            }
+            Shape::Mesh(m) => {
+                let mut tris = Vec::new();
+                m.candidates(y, r, &mut tris);
+                let mut ps = PointSet::default();
+                m.closest(y, r, &tris, &mut ps);
+                ps.len > 0 || m.contains(y)
+            }
+        }
+    }
+
     /// Bounding sphere in the body frame; `None` for unbounded shapes.
     pub fn bounding_sphere(&self) -> Option<(DVec3, f64)> {
         match self {

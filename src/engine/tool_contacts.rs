@@ -66,10 +66,14 @@ pub struct ToolSlot {
     pub power: f64,
     /// Slip dissipation this step [J].
     pub slip: f64,
-    /// Dashpot dissipation this step [J].
-    pub dashpot: f64,
     /// Number of touching contacts.
     pub contacts: u32,
+    /// Dashpot force on the ball per contact [N] (energy ledger only).
+    pub fd: [DVec3; MAX_PART_CONTACTS],
+    /// Normal times lever per contact [m].
+    pub nl: [DVec3; MAX_PART_CONTACTS],
+    /// Tool surface velocity at each contact [m/s].
+    pub vs: [DVec3; MAX_PART_CONTACTS],
 }
 
 /// The extra reach of a part beyond touching: the adhesion rupture gap [m].
@@ -314,7 +318,10 @@ pub fn tool_interaction<const ENERGY: bool>(
         if ENERGY {
             slot.power += cf.f.dot(vs) + cf.m.dot(pose.omega);
             slot.slip += cf.slip_j;
-            slot.dashpot += cf.dashpot_j;
+            let q = slot.contacts as usize;
+            slot.fd[q] = cf.f_damp;
+            slot.nl[q] = n * lever;
+            slot.vs[q] = vs;
         }
         slot.contacts += 1;
         let idx = next.len as usize;

@@ -19,9 +19,9 @@
 use super::balls::{BallSpec, Balls};
 use super::contact::{ContactConstants, series};
 use super::energy::{EnergyLedger, EnergyState};
+use super::lanes::{BondIn, F, LaneIn, V, W, pairs4};
 use super::math::sgn0;
 use super::neighbor::{BuildInput, NO_BOND, PairList, build_pairs};
-use super::lanes::{BondIn, F, LaneIn, V, W, pairs4};
 use super::pair_kernel::{PairBalls, PairDissipation, PairForce, pair_interaction};
 use super::parallel_bond::{BondProps, BreakMode, ContactBondProps, ParallelBond};
 use super::params::{Dashpot, SimParams, TimeStep};
@@ -37,7 +37,6 @@ pub static mut PROF: [f64; 5] = [0.0; 5];
 /// Balls whose pairs form one parallel work unit (fixed: results never depend on the
 /// thread count).
 const PAIR_BALL_CHUNK: usize = 512;
-
 
 /// Balls per parallel work unit.
 const BALL_CHUNK: usize = 1024;
@@ -852,13 +851,24 @@ impl World {
             if E {
                 power += s.power;
                 slip += s.slip;
-                dash += s.dashpot;
+                // Dashpot loss: its force times the whole-step relative velocity.
+                let b = c.ball as usize;
+                for q in 0..s.contacts as usize {
+                    let dv = self.balls.vel[b] + self.balls.omega[b].cross(-s.nl[q]) - s.vs[q];
+                    dash += -s.fd[q].dot(dv) * dt;
+                }
             }
         }
         if E && kick {
-            for d in &self.diss {
+            for (k, d) in self.diss.iter().enumerate() {
                 slip += d.slip;
-                dash += d.dashpot;
+                if d.fd != DVec3::ZERO {
+                    let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
+                    let b = &self.balls;
+                    let vci = b.vel[i] + b.omega[i].cross(d.n * d.li);
+                    let vcj = b.vel[j] - b.omega[j].cross(d.n * d.lj);
+                    dash += -d.fd.dot(vcj - vci) * dt;
+                }
             }
             self.energy.work_tools += power * dt;
             self.energy.slip += slip;
@@ -1101,10 +1111,22 @@ impl PairPass<'_> {
         macro_rules! f4 {
             (|$l:ident| $e:expr) => {
                 F([
-                    { let $l = 0; $e },
-                    { let $l = 1; $e },
-                    { let $l = 2; $e },
-                    { let $l = 3; $e },
+                    {
+                        let $l = 0;
+                        $e
+                    },
+                    {
+                        let $l = 1;
+                        $e
+                    },
+                    {
+                        let $l = 2;
+                        $e
+                    },
+                    {
+                        let $l = 3;
+                        $e
+                    },
                 ])
             };
         }

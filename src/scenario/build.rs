@@ -176,6 +176,23 @@ pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldErro
         tools.push(tool);
         metas.push(meta);
     }
+    // Generated balls never start inside a tool.
+    if matches!(s.soil.packing, Packing::Box { .. }) {
+        let before = specs.len();
+        specs.retain(|b| {
+            !tools
+                .iter()
+                .skip(usize::from(s.container.is_some()))
+                .any(|t| {
+                    t.parts
+                        .iter()
+                        .any(|p| p.shape.overlaps_ball(b.pos, b.radius))
+                })
+        });
+        if specs.is_empty() && before > 0 {
+            return Err(field_err("tools", "the tools fill the whole packing box"));
+        }
+    }
     let settling = s.settle.is_some();
     if settling {
         for t in &mut tools {

@@ -72,6 +72,14 @@ impl Revolved {
         (self.base + self.axis * mid, r)
     }
 
+    /// Whether `y` lies inside the solid.
+    pub fn contains(&self, y: DVec3) -> bool {
+        let rel = y - self.base;
+        let a = rel.dot(self.axis);
+        let rho = (rel - self.axis * a).length();
+        self.inside(DVec2::new(a, rho))
+    }
+
     fn inside(&self, q: DVec2) -> bool {
         // Even-odd rule over the profile closed along the axis.
         let n = self.profile.len();
@@ -102,6 +110,19 @@ impl Revolved {
         };
         let q = DVec2::new(a, rho);
         let inside = self.inside(q);
+        // Inside the solid only the nearest surface point is a contact.
+        let mut nearest_in = f64::INFINITY;
+        if inside {
+            for seg in self.profile.windows(2) {
+                let d = seg[1] - seg[0];
+                let l2 = d.length_squared();
+                if l2 == 0.0 {
+                    continue;
+                }
+                let t = ((q - seg[0]).dot(d) / l2).clamp(0.0, 1.0);
+                nearest_in = nearest_in.min((q - (seg[0] + d * t)).length());
+            }
+        }
         for seg in self.profile.windows(2) {
             let (p0, p1) = (seg[0], seg[1]);
             let d = p1 - p0;
@@ -113,6 +134,9 @@ impl Revolved {
             let c = p0 + d * t;
             let diff = q - c;
             let dl = diff.length();
+            if inside && dl > nearest_in {
+                continue;
+            }
             let dist = if inside { -dl } else { dl };
             if dist >= reach {
                 continue;

@@ -9,6 +9,7 @@ pub struct TriMesh {
     /// Triangles as vertex indices (counter-clockwise seen from the outside).
     pub triangles: Vec<[u32; 3]>,
     normals: Vec<DVec3>,
+    closed: bool,
     grid_lo: DVec3,
     cell: f64,
     dims: [usize; 3],
@@ -60,6 +61,31 @@ pub fn closest_point_on_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> DVec
     a + ab * v + ac * w
 }
 
+/// True when every undirected edge appears in exactly two triangles.
+fn edges_closed(triangles: &[[u32; 3]]) -> bool {
+    let mut edges: Vec<(u32, u32)> = triangles
+        .iter()
+        .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
+        .map(|(a, b)| (a.min(b), a.max(b)))
+        .collect();
+    if edges.is_empty() {
+        return false;
+    }
+    edges.sort_unstable();
+    let mut k = 0;
+    while k < edges.len() {
+        let mut m = k;
+        while m < edges.len() && edges[m] == edges[k] {
+            m += 1;
+        }
+        if m - k != 2 {
+            return false;
+        }
+        k = m;
+    }
+    true
+}
+
 impl TriMesh {
     /// Build a mesh and its grid. `cell` [m] is the grid's cell size (about a ball diameter).
     pub fn new(vertices: Vec<DVec3>, triangles: Vec<[u32; 3]>, cell: f64) -> Self {
@@ -102,10 +128,12 @@ impl TriMesh {
             (ext.y / cell) as usize + 1,
             (ext.z / cell) as usize + 1,
         ];
+        let closed = edges_closed(&triangles);
         let mut mesh = Self {
             vertices,
             triangles,
             normals,
+            closed,
             grid_lo: lo,
             cell,
             dims,
@@ -210,8 +238,13 @@ impl TriMesh {
     }
 
     /// Closest points of the listed triangles within `reach` of `y`.
+    ///
+    /// On a closed mesh a centre that has crossed the surface is recognised (by the face
+    /// normals at its nearest point) and gets one contact, pushing it back out, with a
+    /// negative distance.
     #[inline]
     pub fn closest(&self, y: DVec3, reach: f64, tris: &[u32], out: &mut PointSet) {
+        let mut nearest: Option<(DVec3, f64)> = None;
         for &t in tris {
             let tri = self.triangles[t as usize];
             let a = self.vertices[tri[0] as usize];
@@ -220,6 +253,9 @@ impl TriMesh {
             let p = closest_point_on_triangle(y, a, b, c);
             let diff = y - p;
             let d = diff.length();
+            if self.closed && nearest.is_none_or(|(_, dn)| d < dn) {
+                nearest = Some((p, d));
+            }
             if d >= reach {
                 continue;
             }
@@ -230,5 +266,79 @@ impl TriMesh {
             };
             out.push(SurfacePoint { p, n, dist: d });
         }
+        let Some((p, d)) = nearest else {
+            return;
+        };
+        if d >= reach {
+            return;
+        }
+        // Sum the normals of the faces that share the nearest point (one face, an edge's
+        // two, or a vertex's fan) and see which side of them the centre lies.
+        let tol = 1e-9 * reach.max(1e-300);
+        let mut sum = DVec3::ZERO;
+        for &t in tris {
+            let tri = self.triangles[t as usize];
+            let q = closest_point_on_triangle(
+                y,
+                self.vertices[tri[0] as usize],
+                self.vertices[tri[1] as usize],
+                self.vertices[tri[2] as usize],
+            );
+            if (q - p).length() <= tol {
+                sum += self.normals[t as usize];
+            }
+        }
+        if (y - p).dot(sum) < 0.0 {
+            out.len = 0;
+            let n = if d > 1e-12 * reach {
+                (p - y) / d
+            } else {
+                sum.normalize_or(DVec3::Z)
+            };
+            out.push(SurfacePoint { p, n, dist: -d });
+        }
+    }
+
+    /// Whether `y` lies inside a closed mesh (ray parity along a skewed direction); always
+    /// false for an open mesh.
+    pub fn contains(&self, y: DVec3) -> bool {
+        if !self.closed {
+            return false;
+        }
+        let dir = DVec3::new(0.577_215_664_9, 0.267_949_192_4, 0.771_853_981_6).normalize();
+        let mut crossings = 0;
+        for tri in &self.triangles {
+            let a = self.vertices[tri[0] as usize];
+            let b = self.vertices[tri[1] as usize];
+            let c = self.vertices[tri[2] as usize];
+            // Moller-Trumbore.
+            let e1 = b - a;
+            let e2 = c - a;
+            let pv = dir.cross(e2);
+            let det = e1.dot(pv);
+            if det.abs() < 1e-300 {
+                continue;
+            }
+            let inv = 1.0 / det;
+            let tv = y - a;
+            let u = tv.dot(pv) * inv;
+            if !(0.0..=1.0).contains(&u) {
+                continue;
+            }
+            let qv = tv.cross(e1);
+            let v = dir.dot(qv) * inv;
+            if v < 0.0 || u + v > 1.0 {
+                continue;
+            }
+            if e2.dot(qv) * inv > 0.0 {
+                crossings += 1;
+            }
+        }
+        crossings % 2 == 1
+    }
+
+    /// Whether every edge is shared by exactly two triangles (a closed surface).
+    pub fn is_closed(&self) -> bool {
+        self.closed
     }
 }
