@@ -2,67 +2,62 @@
 //! lane, so that the compiler emits SIMD instructions for them. The arithmetic is the same,
 //! operation for operation, as in [`pair_kernel`](super::pair_kernel), so a pair gets the
 //! same result bit for bit whichever path evaluates it.
+//!
+//! x86-64 only, and only ever called from functions compiled with AVX2 enabled on a
+//! processor that has it (the world checks once); elsewhere the general path runs.
 
 use super::params::{ContactLaw, Dashpot, DashpotMode};
+use std::arch::x86_64::*;
 use std::ops::{Add, Mul, Neg, Sub};
 
 /// Lanes per group.
 pub const W: usize = 4;
 
-/// Four f64 lanes.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct F(pub [f64; W]);
+/// Four f64 lanes in one AVX register. Only used from code compiled with AVX2 enabled and
+/// run after checking the processor has it.
+#[derive(Clone, Copy, Debug)]
+pub struct F(__m256d);
 
-/// Four lane flags.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct M(pub [bool; W]);
+/// Four lane flags (all-ones or all-zeros per lane).
+#[derive(Clone, Copy, Debug)]
+pub struct M(__m256d);
 
-macro_rules! lanes {
-    (|$l:ident| $e:expr) => {{
-        let mut r = [0.0; W];
-        for $l in 0..W {
-            r[$l] = $e;
+impl Default for F {
+    #[inline(always)]
+    fn default() -> Self {
+        F::splat(0.0)
+    }
+}
+
+impl Default for M {
+    #[inline(always)]
+    fn default() -> Self {
+        M(F::splat(0.0).0)
+    }
+}
+
+macro_rules! binop {
+    ($tr:ident, $m:ident, $intr:ident) => {
+        impl $tr for F {
+            type Output = F;
+            #[inline(always)]
+            fn $m(self, o: F) -> F {
+                // SAFETY: lanes run only where AVX2 is present (see the module docs).
+                F(unsafe { $intr(self.0, o.0) })
+            }
         }
-        F(r)
-    }};
+    };
 }
+binop!(Add, add, _mm256_add_pd);
+binop!(Sub, sub, _mm256_sub_pd);
+binop!(Mul, mul, _mm256_mul_pd);
 
-macro_rules! mask {
-    (|$l:ident| $e:expr) => {{
-        let mut r = [false; W];
-        for $l in 0..W {
-            r[$l] = $e;
-        }
-        M(r)
-    }};
-}
-
-impl Add for F {
-    type Output = F;
-    #[inline(always)]
-    fn add(self, o: F) -> F {
-        lanes!(|l| self.0[l] + o.0[l])
-    }
-}
-impl Sub for F {
-    type Output = F;
-    #[inline(always)]
-    fn sub(self, o: F) -> F {
-        lanes!(|l| self.0[l] - o.0[l])
-    }
-}
-impl Mul for F {
-    type Output = F;
-    #[inline(always)]
-    fn mul(self, o: F) -> F {
-        lanes!(|l| self.0[l] * o.0[l])
-    }
-}
 impl Neg for F {
     type Output = F;
     #[inline(always)]
     fn neg(self) -> F {
-        lanes!(|l| -self.0[l])
+        // SAFETY: as above. Flipping the sign bit is exactly IEEE negation.
+        F(unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) })
     }
 }
 
@@ -70,76 +65,104 @@ impl F {
     /// All lanes `x`.
     #[inline(always)]
     pub fn splat(x: f64) -> F {
-        F([x; W])
+        // SAFETY: as above.
+        F(unsafe { _mm256_set1_pd(x) })
+    }
+    /// From four values, lane 0 first.
+    #[inline(always)]
+    pub fn new(a: [f64; W]) -> F {
+        // SAFETY: as above.
+        F(unsafe { _mm256_set_pd(a[3], a[2], a[1], a[0]) })
+    }
+    /// The four values, lane 0 first.
+    #[inline(always)]
+    pub fn get(self) -> [f64; W] {
+        let mut r = [0.0; W];
+        // SAFETY: as above; `r` holds four f64.
+        unsafe { _mm256_storeu_pd(r.as_mut_ptr(), self.0) };
+        r
     }
     #[inline(always)]
     fn div(self, o: F) -> F {
-        lanes!(|l| self.0[l] / o.0[l])
+        F(unsafe { _mm256_div_pd(self.0, o.0) })
     }
     #[inline(always)]
     fn sqrt(self) -> F {
-        lanes!(|l| self.0[l].sqrt())
+        F(unsafe { _mm256_sqrt_pd(self.0) })
     }
     #[inline(always)]
     fn max0(self) -> F {
-        lanes!(|l| self.0[l].max(0.0))
+        // max(x, 0): 0 for NaN, like f64::max.
+        F(unsafe { _mm256_max_pd(self.0, _mm256_setzero_pd()) })
     }
     #[inline(always)]
     fn min(self, o: F) -> F {
-        lanes!(|l| self.0[l].min(o.0[l]))
+        // Lane-wise; the friction coefficients are never NaN.
+        F(unsafe { _mm256_min_pd(self.0, o.0) })
     }
     #[inline(always)]
     fn abs(self) -> F {
-        lanes!(|l| self.0[l].abs())
+        F(unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0) })
     }
     #[inline(always)]
     fn sel(m: M, a: F, b: F) -> F {
-        lanes!(|l| if m.0[l] { a.0[l] } else { b.0[l] })
+        F(unsafe { _mm256_blendv_pd(b.0, a.0, m.0) })
     }
     #[inline(always)]
     fn gt(self, o: F) -> M {
-        mask!(|l| self.0[l] > o.0[l])
+        M(unsafe { _mm256_cmp_pd::<_CMP_GT_OQ>(self.0, o.0) })
     }
     #[inline(always)]
     fn ge(self, o: F) -> M {
-        mask!(|l| self.0[l] >= o.0[l])
+        M(unsafe { _mm256_cmp_pd::<_CMP_GE_OQ>(self.0, o.0) })
     }
     #[inline(always)]
     fn lt(self, o: F) -> M {
-        mask!(|l| self.0[l] < o.0[l])
+        M(unsafe { _mm256_cmp_pd::<_CMP_LT_OQ>(self.0, o.0) })
     }
     #[inline(always)]
     fn ne(self, o: F) -> M {
-        mask!(|l| self.0[l] != o.0[l])
+        M(unsafe { _mm256_cmp_pd::<_CMP_NEQ_UQ>(self.0, o.0) })
     }
     #[inline(always)]
     fn eq(self, o: F) -> M {
-        mask!(|l| self.0[l] == o.0[l])
+        M(unsafe { _mm256_cmp_pd::<_CMP_EQ_OQ>(self.0, o.0) })
     }
 }
 
 impl M {
     #[inline(always)]
     fn and(self, o: M) -> M {
-        mask!(|l| self.0[l] && o.0[l])
+        M(unsafe { _mm256_and_pd(self.0, o.0) })
     }
     #[inline(always)]
     fn or(self, o: M) -> M {
-        mask!(|l| self.0[l] || o.0[l])
+        M(unsafe { _mm256_or_pd(self.0, o.0) })
     }
     #[inline(always)]
     fn not(self) -> M {
-        mask!(|l| !self.0[l])
+        M(unsafe { _mm256_xor_pd(self.0, _mm256_castsi256_pd(_mm256_set1_epi64x(-1))) })
     }
     /// True if any lane is set.
     #[inline(always)]
     pub fn any(self) -> bool {
-        self.0.iter().any(|&b| b)
+        unsafe { _mm256_movemask_pd(self.0) != 0 }
+    }
+    /// True if every lane is set.
+    #[inline(always)]
+    pub fn all(self) -> bool {
+        unsafe { _mm256_movemask_pd(self.0) == 0b1111 }
+    }
+    /// The flags, lane 0 first.
+    #[inline(always)]
+    pub fn get(self) -> [bool; W] {
+        let bits = unsafe { _mm256_movemask_pd(self.0) };
+        [bits & 1 != 0, bits & 2 != 0, bits & 4 != 0, bits & 8 != 0]
     }
 }
 
 /// Three-vectors of four lanes.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct V {
     /// x lanes.
     pub x: F,
@@ -327,10 +350,15 @@ impl Rot {
 
 #[inline(always)]
 fn series(a: F, b: F) -> F {
+    let same = a.eq(b);
+    if same.all() {
+        // The common case (one material): no division.
+        return F::splat(0.5) * a;
+    }
     let s = a + b;
     let prod = (a * b).div(s);
     let other = F::sel(s.gt(F::splat(0.0)), prod, F::splat(0.0));
-    F::sel(a.eq(b), F::splat(0.5) * a, other)
+    F::sel(same, F::splat(0.5) * a, other)
 }
 
 /// Evaluate four pairs; `bond` holds the bonds of bonded groups. Returns `None` when a lane
@@ -373,8 +401,13 @@ pub fn pairs4(inp: &LaneIn, bond: Option<&BondIn>, law: &ContactLaw, dt: f64) ->
     let u = half * (F::splat(1.0) - dd);
     let one = F::splat(1.0);
     let poly = half * (one + u * (one + u * (one + u * (one + u))));
-    let exact = one.div(one + dd);
-    let k = F::sel(tilt, F::sel(u.lt(F::splat(1e-4)), poly, exact), zero);
+    let small = u.lt(F::splat(1e-4));
+    let k = if small.or(tilt.not()).all() {
+        F::sel(tilt, poly, zero)
+    } else {
+        let exact = one.div(one + dd);
+        F::sel(tilt, F::sel(small, poly, exact), zero)
+    };
     let x2 = angle * angle;
     let sin_t = angle
         * (one
@@ -422,14 +455,33 @@ pub fn pairs4(inp: &LaneIn, bond: Option<&BondIn>, law: &ContactLaw, dt: f64) ->
     let cap = mu * fn_total.max0();
     let fs2 = fs_trial.dot(fs_trial);
     let sliding = fs2.gt(cap * cap);
-    let scale = F::sel(fs2.gt(zero), cap.div(fs2.sqrt()), zero);
-    let fs = V::sel(sliding, fs_trial.s(scale), fs_trial);
-    let dsh = vs.neg().s(cs);
-    let tot = fs + dsh;
-    let t2 = tot.dot(tot);
-    let clipped = tot.s(cap.div(t2.sqrt())) - fs;
-    let dsh = V::sel(t2.gt(cap * cap), clipped, dsh);
-    let fs_dash = V::sel(sliding, V::default(), dsh);
+    let fs = if sliding.any() {
+        let scale = F::sel(fs2.gt(zero), cap.div(fs2.sqrt()), zero);
+        V::sel(sliding, fs_trial.s(scale), fs_trial)
+    } else {
+        fs_trial
+    };
+    let shear_dashpot = match law.dashpot {
+        Dashpot::None => false,
+        Dashpot::Absolute { cs, .. } => cs != 0.0,
+        Dashpot::Critical { beta_s, .. } => beta_s != 0.0,
+    };
+    let fs_dash = if shear_dashpot {
+        let dsh = vs.neg().s(cs);
+        let tot = fs + dsh;
+        let t2 = tot.dot(tot);
+        let over = t2.gt(cap * cap);
+        let dsh = if over.any() {
+            let clipped = tot.s(cap.div(t2.sqrt())) - fs;
+            V::sel(over, clipped, dsh)
+        } else {
+            dsh
+        };
+        V::sel(sliding, V::default(), dsh)
+    } else {
+        // Without a shear dashpot its force is -vs * 0: keep the same signed zeros.
+        V::sel(sliding, V::default(), vs.neg().s(cs))
+    };
     let f_contact = n.s(fn_total) + fs + fs_dash;
     let zv = V::default();
     let mut out = LaneOut {

@@ -8,6 +8,7 @@ pub mod balls;
 pub mod contact;
 pub mod energy;
 pub mod geometry;
+#[cfg(target_arch = "x86_64")]
 pub mod lanes;
 pub mod math;
 pub mod neighbor;

@@ -19,7 +19,8 @@
 use super::balls::{BallSpec, Balls};
 use super::contact::{ContactConstants, series};
 use super::energy::{EnergyLedger, EnergyState};
-use super::lanes::{BondIn, F, LaneIn, V, W, pairs4};
+#[cfg(target_arch = "x86_64")]
+use super::lanes::{BondIn, F, LaneIn, V, pairs4};
 use super::math::sgn0;
 use super::neighbor::{BuildInput, NO_BOND, PairList, build_pairs};
 use super::pair_kernel::{PairBalls, PairDissipation, PairForce, pair_interaction};
@@ -34,12 +35,11 @@ use rayon::prelude::*;
 
 /// Pairs per parallel work unit (fixed: results never depend on the thread count).
 pub static mut PROF: [f64; 5] = [0.0; 5];
-/// Balls whose pairs form one parallel work unit (fixed: results never depend on the
-/// thread count).
-const PAIR_BALL_CHUNK: usize = 512;
 
 /// Balls per parallel work unit.
 const BALL_CHUNK: usize = 1024;
+/// Pairs per lane group.
+const LANE_W: usize = 4;
 
 /// A bond that broke.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -135,7 +135,8 @@ pub struct World {
     pub pairs: PairList,
     /// Ball-tool candidates.
     pub tool_list: ToolContactList,
-    slots: Vec<PairForce>,
+    /// Balls per block of the pair pass (at least the widest index span of a pair).
+    block: usize,
     diss: Vec<PairDissipation>,
     tool_slots: Vec<ToolSlot>,
     damp_diss: Vec<f64>,
@@ -235,7 +236,7 @@ impl World {
             periodic,
             pairs: PairList::default(),
             tool_list: ToolContactList::default(),
-            slots: Vec::new(),
+            block: 1,
             diss: Vec::new(),
             tool_slots: Vec::new(),
             damp_diss: vec![0.0; n],
@@ -404,7 +405,11 @@ impl World {
             self.params.skin,
             &old_tools,
         );
-        self.slots.resize(self.pairs.len(), PairForce::default());
+        let span = (0..self.pairs.len())
+            .map(|k| (self.pairs.j[k] - self.pairs.i[k]) as usize)
+            .max()
+            .unwrap_or(0);
+        self.block = span.max(256);
         self.tool_slots
             .resize(self.tool_list.cands.len(), ToolSlot::default());
         if self.params.track_energy {
@@ -674,10 +679,22 @@ impl World {
         }
         let _t0 = std::time::Instant::now();
         // 4. Pairs.
+        // Pair forces are added straight into the balls' sums. Blocks of `block` balls are
+        // done in two phases, even blocks then odd ones: a pair's second ball lies in its
+        // first ball's block or the next (the build makes blocks that wide), so tasks running
+        // together never touch the same ball, and every ball receives its contributions in
+        // an order fixed by the blocks, not by the threads.
+        for f in self.balls.force.iter_mut() {
+            *f = DVec3::ZERO;
+        }
+        for t in self.balls.torque.iter_mut() {
+            *t = DVec3::ZERO;
+        }
         let st = SyncPtr(self.pairs.state.as_mut_ptr());
-        let sl = SyncPtr(self.slots.as_mut_ptr());
         let bp = SyncPtr(self.bonds.as_mut_ptr());
         let dp = SyncPtr(self.diss.as_mut_ptr());
+        let fo = SyncPtr(self.balls.force.as_mut_ptr());
+        let to = SyncPtr(self.balls.torque.as_mut_ptr());
         let pairs = &self.pairs;
         let balls = &self.balls;
         let periodic = !pairs.shift.is_empty();
@@ -690,19 +707,27 @@ impl World {
             contact_bond,
             dt,
             st,
-            sl,
             bp,
             dp,
+            fo,
+            to,
         };
         let simd = cpu_has_avx2();
-        let broken: Vec<Vec<(u32, BreakMode, u32)>> = (0..nb.div_ceil(PAIR_BALL_CHUNK))
-            .into_par_iter()
-            .map(|c| {
-                let b0 = c * PAIR_BALL_CHUNK;
-                let b1 = (b0 + PAIR_BALL_CHUNK).min(nb);
-                pass.run::<E>(b0, b1, simd)
-            })
-            .collect();
+        let block = self.block.max(1);
+        let nblocks = nb.div_ceil(block);
+        let mut broken: Vec<Vec<(u32, BreakMode, u32)>> = Vec::new();
+        for phase in 0..2 {
+            let blocks: Vec<usize> = (phase..nblocks).step_by(2).collect();
+            let part: Vec<Vec<(u32, BreakMode, u32)>> = blocks
+                .into_par_iter()
+                .map(|blk| {
+                    let b0 = blk * block;
+                    let b1 = (b0 + block).min(nb);
+                    pass.run::<E>(b0, b1, simd)
+                })
+                .collect();
+            broken.extend(part);
+        }
         for (bidx, mode, k) in broken.into_iter().flatten() {
             let shift = self.pair_shift(k as usize);
             let bd = &mut self.bonds[bidx as usize];
@@ -750,7 +775,6 @@ impl World {
         let g = self.params.gravity;
         let alpha = self.params.local_damping;
         let h = 0.5 * dt;
-        let slots = &self.slots;
         let tslots = &self.tool_slots;
         let tstart = &self.tool_list.ball_start;
         let b = &mut self.balls;
@@ -770,19 +794,8 @@ impl World {
                 for k in 0..vel.len() {
                     let i = base + k;
                     let m = &mat[i];
-                    let mut f = g * m.mass;
-                    let mut t = DVec3::ZERO;
-                    for s in &slots[pairs.start[i] as usize..pairs.start[i + 1] as usize] {
-                        f -= s.f;
-                        t += s.ti;
-                    }
-                    for &p in
-                        &pairs.as_j[pairs.as_j_start[i] as usize..pairs.as_j_start[i + 1] as usize]
-                    {
-                        let s = &slots[p as usize];
-                        f += s.f;
-                        t += s.tj;
-                    }
+                    let mut f = fo[k] + g * m.mass;
+                    let mut t = to[k];
                     for s in &tslots[tstart[i] as usize..tstart[i + 1] as usize] {
                         f += s.f;
                         t += s.t;
@@ -1006,7 +1019,8 @@ struct PairPass<'a> {
     contact_bond: Option<ContactBondProps>,
     dt: f64,
     st: SyncPtr<super::neighbor::PairState>,
-    sl: SyncPtr<PairForce>,
+    fo: SyncPtr<DVec3>,
+    to: SyncPtr<DVec3>,
     bp: SyncPtr<ParallelBond>,
     dp: SyncPtr<PairDissipation>,
 }
@@ -1032,13 +1046,26 @@ impl PairPass<'_> {
             return unsafe { self.run_avx2::<E>(b0, b1) };
         }
         let _ = simd;
-        self.run_plain::<E>(b0, b1)
+        self.run_plain::<E, false>(b0, b1)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn run_avx2<const E: bool>(&self, b0: usize, b1: usize) -> Vec<(u32, BreakMode, u32)> {
-        self.run_plain::<E>(b0, b1)
+        self.run_plain::<E, true>(b0, b1)
+    }
+
+    /// Add a pair's force and moments to its two balls.
+    #[inline(always)]
+    fn scatter(&self, i: usize, j: usize, pf: &PairForce) {
+        // SAFETY: balls i and j lie in this task's block or the next, which no task of the
+        // same phase touches (see `World::forces`).
+        unsafe {
+            *self.fo.at(i) -= pf.f;
+            *self.to.at(i) += pf.ti;
+            *self.fo.at(j) += pf.f;
+            *self.to.at(j) += pf.tj;
+        }
     }
 
     /// One pair through the general path.
@@ -1066,7 +1093,7 @@ impl PairPass<'_> {
         };
         let bidx = self.pairs.bond[k];
         // SAFETY: pair k belongs to this task only, and each bond to exactly one pair.
-        let (s, slot) = unsafe { (self.st.at(k), self.sl.at(k)) };
+        let s = unsafe { self.st.at(k) };
         let bond = if bidx == NO_BOND {
             None
         } else {
@@ -1082,7 +1109,7 @@ impl PairPass<'_> {
             self.dt,
             &mut local,
         );
-        *slot = pf;
+        self.scatter(i, j, &pf);
         if E {
             // SAFETY: as above, slot k is this task's.
             unsafe { *self.dp.at(k) = local };
@@ -1092,9 +1119,20 @@ impl PairPass<'_> {
         }
     }
 
-    /// Four pairs through the lane path (the general path when a lane needs it).
+    /// Four pairs through the general path (no lane path on this architecture).
+    #[cfg(not(target_arch = "x86_64"))]
     #[inline(always)]
-    fn group(&self, ks: &[u32; W], bonded: bool, out: &mut Vec<(u32, BreakMode, u32)>) {
+    fn group(&self, ks: &[u32; LANE_W], _bonded: bool, out: &mut Vec<(u32, BreakMode, u32)>) {
+        for &k in ks {
+            self.scalar_pair::<false>(k as usize, out);
+        }
+    }
+
+    /// Four pairs through the lane path (the general path when a lane needs it). Only
+    /// called from code compiled with AVX2, on a processor that has it.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn group(&self, ks: &[u32; LANE_W], bonded: bool, out: &mut Vec<(u32, BreakMode, u32)>) {
         let b = self.balls;
         // Build each lane vector from its four values at once (no store-to-load stalls).
         let kk = ks.map(|k| k as usize);
@@ -1110,7 +1148,7 @@ impl PairPass<'_> {
         let sh = [shift(0), shift(1), shift(2), shift(3)];
         macro_rules! f4 {
             (|$l:ident| $e:expr) => {
-                F([
+                F::new([
                     {
                         let $l = 0;
                         $e
@@ -1184,28 +1222,36 @@ impl PairPass<'_> {
             }
             return;
         };
-        let g = |v: &V, l: usize| DVec3::new(v.x.0[l], v.y.0[l], v.z.0[l]);
+        let g3 = |v: &V| {
+            let (x, y, z) = (v.x.get(), v.y.get(), v.z.get());
+            [0, 1, 2, 3].map(|l| DVec3::new(x[l], y[l], z[l]))
+        };
+        let (of, oti, otj, ofs, on) = (g3(&o.f), g3(&o.ti), g3(&o.tj), g3(&o.fs), g3(&o.n));
+        let (bfn, bmn) = (o.bond.fn_.get(), o.bond.mn.get());
+        let (bfs, bms) = (g3(&o.bond.fs), g3(&o.bond.ms));
+        let (tension, shear) = (o.tension.get(), o.shear.get());
         for (l, &k) in ks.iter().enumerate() {
             let k = k as usize;
-            // SAFETY: pair k, its slot and its bond belong to this task only.
-            let (st, slot) = unsafe { (self.st.at(k), self.sl.at(k)) };
-            *slot = PairForce {
-                f: g(&o.f, l),
-                ti: g(&o.ti, l),
-                tj: g(&o.tj, l),
+            // SAFETY: pair k and its bond belong to this task only.
+            let st = unsafe { self.st.at(k) };
+            let pf = PairForce {
+                f: of[l],
+                ti: oti[l],
+                tj: otj[l],
             };
-            st.hist.fs = g(&o.fs, l);
-            st.n_prev = g(&o.n, l);
+            self.scatter(ii[l], jj[l], &pf);
+            st.hist.fs = ofs[l];
+            st.n_prev = on[l];
             if bonded {
                 let bidx = self.pairs.bond[k];
                 let bd = unsafe { self.bp.at(bidx as usize) };
-                bd.fn_ = o.bond.fn_.0[l];
-                bd.fs = g(&o.bond.fs, l);
-                bd.mn = o.bond.mn.0[l];
-                bd.ms = g(&o.bond.ms, l);
-                let mode = if o.tension.0[l] {
+                bd.fn_ = bfn[l];
+                bd.fs = bfs[l];
+                bd.mn = bmn[l];
+                bd.ms = bms[l];
+                let mode = if tension[l] {
                     Some(BreakMode::Tension)
-                } else if o.shear.0[l] {
+                } else if shear[l] {
                     Some(BreakMode::Shear)
                 } else {
                     None
@@ -1219,11 +1265,16 @@ impl PairPass<'_> {
     }
 
     #[inline(always)]
-    fn run_plain<const E: bool>(&self, b0: usize, b1: usize) -> Vec<(u32, BreakMode, u32)> {
+    fn run_plain<const E: bool, const LANES: bool>(
+        &self,
+        b0: usize,
+        b1: usize,
+    ) -> Vec<(u32, BreakMode, u32)> {
         let mut out = Vec::new();
         let p0 = self.pairs.start[b0] as usize;
         let p1 = self.pairs.start[b1] as usize;
-        let lanes_ok = !E && self.law.rolling_mu == 0.0 && self.contact_bond.is_none();
+        let lanes_ok =
+            LANES && cfg!(target_arch = "x86_64") && !E && self.law.rolling_mu == 0.0 && self.contact_bond.is_none();
         if !lanes_ok {
             for k in p0..p1 {
                 self.scalar_pair::<E>(k, &mut out);
@@ -1231,9 +1282,9 @@ impl PairPass<'_> {
             return out;
         }
         let b = self.balls;
-        let mut plain = [0u32; W];
+        let mut plain = [0u32; LANE_W];
         let mut np = 0;
-        let mut bonded = [0u32; W];
+        let mut bonded = [0u32; LANE_W];
         let mut nbd = 0;
         for k in p0..p1 {
             let i = self.pairs.i[k] as usize;
@@ -1251,24 +1302,23 @@ impl PairPass<'_> {
             if intact {
                 bonded[nbd] = k as u32;
                 nbd += 1;
-                if nbd == W {
+                if nbd == LANE_W {
                     self.group(&bonded, true, &mut out);
                     nbd = 0;
                 }
             } else if d2 < sum_r * sum_r {
                 plain[np] = k as u32;
                 np += 1;
-                if np == W {
+                if np == LANE_W {
                     self.group(&plain, false, &mut out);
                     np = 0;
                 }
             } else {
-                // SAFETY: pair k and its slot belong to this task only.
-                let (st, slot) = unsafe { (self.st.at(k), self.sl.at(k)) };
+                // SAFETY: pair k belongs to this task only.
+                let st = unsafe { self.st.at(k) };
                 if st.n_prev != DVec3::ZERO {
                     *st = super::neighbor::PairState::default();
                 }
-                *slot = PairForce::default();
             }
         }
         for &k in plain[..np].iter().chain(&bonded[..nbd]) {
