@@ -8,17 +8,18 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 
-/// Set the number of worker threads for this process (0 or None: all cores).
-pub fn init_threads(threads: Option<usize>) -> usize {
+/// A worker pool of `threads` threads (0 or None: all cores). Runs are driven from inside
+/// it (`pool.install`), so that each parallel stage needs no hand-over between threads.
+pub fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, String> {
     let n = threads.filter(|&n| n > 0).unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1)
     });
-    let _ = rayon::ThreadPoolBuilder::new()
+    rayon::ThreadPoolBuilder::new()
         .num_threads(n)
-        .build_global();
-    rayon::current_num_threads()
+        .build()
+        .map_err(|e| format!("cannot start {n} worker threads: {e}"))
 }
 
 /// Read and parse a scenario file.
@@ -80,7 +81,8 @@ pub fn run_command(
     threads: Option<usize>,
     quiet: bool,
 ) -> Result<ExitCode, String> {
-    let threads = init_threads(threads);
+    let pool = thread_pool(threads)?;
+    let threads = pool.current_num_threads();
     let sc = load_scenario(path)?;
     let base = path.parent().unwrap_or(Path::new("."));
     let built = scenario::build_world(&sc, base).map_err(|e| e.to_string())?;
@@ -89,7 +91,7 @@ pub fn run_command(
         last: -100.0,
         quiet,
     };
-    let res = runner::run(built, &mut bar);
+    let res = pool.install(|| runner::run(built, &mut bar));
     if bar.tty && !quiet {
         eprintln!();
     }
@@ -164,7 +166,8 @@ pub fn bench_command(
     threads: usize,
     bonded: bool,
 ) -> Result<ExitCode, String> {
-    let threads = init_threads(Some(threads));
+    let pool = thread_pool(Some(threads))?;
+    let threads = pool.current_num_threads();
     let sc = bench_scenario(data, steps, bonded);
     let built = scenario::build_world(&sc, Path::new(".")).map_err(|e| e.to_string())?;
     let mut world = built.world;
@@ -193,9 +196,9 @@ pub fn bench_command(
         world.bonds.len()
     );
     // The first build and force evaluation stay outside the timer.
-    world.prime();
+    pool.install(|| world.prime());
     let t0 = Instant::now();
-    world.run(steps).map_err(|e| e.to_string())?;
+    pool.install(|| world.run(steps)).map_err(|e| e.to_string())?;
     let secs = t0.elapsed().as_secs_f64();
     #[allow(static_mut_refs)]
     unsafe {

@@ -883,19 +883,19 @@ fn cone_pushed_into_balls_touches_its_surface() {
                 let dist = -a * th.sin() + rho * th.cos();
                 let n = u * th.cos() - DVec3::Z * th.sin();
                 assert!(
-                    (st.n_prev[q] - n).length() <= 1e-12,
+                    (st.c[q].n_prev - n).length() <= 1e-12,
                     "normal {} vs {}",
-                    st.n_prev[q],
+                    st.c[q].n_prev,
                     n
                 );
                 assert!(
-                    (st.overlap[q] - (r - dist)).abs() <= 1e-12 * r,
+                    (st.c[q].overlap - (r - dist)).abs() <= 1e-12 * r,
                     "overlap {} vs {}",
-                    st.overlap[q],
+                    st.c[q].overlap,
                     r - dist
                 );
-                max_overlap = max_overlap.max(st.overlap[q]);
-                sum += n * (k_n * st.overlap[q]) + st.hist[q].fs;
+                max_overlap = max_overlap.max(st.c[q].overlap);
+                sum += n * (k_n * st.c[q].overlap) + st.c[q].hist.fs;
             }
         }
         assert_eq!(seen as u32, load.contacts);

@@ -12,17 +12,24 @@ use rayon::prelude::*;
 
 const BUILD_CHUNK: usize = 512;
 
+/// One ball-tool contact's history.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PartContact {
+    /// Normal (world frame) at the last step.
+    pub n_prev: DVec3,
+    /// Shear force and rolling moment.
+    pub hist: ContactHistory,
+    /// Overlap at the last step [m].
+    pub overlap: f64,
+}
+
 /// The contacts one ball has with one tool part, with their history.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PartContacts {
     /// Number in use.
     pub len: u8,
-    /// Normal (world frame) at the last step, per contact.
-    pub n_prev: [DVec3; MAX_PART_CONTACTS],
-    /// History per contact.
-    pub hist: [ContactHistory; MAX_PART_CONTACTS],
-    /// Overlap at the last step [m], per contact.
-    pub overlap: [f64; MAX_PART_CONTACTS],
+    /// The contacts; the first `len` are in use.
+    pub c: [PartContact; MAX_PART_CONTACTS],
 }
 
 /// A ball near a tool part.
@@ -62,13 +69,18 @@ pub struct ToolSlot {
     pub t: DVec3,
     /// Moment on the tool about its reference point [N m].
     pub t_tool: DVec3,
+    /// Number of touching contacts.
+    pub contacts: u32,
+}
+
+/// What the energy ledger needs of one candidate in one step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ToolEnergy {
     /// Power the tool delivers to the ball [W].
     pub power: f64,
     /// Slip dissipation this step [J].
     pub slip: f64,
-    /// Number of touching contacts.
-    pub contacts: u32,
-    /// Dashpot force on the ball per contact [N] (energy ledger only).
+    /// Dashpot force on the ball per contact [N].
     pub fd: [DVec3; MAX_PART_CONTACTS],
     /// Normal times lever per contact [m].
     pub nl: [DVec3; MAX_PART_CONTACTS],
@@ -216,6 +228,7 @@ pub fn tool_interaction<const ENERGY: bool>(
     reference: DVec3,
     law: &ContactLaw,
     dt: f64,
+    energy: &mut ToolEnergy,
 ) -> ToolSlot {
     let b = cand.ball as usize;
     let part = &tool.parts[cand.part as usize];
@@ -254,15 +267,21 @@ pub fn tool_interaction<const ENERGY: bool>(
         }
     };
     let mut slot = ToolSlot::default();
+    if ENERGY {
+        *energy = ToolEnergy::default();
+    }
     if count == 0 {
         if st.len != 0 {
             st.len = 0;
         }
         return slot;
     }
-    let old: &PartContacts = st;
+    // The old contacts (usually one), copied before they are overwritten in place.
+    let old_len = st.len as usize;
+    let mut old = [PartContact::default(); MAX_PART_CONTACTS];
+    old[..old_len].copy_from_slice(&st.c[..old_len]);
     let mut used = [false; MAX_PART_CONTACTS];
-    let mut next = PartContacts::default();
+    let mut len = 0usize;
     let mat = &balls.mat[b];
     let k = ContactConstants::resolve(
         law,
@@ -282,8 +301,8 @@ pub fn tool_interaction<const ENERGY: bool>(
         // Match to the old contact with the closest normal (carries shear across triangles).
         let mut best = None;
         let mut best_dot = 0.5;
-        for (kk, was_used) in used.iter().enumerate().take(old.len as usize) {
-            let dd = old.n_prev[kk].dot(n);
+        for (kk, was_used) in used.iter().enumerate().take(old_len) {
+            let dd = old[kk].n_prev.dot(n);
             if !*was_used && dd > best_dot {
                 best_dot = dd;
                 best = Some(kk);
@@ -293,7 +312,7 @@ pub fn tool_interaction<const ENERGY: bool>(
             Some(kk) => {
                 used[kk] = true;
                 let twist = 0.5 * (w + pose.omega).dot(n) * dt;
-                (old.hist[kk], PlaneRotation::new(old.n_prev[kk], n, twist))
+                (old[kk].hist, PlaneRotation::new(old[kk].n_prev, n, twist))
             }
             None => (ContactHistory::default(), PlaneRotation::identity(n)),
         };
@@ -316,20 +335,21 @@ pub fn tool_interaction<const ENERGY: bool>(
         slot.t += tb;
         slot.t_tool += (xc - reference).cross(-cf.f) - cf.m;
         if ENERGY {
-            slot.power += cf.f.dot(vs) + cf.m.dot(pose.omega);
-            slot.slip += cf.slip_j;
+            energy.power += cf.f.dot(vs) + cf.m.dot(pose.omega);
+            energy.slip += cf.slip_j;
             let q = slot.contacts as usize;
-            slot.fd[q] = cf.f_damp;
-            slot.nl[q] = n * lever;
-            slot.vs[q] = vs;
+            energy.fd[q] = cf.f_damp;
+            energy.nl[q] = n * lever;
+            energy.vs[q] = vs;
         }
         slot.contacts += 1;
-        let idx = next.len as usize;
-        next.n_prev[idx] = n;
-        next.hist[idx] = hist;
-        next.overlap[idx] = overlap;
-        next.len += 1;
+        st.c[len] = PartContact {
+            n_prev: n,
+            hist,
+            overlap,
+        };
+        len += 1;
     }
-    *st = next;
+    st.len = len as u8;
     slot
 }

@@ -29,7 +29,9 @@ use super::params::{Dashpot, SimParams, TimeStep};
 use super::periodic::PeriodicBox;
 use super::timestep::{self, BallStiffness, TimeStepInfo, TimeStepTerm};
 use super::tool::{PartLoad, Pose, Shape, Tool};
-use super::tool_contacts::{ToolContactList, ToolSlot, build_tool_candidates, tool_interaction};
+use super::tool_contacts::{
+    ToolContactList, ToolEnergy, ToolSlot, build_tool_candidates, tool_interaction,
+};
 use glam::DVec3;
 use rayon::prelude::*;
 
@@ -139,6 +141,7 @@ pub struct World {
     block: usize,
     diss: Vec<PairDissipation>,
     tool_slots: Vec<ToolSlot>,
+    tool_energy: Vec<ToolEnergy>,
     damp_diss: Vec<f64>,
     poses: Vec<Pose>,
     poses_build: Vec<Pose>,
@@ -239,6 +242,7 @@ impl World {
             block: 1,
             diss: Vec::new(),
             tool_slots: Vec::new(),
+            tool_energy: Vec::new(),
             damp_diss: vec![0.0; n],
             poses_build: poses.clone(),
             poses,
@@ -412,6 +416,10 @@ impl World {
         self.block = span.max(256);
         self.tool_slots
             .resize(self.tool_list.cands.len(), ToolSlot::default());
+        if self.params.track_energy {
+            self.tool_energy
+                .resize(self.tool_list.cands.len(), ToolEnergy::default());
+        }
         if self.params.track_energy {
             self.diss
                 .resize(self.pairs.len(), PairDissipation::default());
@@ -758,6 +766,10 @@ impl World {
             .collect();
         let tris = &tl.tris;
         let cands = &tl.cands;
+        if E && self.tool_energy.len() != cands.len() {
+            self.tool_energy.resize(cands.len(), ToolEnergy::default());
+        }
+        let te = SyncPtr(self.tool_energy.as_mut_ptr());
         self.tool_slots
             .par_iter_mut()
             .zip(tl.state.par_iter_mut())
@@ -766,8 +778,11 @@ impl World {
             .for_each(|(k, (slot, s))| {
                 let c = &cands[k];
                 let t = c.tool as usize;
+                let mut scratch = ToolEnergy::default();
+                // SAFETY: candidate k belongs to this task only; the ledger exists in energy mode.
+                let energy = if E { unsafe { te.at(k) } } else { &mut scratch };
                 *slot = tool_interaction::<E>(
-                    c, s, tris, balls, &tools[t], &poses[t], refs[t], &law, dt,
+                    c, s, tris, balls, &tools[t], &poses[t], refs[t], &law, dt, energy,
                 );
             });
         let _t2 = std::time::Instant::now();
@@ -853,7 +868,7 @@ impl World {
         let mut power = 0.0;
         let mut slip = 0.0;
         let mut dash = 0.0;
-        for (c, s) in self.tool_list.cands.iter().zip(&self.tool_slots) {
+        for (k, (c, s)) in self.tool_list.cands.iter().zip(&self.tool_slots).enumerate() {
             if s.contacts == 0 {
                 continue;
             }
@@ -862,13 +877,14 @@ impl World {
             l.torque += s.t_tool;
             l.contacts += s.contacts;
             if E {
-                power += s.power;
-                slip += s.slip;
+                let e = &self.tool_energy[k];
+                power += e.power;
+                slip += e.slip;
                 // Dashpot loss: its force times the whole-step relative velocity.
                 let b = c.ball as usize;
                 for q in 0..s.contacts as usize {
-                    let dv = self.balls.vel[b] + self.balls.omega[b].cross(-s.nl[q]) - s.vs[q];
-                    dash += -s.fd[q].dot(dv) * dt;
+                    let dv = self.balls.vel[b] + self.balls.omega[b].cross(-e.nl[q]) - e.vs[q];
+                    dash += -e.fd[q].dot(dv) * dt;
                 }
             }
         }
@@ -934,7 +950,7 @@ impl World {
                 || r,
             );
             for q in 0..s.len as usize {
-                contact += strain(&k, s.overlap[q], s.hist[q].fs, s.hist[q].mr);
+                contact += strain(&k, s.c[q].overlap, s.c[q].hist.fs, s.c[q].hist.mr);
             }
         }
         EnergyState {
@@ -977,8 +993,8 @@ impl World {
         }
         for s in &self.tool_list.state {
             for q in 0..s.len as usize {
-                h.v(s.hist[q].fs);
-                h.v(s.n_prev[q]);
+                h.v(s.c[q].hist.fs);
+                h.v(s.c[q].n_prev);
             }
         }
         for loads in &self.part_loads {
