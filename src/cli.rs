@@ -198,19 +198,9 @@ pub fn bench_command(
     // The first build and force evaluation stay outside the timer.
     pool.install(|| world.prime());
     let t0 = Instant::now();
-    pool.install(|| world.run(steps)).map_err(|e| e.to_string())?;
+    pool.install(|| world.run(steps))
+        .map_err(|e| e.to_string())?;
     let secs = t0.elapsed().as_secs_f64();
-    #[allow(static_mut_refs)]
-    unsafe {
-        eprintln!(
-            "PROF pairs={:.3} tools={:.3} gather={:.3} kick+build={:.3} stab={:.3}",
-            crate::engine::world::PROF[0],
-            crate::engine::world::PROF[1],
-            crate::engine::world::PROF[2],
-            crate::engine::world::PROF[3],
-            crate::engine::world::PROF[4]
-        );
-    }
     let ke = world.balls.kinetic_energy();
     println!("kinetic_energy_j={ke:.6e} (after {steps} steps)");
     println!("neighbour_builds={} loop_time_s={secs:.4}", world.rebuilds);

@@ -34,6 +34,9 @@ pub struct PairList {
     pub state: Vec<PairState>,
     /// Bond index per pair, or [`NO_BOND`].
     pub bond: Vec<u32>,
+    /// Whether the pair interacted at the last step (its `n_prev` is set), as bytes so the
+    /// pass can skip the history of pairs that stay apart.
+    pub active: Vec<u8>,
     /// Pairs with first ball b are `start[b]..start[b + 1]`.
     pub start: Vec<u32>,
     /// Pairs with second ball b are `as_j[as_j_start[b]..as_j_start[b + 1]]`.
@@ -338,6 +341,7 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
         shift: Vec::with_capacity(if periodic { total } else { 0 }),
         state: Vec::with_capacity(total),
         bond: Vec::with_capacity(total),
+        active: Vec::with_capacity(total),
         start: Vec::with_capacity(n + 1),
         as_j_start: vec![0; n + 1],
         as_j: vec![0; total],
@@ -356,6 +360,8 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
         pl.shift.extend_from_slice(&c.shift);
         pl.state.extend_from_slice(&c.state);
         pl.bond.extend_from_slice(&c.bond);
+        pl.active
+            .extend(c.state.iter().map(|s| u8::from(s.n_prev != DVec3::ZERO)));
     }
     for &j in &pl.j {
         pl.as_j_start[j as usize + 1] += 1;

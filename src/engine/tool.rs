@@ -84,6 +84,7 @@ impl Motion {
             } else {
                 DVec3::ZERO
             },
+            identity: ta == 0.0,
         }
     }
 
@@ -108,24 +109,35 @@ pub struct Pose {
     pub velocity: DVec3,
     /// Angular velocity now [rad/s].
     pub omega: DVec3,
+    /// Body and world frames coincide (no transform needed).
+    pub identity: bool,
 }
 
 impl Pose {
     /// Body point to world.
     #[inline(always)]
     pub fn to_world(&self, y: DVec3) -> DVec3 {
+        if self.identity {
+            return y;
+        }
         self.pivot + self.rot * (y - self.pivot0)
     }
 
     /// World point to body.
     #[inline(always)]
     pub fn to_body(&self, x: DVec3) -> DVec3 {
+        if self.identity {
+            return x;
+        }
         self.pivot0 + self.inv_rot * (x - self.pivot)
     }
 
     /// Body direction to world.
     #[inline(always)]
     pub fn dir_to_world(&self, v: DVec3) -> DVec3 {
+        if self.identity {
+            return v;
+        }
         self.rot * v
     }
 

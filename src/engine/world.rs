@@ -35,9 +35,6 @@ use super::tool_contacts::{
 use glam::DVec3;
 use rayon::prelude::*;
 
-/// Pairs per parallel work unit (fixed: results never depend on the thread count).
-pub static mut PROF: [f64; 5] = [0.0; 5];
-
 /// Balls per parallel work unit.
 const BALL_CHUNK: usize = 1024;
 /// Pairs per lane group.
@@ -139,6 +136,8 @@ pub struct World {
     pub tool_list: ToolContactList,
     /// Balls per block of the pair pass (at least the widest index span of a pair).
     block: usize,
+    /// (kn, ks, mu) when every ball has the same.
+    uniform_material: Option<(f64, f64, f64)>,
     diss: Vec<PairDissipation>,
     tool_slots: Vec<ToolSlot>,
     tool_energy: Vec<ToolEnergy>,
@@ -240,6 +239,7 @@ impl World {
             pairs: PairList::default(),
             tool_list: ToolContactList::default(),
             block: 1,
+            uniform_material: None,
             diss: Vec::new(),
             tool_slots: Vec::new(),
             tool_energy: Vec::new(),
@@ -271,6 +271,13 @@ impl World {
             last_speed: (0.0, false),
         };
         w.tool_reach = w.compute_tool_reach();
+        w.uniform_material = w.balls.mat.first().and_then(|m0| {
+            w.balls
+                .mat
+                .iter()
+                .all(|m| m.kn == m0.kn && m.ks == m0.ks && m.mu == m0.mu)
+                .then_some((m0.kn, m0.ks, m0.mu))
+        });
         w.build();
         Ok(w)
     }
@@ -580,7 +587,6 @@ impl World {
         let dt = self.dt_info.dt;
         let h = 0.5 * dt;
         let g = self.params.gravity;
-        let _s0 = std::time::Instant::now();
         // 1. First half-kick and drift.
         let b = &mut self.balls;
         let xb = &self.x_build;
@@ -589,8 +595,10 @@ impl World {
             .par_chunks_mut(BALL_CHUNK)
             .zip(b.vel.par_chunks_mut(BALL_CHUNK))
             .zip(b.omega.par_chunks_mut(BALL_CHUNK))
+            .zip(b.force.par_chunks_mut(BALL_CHUNK))
+            .zip(b.torque.par_chunks_mut(BALL_CHUNK))
             .enumerate()
-            .map(|(c, ((pos, vel), om))| {
+            .map(|(c, ((((pos, vel), om), fo), to))| {
                 let base = c * BALL_CHUNK;
                 let mut maxd2: f64 = 0.0;
                 let mut bad = false;
@@ -598,8 +606,11 @@ impl World {
                 for k in 0..pos.len() {
                     let i = base + k;
                     let m = &b.mat[i];
-                    let v = vel[k] + b.force[i] * (h / m.mass);
-                    om[k] += b.torque[i] * (h / m.inertia);
+                    let v = vel[k] + fo[k] * (h / m.mass);
+                    om[k] += to[k] * (h / m.inertia);
+                    // The sums start afresh for this step's force evaluation.
+                    fo[k] = DVec3::ZERO;
+                    to[k] = DVec3::ZERO;
                     pos[k] += v * dt;
                     vel[k] = v;
                     if E {
@@ -642,15 +653,9 @@ impl World {
         if 2.0 * self.max_disp > skin || self.max_disp + tool_disp > skin || self.needs_build {
             self.build();
         }
-        let _s1 = std::time::Instant::now();
         self.forces::<E>(dt, true);
-        let _s2 = std::time::Instant::now();
         // 7. Stability.
         let (vmax2, anybad) = self.last_speed;
-        unsafe {
-            PROF[3] += (_s1 - _s0).as_secs_f64();
-            PROF[4] += _s2.elapsed().as_secs_f64();
-        }
         if anybad {
             return Err(self.unstable("a ball velocity became NaN or infinite".into()));
         }
@@ -685,20 +690,23 @@ impl World {
         if E && self.diss.len() != np {
             self.diss.resize(np, PairDissipation::default());
         }
-        let _t0 = std::time::Instant::now();
         // 4. Pairs.
         // Pair forces are added straight into the balls' sums. Blocks of `block` balls are
         // done in two phases, even blocks then odd ones: a pair's second ball lies in its
         // first ball's block or the next (the build makes blocks that wide), so tasks running
         // together never touch the same ball, and every ball receives its contributions in
         // an order fixed by the blocks, not by the threads.
-        for f in self.balls.force.iter_mut() {
-            *f = DVec3::ZERO;
-        }
-        for t in self.balls.torque.iter_mut() {
-            *t = DVec3::ZERO;
+        if !kick {
+            // Stepping zeroes the sums in its first pass; a first evaluation does it here.
+            for f in self.balls.force.iter_mut() {
+                *f = DVec3::ZERO;
+            }
+            for t in self.balls.torque.iter_mut() {
+                *t = DVec3::ZERO;
+            }
         }
         let st = SyncPtr(self.pairs.state.as_mut_ptr());
+        let active = SyncPtr(self.pairs.active.as_mut_ptr());
         let bp = SyncPtr(self.bonds.as_mut_ptr());
         let dp = SyncPtr(self.diss.as_mut_ptr());
         let fo = SyncPtr(self.balls.force.as_mut_ptr());
@@ -719,6 +727,8 @@ impl World {
             dp,
             fo,
             to,
+            active,
+            uniform: self.uniform_material,
         };
         let simd = cpu_has_avx2();
         let block = self.block.max(1);
@@ -754,7 +764,6 @@ impl World {
             bd.mn = 0.0;
             bd.ms = DVec3::ZERO;
         }
-        let _t1 = std::time::Instant::now();
         // 5. Tools.
         let tl = &mut self.tool_list;
         let tools = &self.tools;
@@ -785,7 +794,6 @@ impl World {
                     c, s, tris, balls, &tools[t], &poses[t], refs[t], &law, dt, energy,
                 );
             });
-        let _t2 = std::time::Instant::now();
         // 6. Sums, gravity, damping, second half-kick.
         let g = self.params.gravity;
         let alpha = self.params.local_damping;
@@ -853,12 +861,6 @@ impl World {
         self.last_speed = speeds
             .into_iter()
             .fold((0.0, false), |a, x| (a.0.max(x.0), a.1 | x.1));
-        let _t3 = std::time::Instant::now();
-        unsafe {
-            PROF[0] += (_t1 - _t0).as_secs_f64();
-            PROF[1] += (_t2 - _t1).as_secs_f64();
-            PROF[2] += (_t3 - _t2).as_secs_f64();
-        }
         // 7. Tool loads and the ledger, in fixed order.
         for loads in self.part_loads.iter_mut() {
             for l in loads.iter_mut() {
@@ -868,7 +870,13 @@ impl World {
         let mut power = 0.0;
         let mut slip = 0.0;
         let mut dash = 0.0;
-        for (k, (c, s)) in self.tool_list.cands.iter().zip(&self.tool_slots).enumerate() {
+        for (k, (c, s)) in self
+            .tool_list
+            .cands
+            .iter()
+            .zip(&self.tool_slots)
+            .enumerate()
+        {
             if s.contacts == 0 {
                 continue;
             }
@@ -1039,6 +1047,9 @@ struct PairPass<'a> {
     to: SyncPtr<DVec3>,
     bp: SyncPtr<ParallelBond>,
     dp: SyncPtr<PairDissipation>,
+    active: SyncPtr<u8>,
+    /// (kn, ks, mu) when every ball has the same.
+    uniform: Option<(f64, f64, f64)>,
 }
 
 /// Whether this processor runs the AVX2 build of the hot loops (same results bit for bit:
@@ -1125,6 +1136,8 @@ impl PairPass<'_> {
             self.dt,
             &mut local,
         );
+        // SAFETY: as above.
+        unsafe { *self.active.at(k) = u8::from(s.n_prev != DVec3::ZERO) };
         self.scatter(i, j, &pf);
         if E {
             // SAFETY: as above, slot k is this task's.
@@ -1205,12 +1218,30 @@ impl PairPass<'_> {
             wj: v4!(|l| b.omega[jj[l]]),
             ri: f4!(|l| b.radius[ii[l]]),
             rj: f4!(|l| b.radius[jj[l]]),
-            kni: f4!(|l| b.mat[ii[l]].kn),
-            knj: f4!(|l| b.mat[jj[l]].kn),
-            ksi: f4!(|l| b.mat[ii[l]].ks),
-            ksj: f4!(|l| b.mat[jj[l]].ks),
-            mui: f4!(|l| b.mat[ii[l]].mu),
-            muj: f4!(|l| b.mat[jj[l]].mu),
+            kni: match self.uniform {
+                Some(u) => F::splat(u.0),
+                None => f4!(|l| b.mat[ii[l]].kn),
+            },
+            knj: match self.uniform {
+                Some(u) => F::splat(u.0),
+                None => f4!(|l| b.mat[jj[l]].kn),
+            },
+            ksi: match self.uniform {
+                Some(u) => F::splat(u.1),
+                None => f4!(|l| b.mat[ii[l]].ks),
+            },
+            ksj: match self.uniform {
+                Some(u) => F::splat(u.1),
+                None => f4!(|l| b.mat[jj[l]].ks),
+            },
+            mui: match self.uniform {
+                Some(u) => F::splat(u.2),
+                None => f4!(|l| b.mat[ii[l]].mu),
+            },
+            muj: match self.uniform {
+                Some(u) => F::splat(u.2),
+                None => f4!(|l| b.mat[jj[l]].mu),
+            },
             mi: f4!(|l| b.mat[ii[l]].mass),
             mj: f4!(|l| b.mat[jj[l]].mass),
             fs: v4!(|l| st[l].hist.fs),
@@ -1258,6 +1289,8 @@ impl PairPass<'_> {
             self.scatter(ii[l], jj[l], &pf);
             st.hist.fs = ofs[l];
             st.n_prev = on[l];
+            // SAFETY: as above.
+            unsafe { *self.active.at(k) = 1 };
             if bonded {
                 let bidx = self.pairs.bond[k];
                 let bd = unsafe { self.bp.at(bidx as usize) };
@@ -1289,8 +1322,11 @@ impl PairPass<'_> {
         let mut out = Vec::new();
         let p0 = self.pairs.start[b0] as usize;
         let p1 = self.pairs.start[b1] as usize;
-        let lanes_ok =
-            LANES && cfg!(target_arch = "x86_64") && !E && self.law.rolling_mu == 0.0 && self.contact_bond.is_none();
+        let lanes_ok = LANES
+            && cfg!(target_arch = "x86_64")
+            && !E
+            && self.law.rolling_mu == 0.0
+            && self.contact_bond.is_none();
         if !lanes_ok {
             for k in p0..p1 {
                 self.scalar_pair::<E>(k, &mut out);
@@ -1331,9 +1367,10 @@ impl PairPass<'_> {
                 }
             } else {
                 // SAFETY: pair k belongs to this task only.
-                let st = unsafe { self.st.at(k) };
-                if st.n_prev != DVec3::ZERO {
-                    *st = super::neighbor::PairState::default();
+                let act = unsafe { self.active.at(k) };
+                if *act != 0 {
+                    *act = 0;
+                    *unsafe { self.st.at(k) } = super::neighbor::PairState::default();
                 }
             }
         }
