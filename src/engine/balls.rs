@@ -18,6 +18,17 @@ pub struct BallMaterial {
     pub inertia: f64,
 }
 
+/// Mass and the reciprocals of mass and moment of inertia, for the integration passes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MassProps {
+    /// m [kg].
+    pub mass: f64,
+    /// 1 / m [1/kg].
+    pub inv_mass: f64,
+    /// 1 / I [1/(kg m^2)].
+    pub inv_inertia: f64,
+}
+
 /// One ball as given by a builder.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BallSpec {
@@ -77,6 +88,8 @@ pub struct Balls {
     pub radius: Vec<f64>,
     /// Material and inertia.
     pub mat: Vec<BallMaterial>,
+    /// Reciprocals of mass and inertia (kept in step with `mat`).
+    pub inv: Vec<MassProps>,
 }
 
 impl Balls {
@@ -91,12 +104,18 @@ impl Balls {
             b.force.push(DVec3::ZERO);
             b.torque.push(DVec3::ZERO);
             b.radius.push(s.radius);
+            let inertia = 0.4 * m * s.radius * s.radius;
             b.mat.push(BallMaterial {
                 kn: s.kn,
                 ks: s.ks,
                 mu: s.mu,
                 mass: m,
-                inertia: 0.4 * m * s.radius * s.radius,
+                inertia,
+            });
+            b.inv.push(MassProps {
+                mass: m,
+                inv_mass: 1.0 / m,
+                inv_inertia: 1.0 / inertia,
             });
         }
         b

@@ -39,10 +39,6 @@ pub struct PairList {
     pub active: Vec<u8>,
     /// Pairs with first ball b are `start[b]..start[b + 1]`.
     pub start: Vec<u32>,
-    /// Pairs with second ball b are `as_j[as_j_start[b]..as_j_start[b + 1]]`.
-    pub as_j_start: Vec<u32>,
-    /// Pair indices grouped by second ball, increasing within a group.
-    pub as_j: Vec<u32>,
 }
 
 impl PairList {
@@ -343,8 +339,6 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
         bond: Vec::with_capacity(total),
         active: Vec::with_capacity(total),
         start: Vec::with_capacity(n + 1),
-        as_j_start: vec![0; n + 1],
-        as_j: vec![0; total],
     };
     pl.start.push(0);
     let mut b = 0u32;
@@ -362,17 +356,6 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
         pl.bond.extend_from_slice(&c.bond);
         pl.active
             .extend(c.state.iter().map(|s| u8::from(s.n_prev != DVec3::ZERO)));
-    }
-    for &j in &pl.j {
-        pl.as_j_start[j as usize + 1] += 1;
-    }
-    for k in 0..n {
-        pl.as_j_start[k + 1] += pl.as_j_start[k];
-    }
-    let mut fill = pl.as_j_start.clone();
-    for (k, &j) in pl.j.iter().enumerate() {
-        pl.as_j[fill[j as usize] as usize] = k as u32;
-        fill[j as usize] += 1;
     }
     pl
 }

@@ -605,16 +605,16 @@ impl World {
                 let mut wg = 0.0;
                 for k in 0..pos.len() {
                     let i = base + k;
-                    let m = &b.mat[i];
-                    let v = vel[k] + fo[k] * (h / m.mass);
-                    om[k] += to[k] * (h / m.inertia);
+                    let iv = &b.inv[i];
+                    let v = vel[k] + fo[k] * (h * iv.inv_mass);
+                    om[k] += to[k] * (h * iv.inv_inertia);
                     // The sums start afresh for this step's force evaluation.
                     fo[k] = DVec3::ZERO;
                     to[k] = DVec3::ZERO;
                     pos[k] += v * dt;
                     vel[k] = v;
                     if E {
-                        wg += m.mass * g.dot(v) * dt;
+                        wg += iv.mass * g.dot(v) * dt;
                     }
                     let d2 = (pos[k] - xb[i]).length_squared();
                     maxd2 = maxd2.max(d2);
@@ -801,7 +801,7 @@ impl World {
         let tslots = &self.tool_slots;
         let tstart = &self.tool_list.ball_start;
         let b = &mut self.balls;
-        let mat = &b.mat;
+        let inv = &b.inv;
         let damp = SyncPtr(self.damp_diss.as_mut_ptr());
         let speeds = b
             .vel
@@ -816,8 +816,8 @@ impl World {
                 let mut bad = false;
                 for k in 0..vel.len() {
                     let i = base + k;
-                    let m = &mat[i];
-                    let mut f = fo[k] + g * m.mass;
+                    let iv = &inv[i];
+                    let mut f = fo[k] + g * iv.mass;
                     let mut t = to[k];
                     for s in &tslots[tstart[i] as usize..tstart[i + 1] as usize] {
                         f += s.f;
@@ -844,8 +844,8 @@ impl World {
                     fo[k] = f;
                     to[k] = t;
                     if kick {
-                        vel[k] += f * (h / m.mass);
-                        om[k] += t * (h / m.inertia);
+                        vel[k] += f * (h * iv.inv_mass);
+                        om[k] += t * (h * iv.inv_inertia);
                     }
                     if E && alpha > 0.0 {
                         // SAFETY: ball i is this task's.

@@ -1,0 +1,120 @@
+//! Contact bonds (point bonds with strengths in newtons) and the time-step rule.
+
+use glam::DVec3;
+use soilbin::engine::*;
+
+const R: f64 = 0.01;
+const KN: f64 = 2e4;
+
+fn pair_world(gap: f64) -> World {
+    let params = SimParams {
+        gravity: DVec3::ZERO,
+        time_step: TimeStep::Fixed(1e-5),
+        ..SimParams::default()
+    };
+    let a = BallSpec::new(DVec3::ZERO, R, 2650.0, KN, KN, 0.5);
+    let b = BallSpec::new(DVec3::new(2.0 * R + gap, 0.0, 0.0), R, 2650.0, KN, KN, 0.5);
+    World::new(params, &[a, b], vec![], None).unwrap()
+}
+
+/// Pull ball 1 away from ball 0 at `v` (ball 0 held), until the bond breaks; returns the
+/// largest tension the pair carried (read from ball 0's force) and the break.
+fn pull(w: &mut World, v: DVec3) -> (f64, BondBreak) {
+    let mut peak: f64 = 0.0;
+    for _ in 0..200_000 {
+        let (m0, m1) = (w.balls.mat[0].mass, w.balls.mat[1].mass);
+        let h = 0.5 * w.dt_info.dt;
+        // Prescribe the motion: the first half-kick lands exactly on the wanted velocity.
+        w.balls.vel[0] = -w.balls.force[0] * (h / m0);
+        w.balls.vel[1] = v - w.balls.force[1] * (h / m1);
+        w.balls.omega[0] = DVec3::ZERO;
+        w.balls.omega[1] = DVec3::ZERO;
+        w.step().unwrap();
+        peak = peak.max(w.balls.force[0].length());
+        if let Some(b) = w.breaks.first() {
+            return (peak, *b);
+        }
+    }
+    panic!("the contact bond never broke");
+}
+
+#[test]
+fn contact_bond_holds_tension_until_its_tensile_strength() {
+    let mut w = pair_world(0.0);
+    let strength = 0.5; // N
+    w.install_contact_bonds(
+        1e-6,
+        ContactBondProps {
+            tensile_n: strength,
+            shear_n: 1e3,
+        },
+    );
+    assert_eq!(w.bonds.len(), 1);
+    // 0.5 N at K = 1e4 N/m is a 50 um stretch; 1 um/step resolves it to 2%... use 0.05 um.
+    let (peak, brk) = pull(&mut w, DVec3::new(5e-3, 0.0, 0.0));
+    assert_eq!(brk.mode, BreakMode::Tension);
+    // Tolerance 0.5%: one step of stretch is 5e-8 m, 5e-4 N of 0.5 N (0.1%).
+    assert!((peak - strength).abs() <= 5e-3 * strength, "peak tension {peak} vs {strength}");
+    // Once broken the balls separate freely: no force at all while apart.
+    for _ in 0..100 {
+        w.step().unwrap();
+    }
+    assert_eq!(w.balls.force[0], DVec3::ZERO);
+}
+
+#[test]
+fn contact_bond_breaks_in_shear_at_its_shear_strength() {
+    let mut w = pair_world(-1e-5); // touching with a small overlap
+    let strength = 0.3;
+    w.install_contact_bonds(
+        1e-6,
+        ContactBondProps {
+            tensile_n: 1e3,
+            shear_n: strength,
+        },
+    );
+    let (peak, brk) = pull(&mut w, DVec3::new(0.0, 5e-3, 0.0));
+    assert_eq!(brk.mode, BreakMode::Shear);
+    // The normal force K U = 0.1 N adds to |F| at the shear break: compare the tangential part.
+    let normal = 0.5 * KN * 1e-5;
+    let tangential = (peak * peak - normal * normal).max(0.0).sqrt();
+    assert!(
+        (tangential - strength).abs() <= 5e-3 * strength,
+        "shear at break {tangential} vs {strength}"
+    );
+}
+
+#[test]
+fn a_fixed_step_above_the_critical_estimate_is_reported() {
+    // Two touching balls: critical sqrt(I / k_r) with k_r = K_s R^2.
+    let mut w = pair_world(-1e-5);
+    w.params.time_step = TimeStep::Fixed(1.0);
+    w.prime();
+    let info = w.dt_info;
+    assert!(info.fixed && info.dt == 1.0);
+    let m = w.balls.mat[0].mass;
+    let kt = 0.5 * KN; // one contact, series stiffness
+    let t_trans = (m / kt).sqrt();
+    let t_rot = (0.4 * m * R * R / (0.5 * KN * R * R)).sqrt();
+    let want = t_trans.min(t_rot);
+    assert!((info.critical_dt - want).abs() <= 1e-12 * want, "{} vs {want}", info.critical_dt);
+    assert_eq!(info.term.as_str(), "rotation");
+    assert!(info.dt > info.critical_dt, "the check must see the step as too large");
+}
+
+#[test]
+fn auto_step_includes_the_dashpot_factor() {
+    let mut w = pair_world(-1e-5);
+    w.params.law.dashpot = Dashpot::Critical {
+        beta_n: 1.0,
+        beta_s: 0.0,
+    };
+    w.params.time_step = TimeStep::Auto { safety: 0.8 };
+    w.prime();
+    let f = 2f64.sqrt() - 1.0; // sqrt(1 + beta^2) - beta at beta = 1
+    assert!((w.dt_info.dashpot_factor - f).abs() < 1e-15);
+    let m = w.balls.mat[0].mass;
+    let t_rot = (0.4 * m * R * R / (0.5 * KN * R * R)).sqrt();
+    let want = 0.8 * f * t_rot;
+    assert!((w.dt_info.dt - want).abs() <= 1e-12 * want);
+}
