@@ -729,6 +729,7 @@ impl World {
             to,
             active,
             uniform: self.uniform_material,
+            has_bonds: !self.bonds.is_empty(),
         };
         let simd = cpu_has_avx2();
         let block = self.block.max(1);
@@ -1050,6 +1051,8 @@ struct PairPass<'a> {
     active: SyncPtr<u8>,
     /// (kn, ks, mu) when every ball has the same.
     uniform: Option<(f64, f64, f64)>,
+    /// Whether the world has bonds at all.
+    has_bonds: bool,
 }
 
 /// Whether this processor runs the AVX2 build of the hot loops (same results bit for bit:
@@ -1338,17 +1341,32 @@ impl PairPass<'_> {
         let mut np = 0;
         let mut bonded = [0u32; LANE_W];
         let mut nbd = 0;
+        let has_bonds = self.has_bonds;
         for k in p0..p1 {
-            let i = self.pairs.i[k] as usize;
-            let j = self.pairs.j[k] as usize;
-            let xj = if self.periodic {
-                b.pos[j] + self.pairs.shift[k]
-            } else {
-                b.pos[j]
+            // SAFETY: k < pairs.len() and the ball indices of a pair are < balls.len(), by
+            // construction of the list.
+            let (i, j) = unsafe {
+                (
+                    *self.pairs.i.get_unchecked(k) as usize,
+                    *self.pairs.j.get_unchecked(k) as usize,
+                )
             };
-            let d2 = (xj - b.pos[i]).length_squared();
-            let sum_r = b.radius[i] + b.radius[j];
-            let bidx = self.pairs.bond[k];
+            let (xi, xj, ri, rj) = unsafe {
+                (
+                    *b.pos.get_unchecked(i),
+                    *b.pos.get_unchecked(j),
+                    *b.radius.get_unchecked(i),
+                    *b.radius.get_unchecked(j),
+                )
+            };
+            let xj = if self.periodic {
+                xj + self.pairs.shift[k]
+            } else {
+                xj
+            };
+            let d2 = (xj - xi).length_squared();
+            let sum_r = ri + rj;
+            let bidx = if has_bonds { self.pairs.bond[k] } else { NO_BOND };
             // SAFETY: each bond belongs to exactly one pair of this task.
             let intact = bidx != NO_BOND && unsafe { self.bp.at(bidx as usize) }.broken.is_none();
             if intact {
