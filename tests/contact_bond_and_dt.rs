@@ -54,7 +54,10 @@ fn contact_bond_holds_tension_until_its_tensile_strength() {
     let (peak, brk) = pull(&mut w, DVec3::new(5e-3, 0.0, 0.0));
     assert_eq!(brk.mode, BreakMode::Tension);
     // Tolerance 0.5%: one step of stretch is 5e-8 m, 5e-4 N of 0.5 N (0.1%).
-    assert!((peak - strength).abs() <= 5e-3 * strength, "peak tension {peak} vs {strength}");
+    assert!(
+        (peak - strength).abs() <= 5e-3 * strength,
+        "peak tension {peak} vs {strength}"
+    );
     // Once broken the balls separate freely: no force at all while apart.
     for _ in 0..100 {
         w.step().unwrap();
@@ -97,9 +100,16 @@ fn a_fixed_step_above_the_critical_estimate_is_reported() {
     let t_trans = (m / kt).sqrt();
     let t_rot = (0.4 * m * R * R / (0.5 * KN * R * R)).sqrt();
     let want = t_trans.min(t_rot);
-    assert!((info.critical_dt - want).abs() <= 1e-12 * want, "{} vs {want}", info.critical_dt);
+    assert!(
+        (info.critical_dt - want).abs() <= 1e-12 * want,
+        "{} vs {want}",
+        info.critical_dt
+    );
     assert_eq!(info.term.as_str(), "rotation");
-    assert!(info.dt > info.critical_dt, "the check must see the step as too large");
+    assert!(
+        info.dt > info.critical_dt,
+        "the check must see the step as too large"
+    );
 }
 
 #[test]

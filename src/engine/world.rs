@@ -1168,8 +1168,9 @@ impl PairPass<'_> {
         let b = self.balls;
         // Build each lane vector from its four values at once (no store-to-load stalls).
         let kk = ks.map(|k| k as usize);
-        let ii = kk.map(|k| self.pairs.i[k] as usize);
-        let jj = kk.map(|k| self.pairs.j[k] as usize);
+        // SAFETY: the group's pair indices come from this task's range of the list.
+        let ii = kk.map(|k| unsafe { *self.pairs.i.get_unchecked(k) } as usize);
+        let jj = kk.map(|k| unsafe { *self.pairs.j.get_unchecked(k) } as usize);
         let shift = |l: usize| {
             if self.periodic {
                 self.pairs.shift[kk[l]]
@@ -1212,41 +1213,58 @@ impl PairPass<'_> {
         // SAFETY (for the reads below): the pairs and bonds of this group belong to this
         // task only.
         let st = kk.map(|k| unsafe { &*self.st.at(k) });
+        // SAFETY: pair indices and their ball indices are in range by construction of the
+        // pair list.
+        let pos = |x: usize| unsafe { *b.pos.get_unchecked(x) };
+        let vel = |x: usize| unsafe { *b.vel.get_unchecked(x) };
+        let om = |x: usize| unsafe { *b.omega.get_unchecked(x) };
+        let rad = |x: usize| unsafe { *b.radius.get_unchecked(x) };
+        let mat = |x: usize| unsafe { b.mat.get_unchecked(x) };
+        let critical = matches!(self.law.dashpot, super::params::Dashpot::Critical { .. });
         let inp = LaneIn {
-            xi: v4!(|l| b.pos[ii[l]]),
-            xj: v4!(|l| b.pos[jj[l]] + sh[l]),
-            vi: v4!(|l| b.vel[ii[l]]),
-            vj: v4!(|l| b.vel[jj[l]]),
-            wi: v4!(|l| b.omega[ii[l]]),
-            wj: v4!(|l| b.omega[jj[l]]),
-            ri: f4!(|l| b.radius[ii[l]]),
-            rj: f4!(|l| b.radius[jj[l]]),
+            xi: v4!(|l| pos(ii[l])),
+            xj: v4!(|l| pos(jj[l]) + sh[l]),
+            vi: v4!(|l| vel(ii[l])),
+            vj: v4!(|l| vel(jj[l])),
+            wi: v4!(|l| om(ii[l])),
+            wj: v4!(|l| om(jj[l])),
+            ri: f4!(|l| rad(ii[l])),
+            rj: f4!(|l| rad(jj[l])),
             kni: match self.uniform {
                 Some(u) => F::splat(u.0),
-                None => f4!(|l| b.mat[ii[l]].kn),
+                None => f4!(|l| mat(ii[l]).kn),
             },
             knj: match self.uniform {
                 Some(u) => F::splat(u.0),
-                None => f4!(|l| b.mat[jj[l]].kn),
+                None => f4!(|l| mat(jj[l]).kn),
             },
             ksi: match self.uniform {
                 Some(u) => F::splat(u.1),
-                None => f4!(|l| b.mat[ii[l]].ks),
+                None => f4!(|l| mat(ii[l]).ks),
             },
             ksj: match self.uniform {
                 Some(u) => F::splat(u.1),
-                None => f4!(|l| b.mat[jj[l]].ks),
+                None => f4!(|l| mat(jj[l]).ks),
             },
             mui: match self.uniform {
                 Some(u) => F::splat(u.2),
-                None => f4!(|l| b.mat[ii[l]].mu),
+                None => f4!(|l| mat(ii[l]).mu),
             },
             muj: match self.uniform {
                 Some(u) => F::splat(u.2),
-                None => f4!(|l| b.mat[jj[l]].mu),
+                None => f4!(|l| mat(jj[l]).mu),
             },
-            mi: f4!(|l| b.mat[ii[l]].mass),
-            mj: f4!(|l| b.mat[jj[l]].mass),
+            // Masses matter only to critical-ratio dashpots.
+            mi: if critical {
+                f4!(|l| mat(ii[l]).mass)
+            } else {
+                F::splat(1.0)
+            },
+            mj: if critical {
+                f4!(|l| mat(jj[l]).mass)
+            } else {
+                F::splat(1.0)
+            },
             fs: v4!(|l| st[l].hist.fs),
             n_prev: v4!(|l| st[l].n_prev),
         };
@@ -1342,53 +1360,51 @@ impl PairPass<'_> {
         let mut bonded = [0u32; LANE_W];
         let mut nbd = 0;
         let has_bonds = self.has_bonds;
-        for k in p0..p1 {
-            // SAFETY: k < pairs.len() and the ball indices of a pair are < balls.len(), by
+        for i in b0..b1 {
+            // SAFETY: i < balls.len(); the pairs of i and their second balls are in range by
             // construction of the list.
-            let (i, j) = unsafe {
-                (
-                    *self.pairs.i.get_unchecked(k) as usize,
-                    *self.pairs.j.get_unchecked(k) as usize,
-                )
-            };
-            let (xi, xj, ri, rj) = unsafe {
-                (
-                    *b.pos.get_unchecked(i),
-                    *b.pos.get_unchecked(j),
-                    *b.radius.get_unchecked(i),
-                    *b.radius.get_unchecked(j),
-                )
-            };
-            let xj = if self.periodic {
-                xj + self.pairs.shift[k]
-            } else {
-                xj
-            };
-            let d2 = (xj - xi).length_squared();
-            let sum_r = ri + rj;
-            let bidx = if has_bonds { self.pairs.bond[k] } else { NO_BOND };
-            // SAFETY: each bond belongs to exactly one pair of this task.
-            let intact = bidx != NO_BOND && unsafe { self.bp.at(bidx as usize) }.broken.is_none();
-            if intact {
-                bonded[nbd] = k as u32;
-                nbd += 1;
-                if nbd == LANE_W {
-                    self.group(&bonded, true, &mut out);
-                    nbd = 0;
-                }
-            } else if d2 < sum_r * sum_r {
-                plain[np] = k as u32;
-                np += 1;
-                if np == LANE_W {
-                    self.group(&plain, false, &mut out);
-                    np = 0;
-                }
-            } else {
-                // SAFETY: pair k belongs to this task only.
-                let act = unsafe { self.active.at(k) };
-                if *act != 0 {
-                    *act = 0;
-                    *unsafe { self.st.at(k) } = super::neighbor::PairState::default();
+            let (xi, ri) = unsafe { (*b.pos.get_unchecked(i), *b.radius.get_unchecked(i)) };
+            let k0 = self.pairs.start[i] as usize;
+            let k1 = self.pairs.start[i + 1] as usize;
+            for k in k0..k1 {
+                let j = unsafe { *self.pairs.j.get_unchecked(k) } as usize;
+                let (xj, rj) = unsafe { (*b.pos.get_unchecked(j), *b.radius.get_unchecked(j)) };
+                let xj = if self.periodic {
+                    xj + self.pairs.shift[k]
+                } else {
+                    xj
+                };
+                let d2 = (xj - xi).length_squared();
+                let sum_r = ri + rj;
+                let bidx = if has_bonds {
+                    self.pairs.bond[k]
+                } else {
+                    NO_BOND
+                };
+                // SAFETY: each bond belongs to exactly one pair of this task.
+                let intact =
+                    bidx != NO_BOND && unsafe { self.bp.at(bidx as usize) }.broken.is_none();
+                if intact {
+                    bonded[nbd] = k as u32;
+                    nbd += 1;
+                    if nbd == LANE_W {
+                        self.group(&bonded, true, &mut out);
+                        nbd = 0;
+                    }
+                } else if d2 < sum_r * sum_r {
+                    plain[np] = k as u32;
+                    np += 1;
+                    if np == LANE_W {
+                        self.group(&plain, false, &mut out);
+                        np = 0;
+                    }
+                } else {
+                    // SAFETY: pair k belongs to this task only.
+                    let act = unsafe { self.active.at(k) };
+                    if *act != 0 {
+                        *act = 0;
+                        *unsafe { self.st.at(k) } = super::neighbor::PairState::default();
+                    }
                 }
             }
         }
