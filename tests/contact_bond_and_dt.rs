@@ -50,7 +50,7 @@ fn contact_bond_holds_tension_until_its_tensile_strength() {
         },
     );
     assert_eq!(w.bonds.len(), 1);
-    // 0.5 N at K = 1e4 N/m is a 50 um stretch; 1 um/step resolves it to 2%... use 0.05 um.
+    // 0.5 N at K = 1e4 N/m is a 50 um stretch, reached in 1000 steps of 0.05 um.
     let (peak, brk) = pull(&mut w, DVec3::new(5e-3, 0.0, 0.0));
     assert_eq!(brk.mode, BreakMode::Tension);
     // Tolerance 0.5%: one step of stretch is 5e-8 m, 5e-4 N of 0.5 N (0.1%).
