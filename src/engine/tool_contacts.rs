@@ -215,6 +215,21 @@ pub fn build_tool_candidates(
     list
 }
 
+/// What the tool kernel needs of its ball.
+#[derive(Clone, Copy, Debug)]
+pub struct BallState<'a> {
+    /// Centre [m].
+    pub pos: DVec3,
+    /// Velocity [m/s] (at the half step, as the contact laws use).
+    pub vel: DVec3,
+    /// Spin [rad/s].
+    pub omega: DVec3,
+    /// Radius [m].
+    pub radius: f64,
+    /// Material.
+    pub mat: &'a super::balls::BallMaterial,
+}
+
 /// Evaluate one ball-tool candidate.
 #[inline]
 #[allow(clippy::too_many_arguments)]
@@ -222,7 +237,7 @@ pub fn tool_interaction<const ENERGY: bool>(
     cand: &ToolCandidate,
     st: &mut PartContacts,
     tris: &[u32],
-    balls: &Balls,
+    ball: &BallState,
     tool: &Tool,
     pose: &Pose,
     reference: DVec3,
@@ -230,10 +245,9 @@ pub fn tool_interaction<const ENERGY: bool>(
     dt: f64,
     energy: &mut ToolEnergy,
 ) -> ToolSlot {
-    let b = cand.ball as usize;
     let part = &tool.parts[cand.part as usize];
-    let x = balls.pos[b];
-    let r = balls.radius[b];
+    let x = ball.pos;
+    let r = ball.radius;
     let gap = part.material.adhesion.map(|a| a.rupture_gap).unwrap_or(0.0);
     let reach = r + gap;
     let y = pose.to_body(x);
@@ -282,7 +296,7 @@ pub fn tool_interaction<const ENERGY: bool>(
     old[..old_len].copy_from_slice(&st.c[..old_len]);
     let mut used = [false; MAX_PART_CONTACTS];
     let mut len = 0usize;
-    let mat = &balls.mat[b];
+    let mat = ball.mat;
     let k = ContactConstants::resolve(
         law,
         part.material.kn,
@@ -293,8 +307,8 @@ pub fn tool_interaction<const ENERGY: bool>(
         || mat.mass,
         || r,
     );
-    let v = balls.vel[b];
-    let w = balls.omega[b];
+    let v = ball.vel;
+    let w = ball.omega;
     for sp in &found[..count] {
         let n = pose.dir_to_world(sp.n);
         let overlap = r - sp.dist;

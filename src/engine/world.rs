@@ -2,19 +2,23 @@
 //!
 //! One step, always in this order (velocity Verlet, which is PFC's central-difference scheme
 //! with velocities also kept at whole steps):
-//! 1. first half-kick of velocities and spins, drift of positions;
+//! 1. first half-kick of velocities and spins, drift of positions (the force sums are
+//!    cleared on the way);
 //! 2. tool poses and surface velocities at the new time;
 //! 3. neighbour build when a ball moved more than half the skin, or a ball and a tool
 //!    surface together closed more than the skin, since the last build;
-//! 4. ball-ball contacts and bonds, in parallel over pairs, each pair writing its own slot;
+//! 4. ball-ball contacts and bonds: the balls are cut into blocks so that a pair reaches at
+//!    most one block ahead; even blocks run in parallel, then odd ones, each adding its
+//!    pairs' forces straight into both balls' sums (no two blocks of a phase share a ball). Common pairs go four at a time through the SIMD lanes, the rest through the
+//!    general kernel, with identical arithmetic;
 //! 5. ball-tool contacts, in parallel over candidates, each writing its own slot;
-//! 6. each ball sums its slots in a fixed order, adds gravity and local damping, and gets its
-//!    second half-kick;
-//! 7. tool loads summed in candidate order; bond breaks recorded in pair order;
+//! 6. each ball adds gravity and its tool slots in a fixed order, then local damping, and
+//!    gets its second half-kick;
+//! 7. tool loads summed in candidate order; bond breaks recorded in block order;
 //!    stability check.
 //!
-//! Every sum has a fixed order and every parallel task writes only its own slots, so the same
-//! input gives bitwise the same state on any number of threads.
+//! Every sum has an order fixed by the data (blocks, pair order, candidate order), never by
+//! the threads, so the same input gives bitwise the same state on any number of threads.
 
 use super::balls::{BallSpec, Balls};
 use super::contact::{ContactConstants, series};
@@ -30,7 +34,7 @@ use super::periodic::PeriodicBox;
 use super::timestep::{self, BallStiffness, TimeStepInfo, TimeStepTerm};
 use super::tool::{PartLoad, Pose, Shape, Tool};
 use super::tool_contacts::{
-    ToolContactList, ToolEnergy, ToolSlot, build_tool_candidates, tool_interaction,
+    BallState, ToolContactList, ToolEnergy, ToolSlot, build_tool_candidates, tool_interaction,
 };
 use glam::DVec3;
 use rayon::prelude::*;
@@ -39,6 +43,9 @@ use rayon::prelude::*;
 const BALL_CHUNK: usize = 1024;
 /// Pairs per lane group.
 const LANE_W: usize = 4;
+/// Phases of the pair pass (see [`World::forces`]). More phases allow smaller blocks, but
+/// each phase ends in a barrier; two measured fastest.
+const PHASES: usize = 2;
 
 /// A bond that broke.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -420,7 +427,9 @@ impl World {
             .map(|k| (self.pairs.j[k] - self.pairs.i[k]) as usize)
             .max()
             .unwrap_or(0);
-        self.block = span.max(256);
+        // Blocks of span / (PHASES - 1) balls: a block's pairs reach at most PHASES - 1 blocks
+        // ahead, so blocks PHASES apart never share a ball.
+        self.block = span.div_ceil(PHASES - 1).max(256);
         self.tool_slots
             .resize(self.tool_list.cands.len(), ToolSlot::default());
         if self.params.track_energy {
@@ -692,10 +701,10 @@ impl World {
         }
         // 4. Pairs.
         // Pair forces are added straight into the balls' sums. Blocks of `block` balls are
-        // done in two phases, even blocks then odd ones: a pair's second ball lies in its
-        // first ball's block or the next (the build makes blocks that wide), so tasks running
-        // together never touch the same ball, and every ball receives its contributions in
-        // an order fixed by the blocks, not by the threads.
+        // done in PHASES phases, block b in phase b % PHASES: a pair's second ball lies at
+        // most PHASES - 1 blocks after its first ball's (the build sizes blocks so), so tasks
+        // running together never touch the same ball, and every ball receives its
+        // contributions in an order fixed by the blocks, not by the threads.
         if !kick {
             // Stepping zeroes the sums in its first pass; a first evaluation does it here.
             for f in self.balls.force.iter_mut() {
@@ -735,8 +744,8 @@ impl World {
         let block = self.block.max(1);
         let nblocks = nb.div_ceil(block);
         let mut broken: Vec<Vec<(u32, BreakMode, u32)>> = Vec::new();
-        for phase in 0..2 {
-            let blocks: Vec<usize> = (phase..nblocks).step_by(2).collect();
+        for phase in 0..PHASES {
+            let blocks: Vec<usize> = (phase..nblocks).step_by(PHASES).collect();
             let part: Vec<Vec<(u32, BreakMode, u32)>> = blocks
                 .into_par_iter()
                 .map(|blk| {
@@ -780,29 +789,16 @@ impl World {
             self.tool_energy.resize(cands.len(), ToolEnergy::default());
         }
         let te = SyncPtr(self.tool_energy.as_mut_ptr());
-        self.tool_slots
-            .par_iter_mut()
-            .zip(tl.state.par_iter_mut())
-            .enumerate()
-            .with_min_len(64)
-            .for_each(|(k, (slot, s))| {
-                let c = &cands[k];
-                let t = c.tool as usize;
-                let mut scratch = ToolEnergy::default();
-                // SAFETY: candidate k belongs to this task only; the ledger exists in energy mode.
-                let energy = if E { unsafe { te.at(k) } } else { &mut scratch };
-                *slot = tool_interaction::<E>(
-                    c, s, tris, balls, &tools[t], &poses[t], refs[t], &law, dt, energy,
-                );
-            });
+        let tstate = SyncPtr(tl.state.as_mut_ptr());
+        let tslot = SyncPtr(self.tool_slots.as_mut_ptr());
         // 6. Sums, gravity, damping, second half-kick.
         let g = self.params.gravity;
         let alpha = self.params.local_damping;
         let h = 0.5 * dt;
-        let tslots = &self.tool_slots;
-        let tstart = &self.tool_list.ball_start;
+        let tstart = &tl.ball_start;
         let b = &mut self.balls;
         let inv = &b.inv;
+        let (bpos, brad, bmat) = (&b.pos, &b.radius, &b.mat);
         let damp = SyncPtr(self.damp_diss.as_mut_ptr());
         let speeds = b
             .vel
@@ -820,9 +816,31 @@ impl World {
                     let iv = &inv[i];
                     let mut f = fo[k] + g * iv.mass;
                     let mut t = to[k];
-                    for s in &tslots[tstart[i] as usize..tstart[i + 1] as usize] {
+                    // 5. The ball's tool contacts, with its half-step velocity.
+                    let ball = BallState {
+                        pos: bpos[i],
+                        vel: vel[k],
+                        omega: om[k],
+                        radius: brad[i],
+                        mat: &bmat[i],
+                    };
+                    let c0 = tstart[i] as usize;
+                    let c1 = tstart[i + 1] as usize;
+                    for (c, cand) in cands.iter().enumerate().take(c1).skip(c0) {
+                        let ti = cand.tool as usize;
+                        let mut scratch = ToolEnergy::default();
+                        // SAFETY: candidate c belongs to ball i, which is this task's; the
+                        // ledger exists in energy mode.
+                        let (st, energy) =
+                            unsafe { (tstate.at(c), if E { te.at(c) } else { &mut scratch }) };
+                        let s = tool_interaction::<E>(
+                            cand, st, tris, &ball, &tools[ti], &poses[ti], refs[ti], &law, dt,
+                            energy,
+                        );
                         f += s.f;
                         t += s.t;
+                        // SAFETY: as above.
+                        unsafe { *tslot.at(c) = s };
                     }
                     let mut fd = DVec3::ZERO;
                     let mut td = DVec3::ZERO;
