@@ -826,7 +826,8 @@ impl World {
                     };
                     let c0 = tstart[i] as usize;
                     let c1 = tstart[i + 1] as usize;
-                    for (c, cand) in cands.iter().enumerate().take(c1).skip(c0) {
+                    for (off, cand) in cands[c0..c1].iter().enumerate() {
+                        let c = c0 + off;
                         let ti = cand.tool as usize;
                         let mut scratch = ToolEnergy::default();
                         // SAFETY: candidate c belongs to ball i, which is this task's; the
