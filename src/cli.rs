@@ -33,6 +33,8 @@ struct Bar {
     tty: bool,
     last: f64,
     quiet: bool,
+    vtk: Option<crate::output::vtk::VtkSeries>,
+    vtk_error: Option<String>,
 }
 
 impl Observer for Bar {
@@ -72,6 +74,15 @@ impl Observer for Bar {
         }
         Control::Continue
     }
+
+    fn frame(&mut self, world: &crate::engine::World) {
+        if let Some(v) = &mut self.vtk {
+            if let Err(e) = v.frame(world, world.time) {
+                self.vtk_error = Some(e.to_string());
+                self.vtk = None;
+            }
+        }
+    }
 }
 
 /// `soilbin run`.
@@ -86,14 +97,36 @@ pub fn run_command(
     let sc = load_scenario(path)?;
     let base = path.parent().unwrap_or(Path::new("."));
     let built = scenario::build_world(&sc, base).map_err(|e| e.to_string())?;
+    let vtk = match sc.run.vtk_every {
+        Some(_) => {
+            let size = sc
+                .container
+                .map(|c| (c.hi_m[0] - c.lo_m[0]).max(c.hi_m[1] - c.lo_m[1]))
+                .unwrap_or(1.0);
+            Some(
+                crate::output::vtk::VtkSeries::new(&out.join("vtk"), size)
+                    .map_err(|e| format!("cannot write {}: {e}", out.display()))?,
+            )
+        }
+        None => None,
+    };
     let mut bar = Bar {
         tty: std::io::stderr().is_terminal(),
         last: -100.0,
         quiet,
+        vtk,
+        vtk_error: None,
     };
     let res = pool.install(|| runner::run(built, &mut bar));
     if bar.tty && !quiet {
         eprintln!();
+    }
+    if let Some(e) = &bar.vtk_error {
+        eprintln!("warning: VTK frames stopped: {e}");
+    }
+    if let Some(v) = &bar.vtk {
+        v.finish(!res.world.bonds.is_empty(), !res.world.tools.is_empty())
+            .map_err(|e| format!("cannot write the VTK series: {e}"))?;
     }
     let prov = Provenance {
         threads,

@@ -308,3 +308,37 @@ fn generated_balls_never_start_inside_a_tool() {
     let free = scenario::build_world(&sc_free, Path::new(".")).unwrap();
     assert!(free.world.balls.len() > w.balls.len());
 }
+
+#[test]
+fn vtk_frames_and_pvd_series_for_paraview() {
+    let mut v = small_blade();
+    v["run"]["vtk_every"] = json!(100);
+    let dir = tmp("vtk");
+    let (code, doc, _) = run_cli(&v, &dir, 1);
+    assert_eq!(code, 0);
+    let steps = doc["summary"]["steps"].as_u64().unwrap();
+    let balls = doc["summary"]["balls"].as_u64().unwrap() as usize;
+    let vtk = dir.join("out").join("vtk");
+    let pvd = std::fs::read_to_string(vtk.join("balls.pvd")).unwrap();
+    let frames = pvd.matches("<DataSet").count() as u64;
+    assert_eq!(
+        frames,
+        1 + steps / 100,
+        "a frame at the start and every 100 steps"
+    );
+    assert!(vtk.join("tools.pvd").exists());
+    assert!(!vtk.join("bonds.pvd").exists(), "no bonds in this scenario");
+    let first = std::fs::read_to_string(vtk.join("balls_00000.vtp")).unwrap();
+    assert!(first.contains(&format!("NumberOfPoints=\"{balls}\"")));
+    // The radius array holds one value per ball.
+    let at = first.find("Name=\"radius_m\"").unwrap();
+    let body = &first[first[at..].find('>').unwrap() + at + 1..];
+    let body = &body[..body.find("</DataArray>").unwrap()];
+    assert_eq!(body.split_whitespace().count(), balls);
+    assert_eq!(
+        first.matches("<DataArray").count(),
+        first.matches("</DataArray>").count()
+    );
+    let tools = std::fs::read_to_string(vtk.join("tools_00000.vtp")).unwrap();
+    assert!(tools.contains("<Polys>"));
+}

@@ -1,4 +1,7 @@
-//! What a run writes: `result.json` and `timeseries.csv` (names fixed in the contracts).
+//! What a run writes: `result.json` and `timeseries.csv` (names fixed in the contracts), and
+//! VTK frames for ParaView.
+
+pub mod vtk;
 
 use crate::runner::{RunOutput, Status, sanity::sanity};
 use crate::scenario::Scenario;

@@ -57,6 +57,10 @@ pub enum Control {
 pub trait Observer {
     /// Called at every recorded row and at stage changes.
     fn progress(&mut self, p: &Progress) -> Control;
+
+    /// Called at the start of the run stage and every `run.vtk_every` steps, with the
+    /// world to draw.
+    fn frame(&mut self, _world: &World) {}
 }
 
 /// An observer that watches nothing.
@@ -124,6 +128,7 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
         run_steps,
         run_duration_s,
         record_every,
+        vtk_every,
     } = built;
     let n = world.balls.len().max(1) as f64;
     let mut settle_report = None;
@@ -207,6 +212,9 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
         (None, None) => true,
     };
     if status == Status::Done {
+        if vtk_every.is_some() {
+            obs.frame(&world);
+        }
         while !finished(&world, done) {
             if let Err(e) = world.step() {
                 status = Status::Unstable(e.to_string());
@@ -214,6 +222,9 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
             }
             series.accumulate(&world);
             done += 1;
+            if vtk_every.is_some_and(|k| done % k == 0) {
+                obs.frame(&world);
+            }
             let last = finished(&world, done);
             if done.is_multiple_of(every) || last {
                 let row = series.push_row(&world);

@@ -72,6 +72,8 @@ pub struct BuiltScenario {
     pub run_duration_s: Option<f64>,
     /// Rows of the time series every this many steps (None: automatic).
     pub record_every: Option<u64>,
+    /// VTK frames every this many steps.
+    pub vtk_every: Option<u64>,
 }
 
 fn v3(a: [f64; 3]) -> DVec3 {
@@ -239,6 +241,7 @@ pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldErro
         run_steps: s.run.steps,
         run_duration_s: s.run.duration_s,
         record_every: s.run.record_every,
+        vtk_every: s.run.vtk_every,
     })
 }
 

@@ -477,4 +477,7 @@ pub struct RunSpec {
     /// A ball faster than this is an instability [m/s] (default 100).
     #[serde(default)]
     pub max_speed_m_s: Option<f64>,
+    /// Steps between VTK frames for ParaView (default: none).
+    #[serde(default)]
+    pub vtk_every: Option<u64>,
 }

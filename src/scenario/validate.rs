@@ -492,6 +492,9 @@ fn validate_run(r: &RunSpec) -> Result<(), FieldError> {
     {
         return Err(field_err("run.record_every", "must be at least 1 step"));
     }
+    if r.vtk_every == Some(0) {
+        return Err(field_err("run.vtk_every", "must be at least 1 step"));
+    }
     if let Some(v) = r.max_speed_m_s {
         in_range_open_low("run.max_speed_m_s", v, 0.0, 1e6, "m/s")?;
     }
