@@ -222,7 +222,7 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
             }
             series.accumulate(&world);
             done += 1;
-            if vtk_every.is_some_and(|k| done % k == 0) {
+            if vtk_every.is_some_and(|k| done.is_multiple_of(k)) {
                 obs.frame(&world);
             }
             let last = finished(&world, done);
