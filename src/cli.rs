@@ -77,10 +77,11 @@ impl Observer for Bar {
 
     fn frame(&mut self, world: &crate::engine::World) {
         if let Some(v) = &mut self.vtk
-            && let Err(e) = v.frame(world, world.time) {
-                self.vtk_error = Some(e.to_string());
-                self.vtk = None;
-            }
+            && let Err(e) = v.frame(world, world.time)
+        {
+            self.vtk_error = Some(e.to_string());
+            self.vtk = None;
+        }
     }
 }
 
