@@ -196,6 +196,11 @@ fn run_writes_result_and_timeseries_as_the_schema_says() {
         );
     }
     assert!(csv.lines().count() > 10);
+    // Plots people look at rather than read.
+    let forces = std::fs::read_to_string(dir.join("out/plots/forces.svg")).unwrap();
+    assert!(forces.starts_with("<svg") && forces.matches("<polyline").count() == 3);
+    assert!(forces.contains(">draft<") && forces.contains(">vertical<"));
+    assert!(dir.join("out/plots/kinetic_energy.svg").exists());
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! What a run writes: `result.json` and `timeseries.csv` (names fixed in the contracts), and
 //! VTK frames for ParaView.
 
+pub mod svg;
 pub mod vtk;
 
 use crate::runner::{RunOutput, Status, sanity::sanity};
@@ -117,5 +118,48 @@ pub fn write_outputs(dir: &Path, out: &RunOutput, prov: &Provenance) -> std::io:
         serde_json::to_string_pretty(&doc)? + "\n",
     )?;
     std::fs::write(dir.join("timeseries.csv"), out.series.to_csv())?;
+    write_plots(&dir.join("plots"), out)?;
     Ok(doc)
+}
+
+/// SVG plots of the time series: the travelling tool's forces, and the kinetic energy.
+pub fn write_plots(dir: &Path, out: &RunOutput) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let rows = &out.series.rows;
+    if let Some(k) = out.series.primary {
+        let pick = |f: fn(&crate::runner::series::Row) -> f64| -> Vec<(f64, f64)> {
+            rows.iter().map(|r| (r.t_s, f(r))).collect()
+        };
+        let plot = svg::line_plot(
+            &format!("Forces on {}", out.world.tools[k].name),
+            "time [s]",
+            "force [N]",
+            &[
+                svg::Series {
+                    label: "draft",
+                    points: pick(|r| r.draft_n),
+                },
+                svg::Series {
+                    label: "vertical",
+                    points: pick(|r| r.vertical_n),
+                },
+                svg::Series {
+                    label: "lateral",
+                    points: pick(|r| r.lateral_n),
+                },
+            ],
+        );
+        std::fs::write(dir.join("forces.svg"), plot)?;
+    }
+    let ke: Vec<(f64, f64)> = rows.iter().map(|r| (r.t_s, r.ke_j)).collect();
+    let plot = svg::line_plot(
+        "Kinetic energy of the balls",
+        "time [s]",
+        "kinetic energy [J]",
+        &[svg::Series {
+            label: "translational + rotational",
+            points: ke,
+        }],
+    );
+    std::fs::write(dir.join("kinetic_energy.svg"), plot)
 }

@@ -2,7 +2,7 @@
 //! The CLI, the service and the tests all watch a run through the same [`Observer`].
 
 pub mod sanity;
-mod series;
+pub mod series;
 
 pub use series::{PassStats, TimeSeries};
 
