@@ -246,16 +246,7 @@ pub fn bench_command(
 
 /// Ball-ball pairs with positive overlap.
 pub fn count_contacts(world: &crate::engine::World) -> usize {
-    let b = &world.balls;
     (0..world.pairs.len())
-        .filter(|&k| {
-            let (i, j) = (world.pairs.i[k] as usize, world.pairs.j[k] as usize);
-            let shift = if world.pairs.shift.is_empty() {
-                glam::DVec3::ZERO
-            } else {
-                world.pairs.shift[k]
-            };
-            (b.pos[j] + shift - b.pos[i]).length() < b.radius[i] + b.radius[j]
-        })
+        .filter(|&k| world.pair_overlap(k) > 0.0)
         .count()
 }

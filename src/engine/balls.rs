@@ -136,15 +136,6 @@ impl Balls {
         self.radius.iter().copied().fold(0.0, f64::max)
     }
 
-    /// Smallest radius [m] (0 when empty).
-    pub fn min_radius(&self) -> f64 {
-        if self.radius.is_empty() {
-            0.0
-        } else {
-            self.radius.iter().copied().fold(f64::INFINITY, f64::min)
-        }
-    }
-
     /// Translational plus rotational kinetic energy [J], summed in ball order.
     pub fn kinetic_energy(&self) -> f64 {
         let mut e = 0.0;

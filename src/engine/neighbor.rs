@@ -51,19 +51,6 @@ impl PairList {
     pub fn is_empty(&self) -> bool {
         self.i.is_empty()
     }
-
-    /// History of pair (i, j), if listed.
-    pub fn find(&self, i: u32, j: u32) -> Option<usize> {
-        let (a, b) = (i.min(j) as usize, i.max(j));
-        if a + 1 >= self.start.len() {
-            return None;
-        }
-        let r = self.start[a] as usize..self.start[a + 1] as usize;
-        self.j[r.clone()]
-            .binary_search(&b)
-            .ok()
-            .map(|k| r.start + k)
-    }
 }
 
 /// A uniform grid of cells holding ball indices.

@@ -4,7 +4,7 @@ use super::balls::BallMaterial;
 use super::contact::{ContactConstants, ContactHistory, ContactMotion, linear_contact};
 use super::math::PlaneRotation;
 use super::neighbor::PairState;
-use super::parallel_bond::{BreakMode, ParallelBond};
+use super::parallel_bond::{BreakMode, ContactBondProps, ParallelBond};
 use super::params::ContactLaw;
 use glam::DVec3;
 
@@ -58,9 +58,6 @@ pub struct PairBalls<'a> {
     pub mj: &'a BallMaterial,
 }
 
-/// Contact-bond strengths attached to a bond record.
-pub use super::parallel_bond::ContactBondProps;
-
 /// Evaluate one pair. Returns the contribution and, if a bond broke, its mode.
 ///
 /// `bond` is the pair's bond (parallel, or a contact bond when `contact_bond` is set).
@@ -111,7 +108,9 @@ pub fn pair_interaction<const ENERGY: bool>(
     let mut f = DVec3::ZERO;
     let mut m = DVec3::ZERO;
     let mut broke = None;
-    let cb_intact = contact_bond.is_some() && bond_intact;
+    // The contact bond's strengths, while it holds.
+    let cb = contact_bond.filter(|_| bond_intact);
+    let cb_intact = cb.is_some();
     if overlap > 0.0 || cb_intact {
         let mass_sum = b.mi.mass + b.mj.mass;
         let k = ContactConstants::resolve(
@@ -124,12 +123,8 @@ pub fn pair_interaction<const ENERGY: bool>(
             || b.mi.mass * b.mj.mass / mass_sum,
             || b.ri * b.rj / sum_r,
         );
-        if cb_intact {
+        if let Some(props) = cb {
             // Contact bond: elastic in tension and shear, no slip, until its strengths.
-            let props = contact_bond.unwrap_or(ContactBondProps {
-                tensile_n: 0.0,
-                shear_n: 0.0,
-            });
             let vn = cm.dv.dot(n);
             let vs = cm.dv - n * vn;
             let fn_ = k.kn * overlap;
@@ -141,7 +136,7 @@ pub fn pair_interaction<const ENERGY: bool>(
             }
             if let (Some(mode), Some(bd)) = (broke, bond.as_deref_mut()) {
                 bd.broken = Some(mode);
-                st.hist.fs = ContactHistory::default().fs;
+                st.hist.fs = DVec3::ZERO;
             } else {
                 st.hist.fs = fs;
                 f = n * fn_ + fs;

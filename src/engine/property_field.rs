@@ -65,29 +65,4 @@ impl PropertyField {
             }
         }
     }
-
-    /// Smallest and largest value over heights `z_lo..z_hi` (the extremes of a monotone or
-    /// piecewise-linear field lie at the ends or at table points).
-    pub fn range(&self, z_lo: f64, z_hi: f64) -> (f64, f64) {
-        let mut zs = vec![z_lo, z_hi];
-        if let PropertyField::DepthTable { surface_z, points } = self {
-            zs.extend(
-                points
-                    .iter()
-                    .map(|p| surface_z - p.0)
-                    .filter(|z| *z > z_lo && *z < z_hi),
-            );
-        }
-        if let PropertyField::LinearDepth { surface_z, .. } = self
-            && *surface_z > z_lo
-            && *surface_z < z_hi
-        {
-            zs.push(*surface_z);
-        }
-        zs.iter()
-            .map(|z| self.at(DVec3::new(0.0, 0.0, *z)))
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-                (l.min(v), h.max(v))
-            })
-    }
 }

@@ -87,11 +87,6 @@ impl Motion {
             identity: ta == 0.0,
         }
     }
-
-    /// The largest speed [m/s] of a point within `radius` [m] of the pivot.
-    pub fn max_speed(&self, radius: f64) -> f64 {
-        self.velocity.length() + self.angular_velocity.length() * radius
-    }
 }
 
 /// Where a tool is at one instant and how fast its points move.

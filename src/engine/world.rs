@@ -388,6 +388,14 @@ impl World {
         self.build();
     }
 
+    /// Overlap of listed pair `k` now, R_i + R_j - distance [m] (negative: a gap).
+    #[inline]
+    pub fn pair_overlap(&self, k: usize) -> f64 {
+        let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
+        let xj = self.balls.pos[j] + self.pair_shift(k);
+        self.balls.radius[i] + self.balls.radius[j] - (xj - self.balls.pos[i]).length()
+    }
+
     #[inline]
     fn pair_shift(&self, k: usize) -> DVec3 {
         if self.pairs.shift.is_empty() {
@@ -461,10 +469,8 @@ impl World {
         let mut any_contact = false;
         for k in 0..self.pairs.len() {
             let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
-            let xj = self.balls.pos[j] + self.pair_shift(k);
             let (ri, rj) = (self.balls.radius[i], self.balls.radius[j]);
-            let dist = (xj - self.balls.pos[i]).length();
-            let overlap = ri + rj - dist;
+            let overlap = self.pair_overlap(k);
             let (mi, mj) = (&self.balls.mat[i], &self.balls.mat[j]);
             if overlap > 0.0 {
                 any_contact = true;
@@ -946,9 +952,8 @@ impl World {
                 continue;
             }
             let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);
-            let xj = self.balls.pos[j] + self.pair_shift(k);
             let (ri, rj) = (self.balls.radius[i], self.balls.radius[j]);
-            let overlap = ri + rj - (xj - self.balls.pos[i]).length();
+            let overlap = self.pair_overlap(k);
             let (mi, mj) = (&self.balls.mat[i], &self.balls.mat[j]);
             let k = ContactConstants::resolve(
                 &law,

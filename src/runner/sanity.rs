@@ -26,13 +26,7 @@ pub fn sanity(world: &World, moving_tool: bool) -> Value {
     let (mut sum, mut max, mut count) = (0.0f64, 0.0f64, 0usize);
     for k in 0..world.pairs.len() {
         let (i, j) = (world.pairs.i[k] as usize, world.pairs.j[k] as usize);
-        let shift = if world.pairs.shift.is_empty() {
-            glam::DVec3::ZERO
-        } else {
-            world.pairs.shift[k]
-        };
-        let d = (b.pos[j] + shift - b.pos[i]).length();
-        let ov = b.radius[i] + b.radius[j] - d;
+        let ov = world.pair_overlap(k);
         if ov > 0.0 {
             let r = ov / b.radius[i].min(b.radius[j]);
             sum += r;

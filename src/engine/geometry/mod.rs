@@ -72,11 +72,6 @@ impl PointSet {
             }
         }
     }
-
-    /// The used part.
-    pub fn as_slice(&self) -> &[SurfacePoint] {
-        &self.pts[..self.len]
-    }
 }
 
 /// Keep the distinct contacts among candidate surface points.

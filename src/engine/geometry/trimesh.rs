@@ -201,17 +201,6 @@ impl TriMesh {
         (c, r)
     }
 
-    /// Axis-aligned bounding box (min, max), body frame.
-    pub fn aabb(&self) -> (DVec3, DVec3) {
-        let mut lo = DVec3::splat(f64::INFINITY);
-        let mut hi = DVec3::splat(f64::NEG_INFINITY);
-        for v in &self.vertices {
-            lo = lo.min(*v);
-            hi = hi.max(*v);
-        }
-        (lo, hi)
-    }
-
     /// Append to `out` the triangles whose grid cells meet the sphere (y, r), sorted, unique.
     pub fn candidates(&self, y: DVec3, r: f64, out: &mut Vec<u32>) {
         let start = out.len();
@@ -335,10 +324,5 @@ impl TriMesh {
             }
         }
         crossings % 2 == 1
-    }
-
-    /// Whether every edge is shared by exactly two triangles (a closed surface).
-    pub fn is_closed(&self) -> bool {
-        self.closed
     }
 }
