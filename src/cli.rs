@@ -1,7 +1,6 @@
 //! The command-line faces: `run` and `bench`.
 
-use crate::output::{Provenance, write_outputs};
-use crate::runner::{self, Control, Observer, Progress, Stage, Status};
+use crate::runner::{Control, Observer, Progress, Stage, Status};
 use crate::scenario::{self, Scenario};
 use std::io::{IsTerminal, Write};
 use std::path::Path;
@@ -33,8 +32,6 @@ struct Bar {
     tty: bool,
     last: f64,
     quiet: bool,
-    vtk: Option<crate::output::vtk::VtkSeries>,
-    vtk_error: Option<String>,
 }
 
 impl Observer for Bar {
@@ -74,15 +71,6 @@ impl Observer for Bar {
         }
         Control::Continue
     }
-
-    fn frame(&mut self, world: &crate::engine::World) {
-        if let Some(v) = &mut self.vtk
-            && let Err(e) = v.frame(world, world.time)
-        {
-            self.vtk_error = Some(e.to_string());
-            self.vtk = None;
-        }
-    }
 }
 
 /// `soilbin run`.
@@ -93,53 +81,27 @@ pub fn run_command(
     quiet: bool,
 ) -> Result<ExitCode, String> {
     let pool = thread_pool(threads)?;
-    let threads = pool.current_num_threads();
     let sc = load_scenario(path)?;
     let base = path.parent().unwrap_or(Path::new("."));
-    let built = scenario::build_world(&sc, base).map_err(|e| e.to_string())?;
-    let vtk = match sc.run.vtk_every {
-        Some(_) => {
-            let size = sc
-                .container
-                .map(|c| (c.hi_m[0] - c.lo_m[0]).max(c.hi_m[1] - c.lo_m[1]))
-                .unwrap_or(1.0);
-            Some(
-                crate::output::vtk::VtkSeries::new(&out.join("vtk"), size)
-                    .map_err(|e| format!("cannot write {}: {e}", out.display()))?,
-            )
-        }
-        None => None,
-    };
     let mut bar = Bar {
         tty: std::io::stderr().is_terminal(),
         last: -100.0,
         quiet,
-        vtk,
-        vtk_error: None,
     };
-    let res = pool.install(|| runner::run(built, &mut bar));
+    let ex = crate::study::execute_scenario(&sc, base, out, &pool, &mut bar, &Default::default())?;
     if bar.tty && !quiet {
         eprintln!();
     }
-    if let Some(e) = &bar.vtk_error {
-        eprintln!("warning: VTK frames stopped: {e}");
+    for n in &ex.notes {
+        eprintln!("warning: {n}");
     }
-    if let Some(v) = &bar.vtk {
-        v.finish(!res.world.bonds.is_empty(), !res.world.tools.is_empty())
-            .map_err(|e| format!("cannot write the VTK series: {e}"))?;
-    }
-    let prov = Provenance {
-        threads,
-        scenario: sc,
-    };
-    let doc = write_outputs(out, &res, &prov)
-        .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    let doc = ex.doc;
     if let Some(ws) = doc["sanity"]["warnings"].as_array() {
         for w in ws {
             eprintln!("warning: {}", w.as_str().unwrap_or(""));
         }
     }
-    match &res.status {
+    match &ex.status {
         Status::Done => {
             if let Some(d) = doc["summary"].get("draft_n") {
                 println!(

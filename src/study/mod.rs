@@ -1,0 +1,6 @@
+//! Runs of scenarios as a user submits them: one scenario written to an output folder
+//! (the path the CLI and the service share), and later sweeps and studies of many runs.
+
+pub mod execute;
+
+pub use execute::{ExecOptions, Executed, execute_scenario};
