@@ -61,7 +61,16 @@ pub trait Observer {
     /// Called at the start of the run stage and every `run.vtk_every` steps, with the
     /// world to draw.
     fn frame(&mut self, _world: &World) {}
+
+    /// Polled every [`CANCEL_POLL_STEPS`] steps in every stage: true stops the run at once
+    /// (a service's cancel flag), whatever the recording interval.
+    fn cancelled(&self) -> bool {
+        false
+    }
 }
+
+/// How often (in steps) a run polls [`Observer::cancelled`].
+pub const CANCEL_POLL_STEPS: u64 = 50;
 
 /// An observer that watches nothing.
 pub struct Quiet;
@@ -151,6 +160,10 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
                 break;
             }
             steps += 1;
+            if steps.is_multiple_of(CANCEL_POLL_STEPS) && obs.cancelled() {
+                status = Status::Cancelled;
+                break;
+            }
             if steps.is_multiple_of(check_every) {
                 ke = world.balls.kinetic_energy();
                 if let Some(lim) = st.ke_per_ball_j
@@ -222,6 +235,10 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
             }
             series.accumulate(&world);
             done += 1;
+            if done.is_multiple_of(CANCEL_POLL_STEPS) && obs.cancelled() {
+                status = Status::Cancelled;
+                break;
+            }
             if vtk_every.is_some_and(|k| done.is_multiple_of(k)) {
                 obs.frame(&world);
             }

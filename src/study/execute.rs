@@ -48,6 +48,10 @@ impl Observer for WithVtk<'_> {
         }
         self.inner.frame(world);
     }
+
+    fn cancelled(&self) -> bool {
+        self.inner.cancelled()
+    }
 }
 
 /// Build and run `sc` inside `pool`, writing every output into `out`.
