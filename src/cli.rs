@@ -79,6 +79,7 @@ pub fn run_command(
     out: &Path,
     threads: Option<usize>,
     quiet: bool,
+    cache_dir: Option<std::path::PathBuf>,
 ) -> Result<ExitCode, String> {
     let pool = thread_pool(threads)?;
     let sc = load_scenario(path)?;
@@ -88,7 +89,14 @@ pub fn run_command(
         last: -100.0,
         quiet,
     };
-    let ex = crate::study::execute_scenario(&sc, base, out, &pool, &mut bar, &Default::default())?;
+    let ex = crate::study::execute_scenario(
+        &sc,
+        base,
+        out,
+        &pool,
+        &mut bar,
+        &crate::study::ExecOptions { cache_dir },
+    )?;
     if bar.tty && !quiet {
         eprintln!();
     }
@@ -211,4 +219,43 @@ pub fn count_contacts(world: &crate::engine::World) -> usize {
     (0..world.pairs.len())
         .filter(|&k| world.pair_overlap(k) > 0.0)
         .count()
+}
+
+/// What `soilbin cache` does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CacheAction {
+    /// Show the cached beds.
+    List,
+    /// Delete them all.
+    Clear,
+}
+
+/// `soilbin cache list|clear`.
+pub fn cache_command(action: CacheAction, dir: &Path) -> Result<ExitCode, String> {
+    let cache = crate::study::bed_cache::BedCache::new(dir);
+    match action {
+        CacheAction::List => {
+            let list = cache.list()?;
+            println!("bed cache {}: {} beds", dir.display(), list.len());
+            let mut total = 0;
+            for e in &list {
+                total += e.bytes;
+                let age = e.modified.elapsed().map(|d| d.as_secs()).unwrap_or(0);
+                println!(
+                    "{}  balls={:<8} {:>9.1} KiB  used {}s ago  {}",
+                    e.hash,
+                    e.balls,
+                    e.bytes as f64 / 1024.0,
+                    age,
+                    e.scenario
+                );
+            }
+            println!("total {:.1} MiB", total as f64 / (1024.0 * 1024.0));
+        }
+        CacheAction::Clear => {
+            let n = cache.clear()?;
+            println!("removed {n} beds from {}", dir.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }

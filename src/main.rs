@@ -31,6 +31,22 @@ enum Cmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Bed cache folder (default: $SOILBIN_CACHE_DIR, $XDG_CACHE_HOME/soilbin or
+        /// ~/.cache/soilbin).
+        #[arg(long)]
+        cache_dir: Option<PathBuf>,
+        /// Build every generated bed afresh, without reading or writing the cache.
+        #[arg(long)]
+        no_cache: bool,
+    },
+    /// The bed cache: list or clear the settled beds kept for reuse.
+    Cache {
+        /// `list` or `clear`.
+        #[arg(value_enum)]
+        action: cli::CacheAction,
+        /// Bed cache folder (default as for `run`).
+        #[arg(long)]
+        cache_dir: Option<PathBuf>,
     },
     /// The canonical speed benchmark (see benches/data/README.md).
     Bench {
@@ -57,7 +73,19 @@ fn main() -> ExitCode {
             out,
             threads,
             quiet,
-        } => cli::run_command(&scenario, &out, threads, quiet),
+            cache_dir,
+            no_cache,
+        } => cli::run_command(
+            &scenario,
+            &out,
+            threads,
+            quiet,
+            (!no_cache).then(|| cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir)),
+        ),
+        Cmd::Cache { action, cache_dir } => cli::cache_command(
+            action,
+            &cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir),
+        ),
         Cmd::Bench {
             data,
             steps,

@@ -85,6 +85,12 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
             warnings.push("settling stopped at settle.max_s before its criterion held".into());
         }
     }
+    if let Some(b) = &out.bed {
+        summary["bed"] = serde_json::to_value(b).unwrap_or(Value::Null);
+        for wmsg in &b.warnings {
+            warnings.push(format!("bed: {wmsg}"));
+        }
+    }
     let mut san = sanity(w, out.series.primary.is_some());
     if let Some(arr) = san["warnings"].as_array_mut() {
         for wmsg in warnings {
@@ -109,14 +115,20 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
     })
 }
 
+/// Write (or rewrite) `result.json` into `dir`.
+pub fn write_result(dir: &Path, doc: &Value) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    std::fs::write(
+        dir.join("result.json"),
+        serde_json::to_string_pretty(doc)? + "\n",
+    )
+}
+
 /// Write `result.json` and `timeseries.csv` into `dir`.
 pub fn write_outputs(dir: &Path, out: &RunOutput, prov: &Provenance) -> std::io::Result<Value> {
     std::fs::create_dir_all(dir)?;
     let doc = result_json(out, prov);
-    std::fs::write(
-        dir.join("result.json"),
-        serde_json::to_string_pretty(&doc)? + "\n",
-    )?;
+    write_result(dir, &doc)?;
     std::fs::write(dir.join("timeseries.csv"), out.series.to_csv())?;
     write_plots(&dir.join("plots"), out)?;
     Ok(doc)

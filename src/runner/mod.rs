@@ -1,6 +1,8 @@
 //! Running one scenario: settling, bonding, the run, and what is recorded along the way.
 //! The CLI, the service and the tests all watch a run through the same [`Observer`].
 
+pub mod bed;
+pub mod bed_metrics;
 pub mod sanity;
 pub mod series;
 
@@ -123,6 +125,8 @@ pub struct RunOutput {
     pub wall_time_s: f64,
     /// Bonds installed.
     pub bonds_installed: usize,
+    /// The generated bed's report, when the soil is a generated bed.
+    pub bed: Option<crate::scenario::bed::BedReport>,
 }
 
 /// Run a built scenario to the end.
@@ -138,6 +142,7 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
         run_duration_s,
         record_every,
         vtk_every,
+        bed,
     } = built;
     let n = world.balls.len().max(1) as f64;
     let mut settle_report = None;
@@ -279,5 +284,6 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
         tools,
         wall_time_s: start.elapsed().as_secs_f64(),
         bonds_installed,
+        bed,
     }
 }

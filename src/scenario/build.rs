@@ -74,23 +74,69 @@ pub struct BuiltScenario {
     pub record_every: Option<u64>,
     /// VTK frames every this many steps.
     pub vtk_every: Option<u64>,
+    /// The generated bed's report, when the soil is a generated bed.
+    pub bed: Option<super::bed::BedReport>,
 }
 
 fn v3(a: [f64; 3]) -> DVec3 {
     DVec3::from_array(a)
 }
 
-/// Validate and build. `base` is the folder relative paths are resolved against.
+/// Validate and build. `base` is the folder relative paths are resolved against. A
+/// generated bed (`soil.packing.kind = bed`) needs its settled balls: use
+/// [`build_world_on_bed`].
 pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldError> {
-    validate(s)?;
-    let raw = make_balls(s, base)?;
+    build_world_on_bed(s, base, None)
+}
+
+/// The contact law of a scenario.
+pub fn contact_law(s: &Scenario) -> ContactLaw {
+    ContactLaw {
+        dashpot: match s.contact.dashpot {
+            DashpotSpec::None => Dashpot::None,
+            DashpotSpec::Critical { beta_n, beta_s } => Dashpot::Critical { beta_n, beta_s },
+            DashpotSpec::Absolute { cn_n_s_m, cs_n_s_m } => Dashpot::Absolute {
+                cn: cn_n_s_m,
+                cs: cs_n_s_m,
+            },
+        },
+        mode: match s.contact.mode {
+            DashpotModeSpec::NoTension => DashpotMode::NoTension,
+            DashpotModeSpec::Full => DashpotMode::Full,
+        },
+        rolling_mu: s.contact.rolling_mu,
+    }
+}
+
+fn sim_params(s: &Scenario, mean_r: f64, local_damping: f64) -> SimParams {
+    SimParams {
+        gravity: v3(s.gravity_m_s2),
+        local_damping,
+        law: contact_law(s),
+        time_step: match s.run.time_step {
+            TimeStepSpec::Auto { safety } => TimeStep::Auto { safety },
+            TimeStepSpec::Fixed { dt_s } => TimeStep::Fixed(dt_s),
+        },
+        skin: s.run.skin_m.unwrap_or(0.2 * mean_r),
+        track_energy: false,
+        max_speed: s.run.max_speed_m_s.unwrap_or(100.0),
+    }
+}
+
+/// Ball specs with their material from the soil's property fields at each centre;
+/// `mu_override` replaces the friction (a bed settling with its own friction).
+fn ball_specs(
+    s: &Scenario,
+    raw: &[RawBall],
+    mu_override: Option<f64>,
+) -> Result<Vec<BallSpec>, FieldError> {
     let kn = s.soil.kn_n_m.to_field();
     let ks = s.soil.ks_n_m.to_field();
     let mu = s.soil.mu.to_field();
     let mut specs = Vec::with_capacity(raw.len());
     for (k, b) in raw.iter().enumerate() {
         let p = b.pos;
-        let (kn, ks, mu) = (kn.at(p), ks.at(p), mu.at(p));
+        let (kn, ks, mu) = (kn.at(p), ks.at(p), mu_override.unwrap_or_else(|| mu.at(p)));
         if !(kn > 0.0 && kn.is_finite()) {
             return Err(field_err(
                 "soil.kn_n_m",
@@ -120,46 +166,90 @@ pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldErro
             mu,
         });
     }
-    let mean_r = specs.iter().map(|b| b.radius).sum::<f64>() / specs.len() as f64;
-    let min_r = specs.iter().map(|b| b.radius).fold(f64::INFINITY, f64::min);
+    Ok(specs)
+}
 
-    let law = ContactLaw {
-        dashpot: match s.contact.dashpot {
-            DashpotSpec::None => Dashpot::None,
-            DashpotSpec::Critical { beta_n, beta_s } => Dashpot::Critical { beta_n, beta_s },
-            DashpotSpec::Absolute { cn_n_s_m, cs_n_s_m } => Dashpot::Absolute {
-                cn: cn_n_s_m,
-                cs: cs_n_s_m,
-            },
-        },
-        mode: match s.contact.mode {
-            DashpotModeSpec::NoTension => DashpotMode::NoTension,
-            DashpotModeSpec::Full => DashpotMode::Full,
-        },
-        rolling_mu: s.contact.rolling_mu,
-    };
-    let params = SimParams {
-        gravity: v3(s.gravity_m_s2),
-        local_damping: s
-            .settle
-            .map(|st| st.local_damping)
-            .unwrap_or(s.run.local_damping),
-        law,
-        time_step: match s.run.time_step {
-            TimeStepSpec::Auto { safety } => TimeStep::Auto { safety },
-            TimeStepSpec::Fixed { dt_s } => TimeStep::Fixed(dt_s),
-        },
-        skin: s.run.skin_m.unwrap_or(0.2 * mean_r),
-        track_energy: false,
-        max_speed: s.run.max_speed_m_s.unwrap_or(100.0),
-    };
-
-    let periodic = s.periodic.map(|p| PeriodicBox {
+fn periodic_box(s: &Scenario) -> Option<PeriodicBox> {
+    s.periodic.map(|p| PeriodicBox {
         lo: v3(p.lo_m),
         hi: v3(p.hi_m),
         x: p.x,
         y: p.y,
-    });
+    })
+}
+
+/// The world a generated bed settles in: the poured balls on a jittered lattice above the
+/// floor of the bin, the container, no tools, the bed's settling damping and friction.
+pub fn bed_world(s: &Scenario) -> Result<World, FieldError> {
+    validate(s)?;
+    let Packing::Bed(b) = &s.soil.packing else {
+        return Err(field_err("soil.packing.kind", "is not `bed`"));
+    };
+    let (lo, hi, floor) = super::validate::bed_bin(s)
+        .ok_or_else(|| field_err("container", "a generated bed needs a container"))?;
+    let want = super::validate::bed_ball_count(s, b);
+    let spacing = 2.0 * b.radius_m.max * 1.02;
+    let nx = ((hi[0] - lo[0]) / spacing).floor().max(1.0) as usize;
+    let ny = ((hi[1] - lo[1]) / spacing).floor().max(1.0) as usize;
+    let layers = want.div_ceil(nx * ny);
+    let lo3 = DVec3::new(lo[0], lo[1], floor);
+    let hi3 = DVec3::new(
+        lo[0] + nx as f64 * spacing,
+        lo[1] + ny as f64 * spacing,
+        floor + layers as f64 * spacing,
+    );
+    let raw = lattice_balls(s.seed, lo3, hi3, b.radius_m, want, s.soil.density_kg_m3)?;
+    let specs = ball_specs(s, &raw, b.settle_mu)?;
+    let mean_r = 0.5 * (b.radius_m.min + b.radius_m.max);
+    let params = sim_params(s, mean_r, b.local_damping);
+    let c = s
+        .container
+        .as_ref()
+        .ok_or_else(|| field_err("container", "missing"))?;
+    let periodic = periodic_box(s);
+    let tools = vec![container_tool(c, periodic.as_ref())];
+    World::new(params, &specs, tools, periodic).map_err(|e| field_err("scenario", e.0))
+}
+
+/// Validate and build, with the settled balls of a generated bed when the scenario has one.
+pub fn build_world_on_bed(
+    s: &Scenario,
+    base: &Path,
+    bed: Option<&super::bed::BedSnapshot>,
+) -> Result<BuiltScenario, FieldError> {
+    validate(s)?;
+    let raw = match (&s.soil.packing, bed) {
+        (Packing::Bed(_), Some(b)) => b
+            .balls
+            .iter()
+            .map(|b| RawBall {
+                pos: v3(b.pos),
+                vel: v3(b.vel),
+                omega: v3(b.omega),
+                radius: b.radius,
+                density: b.density,
+            })
+            .collect(),
+        (Packing::Bed(_), None) => {
+            return Err(field_err(
+                "soil.packing",
+                "a generated bed must be settled first (the runner's bed stage)",
+            ));
+        }
+        _ => make_balls(s, base)?,
+    };
+    let mut specs = ball_specs(s, &raw, None)?;
+    let mean_r = specs.iter().map(|b| b.radius).sum::<f64>() / specs.len() as f64;
+    let min_r = specs.iter().map(|b| b.radius).fold(f64::INFINITY, f64::min);
+
+    let params = sim_params(
+        s,
+        mean_r,
+        s.settle
+            .map(|st| st.local_damping)
+            .unwrap_or(s.run.local_damping),
+    );
+    let periodic = periodic_box(s);
     let mut tools = Vec::new();
     if let Some(c) = &s.container {
         tools.push(container_tool(c, periodic.as_ref()));
@@ -179,7 +269,7 @@ pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldErro
         metas.push(meta);
     }
     // Generated balls never start inside a tool.
-    if matches!(s.soil.packing, Packing::Box { .. }) {
+    if matches!(s.soil.packing, Packing::Box { .. } | Packing::Bed(_)) {
         let before = specs.len();
         specs.retain(|b| {
             !tools
@@ -242,6 +332,7 @@ pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldErro
         run_duration_s: s.run.duration_s,
         record_every: s.run.record_every,
         vtk_every: s.run.vtk_every,
+        bed: bed.map(|b| b.report.clone()),
     })
 }
 
@@ -320,62 +411,81 @@ fn make_balls(s: &Scenario, base: &Path) -> Result<Vec<RawBall>, FieldError> {
             radius_m,
             count,
         } => {
-            let lo = v3(*lo_m);
-            let hi = v3(*hi_m);
             let spacing = 2.0 * radius_m.max * 1.02;
-            let n = ((hi - lo) / spacing).floor();
-            let (nx, ny, nz) = (n.x as usize, n.y as usize, n.z as usize);
-            let cap = nx * ny * nz;
+            let cap: usize = (0..3)
+                .map(|k| ((hi_m[k] - lo_m[k]) / spacing).floor().max(0.0) as usize)
+                .product();
             let want = count.unwrap_or(cap);
-            if want > cap {
-                return Err(field_err(
-                    "soil.packing.count",
-                    format!(
-                        "the box holds at most {cap} balls of radius {} m on its lattice, asked for {want}",
-                        radius_m.max
-                    ),
-                ));
-            }
-            if want > MAX_BALLS {
-                return Err(field_err(
-                    "soil.packing",
-                    format!("more than {MAX_BALLS} balls"),
-                ));
-            }
-            let mut rng = Rng::new(s.seed);
-            let jitter = 0.5 * (spacing - 2.0 * radius_m.max);
-            let mut out = Vec::with_capacity(want);
-            'fill: for z in 0..nz {
-                for y in 0..ny {
-                    for x in 0..nx {
-                        if out.len() == want {
-                            break 'fill;
-                        }
-                        let c = lo
-                            + DVec3::new(
-                                (x as f64 + 0.5) * spacing,
-                                (y as f64 + 0.5) * spacing,
-                                (z as f64 + 0.5) * spacing,
-                            );
-                        let j = DVec3::new(
-                            rng.range(-jitter, jitter),
-                            rng.range(-jitter, jitter),
-                            rng.range(-jitter, jitter),
-                        );
-                        let r = rng.range(radius_m.min, radius_m.max);
-                        out.push(RawBall {
-                            pos: c + j,
-                            vel: DVec3::ZERO,
-                            omega: DVec3::ZERO,
-                            radius: r,
-                            density: rho,
-                        });
-                    }
+            lattice_balls(s.seed, v3(*lo_m), v3(*hi_m), *radius_m, want, rho)
+        }
+        Packing::Bed(_) => Err(field_err(
+            "soil.packing",
+            "a generated bed is made by the bed stage",
+        )),
+    }
+}
+
+/// `want` balls on a jittered cubic lattice filling the box from its lower corner, layer by
+/// layer, radii uniform in `radius`.
+fn lattice_balls(
+    seed: u64,
+    lo: DVec3,
+    hi: DVec3,
+    radius: RadiusRange,
+    want: usize,
+    rho: f64,
+) -> Result<Vec<RawBall>, FieldError> {
+    let spacing = 2.0 * radius.max * 1.02;
+    let n = ((hi - lo) / spacing).floor();
+    let (nx, ny, nz) = (n.x as usize, n.y as usize, n.z as usize);
+    let cap = nx * ny * nz;
+    if want > cap {
+        return Err(field_err(
+            "soil.packing.count",
+            format!(
+                "the box holds at most {cap} balls of radius {} m on its lattice, asked for {want}",
+                radius.max
+            ),
+        ));
+    }
+    if want > MAX_BALLS {
+        return Err(field_err(
+            "soil.packing",
+            format!("more than {MAX_BALLS} balls"),
+        ));
+    }
+    let mut rng = Rng::new(seed);
+    let jitter = 0.5 * (spacing - 2.0 * radius.max);
+    let mut out = Vec::with_capacity(want);
+    'fill: for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                if out.len() == want {
+                    break 'fill;
                 }
+                let c = lo
+                    + DVec3::new(
+                        (x as f64 + 0.5) * spacing,
+                        (y as f64 + 0.5) * spacing,
+                        (z as f64 + 0.5) * spacing,
+                    );
+                let j = DVec3::new(
+                    rng.range(-jitter, jitter),
+                    rng.range(-jitter, jitter),
+                    rng.range(-jitter, jitter),
+                );
+                let r = rng.range(radius.min, radius.max);
+                out.push(RawBall {
+                    pos: c + j,
+                    vel: DVec3::ZERO,
+                    omega: DVec3::ZERO,
+                    radius: r,
+                    density: rho,
+                });
             }
-            Ok(out)
         }
     }
+    Ok(out)
 }
 
 fn material(m: &MaterialSpec) -> ToolMaterial {

@@ -4,6 +4,7 @@
 //! Units are SI and appear in the field names (`_m`, `_s`, `_n_m`, ...). Unknown fields
 //! are rejected; every value is range-checked with a message naming the field.
 
+pub mod bed;
 pub mod build;
 pub mod error;
 pub mod lammps;
@@ -170,6 +171,62 @@ pub enum Packing {
         /// The balls.
         balls: Vec<BallEntry>,
     },
+    /// A soil bed generated in the bin (`container`, with `periodic` sides if set), settled
+    /// under gravity until its equilibrium criterion holds, levelled to `depth_m` and then
+    /// bonded (`bonds`). Built once per definition and reused from the bed cache.
+    Bed(BedSpec),
+}
+
+fn default_bed_settle_s() -> f64 {
+    3.0
+}
+fn default_ke_per_ball() -> f64 {
+    1e-7
+}
+fn default_unbalanced() -> f64 {
+    0.01
+}
+fn default_settle_damping() -> f64 {
+    0.7
+}
+fn default_porosity_tol() -> f64 {
+    0.02
+}
+
+/// How a generated bed is made.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BedSpec {
+    /// Radii, uniform in radius [m] (PFC's "ball size" is a radius).
+    pub radius_m: RadiusRange,
+    /// Depth of the levelled bed above the floor [m]: balls whose centres lie higher after
+    /// settling are deleted.
+    pub depth_m: f64,
+    /// Interior porosity aimed at [-]; None: whatever gravity settling gives. It sets how
+    /// many balls are poured; the achieved value is measured and reported, and a miss larger
+    /// than `porosity_tolerance` is reported as unreachable, never hidden.
+    #[serde(default)]
+    pub target_porosity: Option<f64>,
+    /// Accepted miss of the target porosity [-] (default 0.02).
+    #[serde(default = "default_porosity_tol")]
+    pub porosity_tolerance: f64,
+    /// Ball friction while the bed settles [-] (default: the soil's own). Lower packs denser,
+    /// higher looser; the run uses the soil's own friction.
+    #[serde(default)]
+    pub settle_mu: Option<f64>,
+    /// Longest settling time [s] (default 3).
+    #[serde(default = "default_bed_settle_s")]
+    pub max_settle_s: f64,
+    /// Settled when the mean kinetic energy per ball is below this [J] (default 1e-7) ...
+    #[serde(default = "default_ke_per_ball")]
+    pub ke_per_ball_j: f64,
+    /// ... and the sum of the unbalanced force magnitudes over the total weight is below
+    /// this [-] (default 0.01).
+    #[serde(default = "default_unbalanced")]
+    pub unbalanced_ratio: f64,
+    /// Local damping while settling [-] (default 0.7; the run uses `run.local_damping`).
+    #[serde(default = "default_settle_damping")]
+    pub local_damping: f64,
 }
 
 /// Bonds between touching balls.

@@ -54,6 +54,9 @@ pub fn validate(s: &Scenario) -> Result<(), FieldError> {
             }
         }
     }
+    if let Packing::Bed(b) = &s.soil.packing {
+        validate_bed(s, b)?;
+    }
     let mut names = std::collections::BTreeSet::new();
     for (t, tool) in s.tools.iter().enumerate() {
         validate_tool(&format!("tools[{t}]"), tool, &mut names)?;
@@ -172,6 +175,7 @@ fn validate_soil(s: &Soil) -> Result<(), FieldError> {
                 ));
             }
         }
+        Packing::Bed(_) => {}
         Packing::List { balls } => {
             if balls.is_empty() || balls.len() > MAX_BALLS {
                 return Err(field_err(
@@ -497,6 +501,166 @@ fn validate_run(r: &RunSpec) -> Result<(), FieldError> {
     }
     if let Some(v) = r.max_speed_m_s {
         in_range_open_low("run.max_speed_m_s", v, 0.0, 1e6, "m/s")?;
+    }
+    Ok(())
+}
+
+/// Mean volume of a ball with radius uniform in [a, b] [m^3].
+pub fn mean_ball_volume(a: f64, b: f64) -> f64 {
+    if b > a {
+        std::f64::consts::PI * (b.powi(4) - a.powi(4)) / (3.0 * (b - a))
+    } else {
+        4.0 / 3.0 * std::f64::consts::PI * a.powi(3)
+    }
+}
+
+/// Porosity assumed when a bed has no target: gravity-settled spheres with friction.
+pub const SETTLED_POROSITY_GUESS: f64 = 0.40;
+
+/// How much deeper than `depth_m` a bed is poured, so that levelling has balls to delete.
+pub const BED_OVERFILL: f64 = 1.15;
+
+/// The bed's bin: lower and upper corner in x and y [m], and the floor height [m].
+pub fn bed_bin(s: &Scenario) -> Option<([f64; 2], [f64; 2], f64)> {
+    let c = s.container.as_ref()?;
+    let mut lo = [c.lo_m[0], c.lo_m[1]];
+    let mut hi = [c.hi_m[0], c.hi_m[1]];
+    if let Some(p) = &s.periodic {
+        for (k, on) in [(0, p.x), (1, p.y)] {
+            if on {
+                lo[k] = p.lo_m[k];
+                hi[k] = p.hi_m[k];
+            }
+        }
+    }
+    Some((lo, hi, c.lo_m[2]))
+}
+
+/// How many balls a bed pours (before levelling).
+pub fn bed_ball_count(s: &Scenario, b: &BedSpec) -> usize {
+    let Some((lo, hi, _)) = bed_bin(s) else {
+        return 0;
+    };
+    let area = (hi[0] - lo[0]) * (hi[1] - lo[1]);
+    let n = b.target_porosity.unwrap_or(SETTLED_POROSITY_GUESS);
+    let vol = area * b.depth_m * BED_OVERFILL * (1.0 - n);
+    let count = vol / mean_ball_volume(b.radius_m.min, b.radius_m.max);
+    if count.is_finite() && count >= 0.0 {
+        count.ceil().min(1e15) as usize
+    } else {
+        usize::MAX
+    }
+}
+
+/// The number of balls a scenario will hold (a bed's poured count, a list's length; a data
+/// file is not read: None).
+pub fn estimated_ball_count(s: &Scenario) -> Option<usize> {
+    match &s.soil.packing {
+        Packing::Bed(b) => Some(bed_ball_count(s, b)),
+        Packing::List { balls } => Some(balls.len()),
+        Packing::Box {
+            lo_m,
+            hi_m,
+            radius_m,
+            count,
+        } => Some(count.unwrap_or_else(|| {
+            let spacing = 2.0 * radius_m.max * 1.02;
+            (0..3)
+                .map(|k| ((hi_m[k] - lo_m[k]) / spacing).floor().max(0.0) as usize)
+                .product()
+        })),
+        Packing::LammpsData { .. } => None,
+    }
+}
+
+fn validate_bed(s: &Scenario, b: &BedSpec) -> Result<(), FieldError> {
+    let f = "soil.packing";
+    in_range_open_low(&format!("{f}.radius_m.min"), b.radius_m.min, 0.0, 10.0, "m")?;
+    in_range(
+        &format!("{f}.radius_m.max"),
+        b.radius_m.max,
+        b.radius_m.min,
+        10.0,
+        "m (at least radius_m.min)",
+    )?;
+    let Some((lo, hi, _)) = bed_bin(s) else {
+        return Err(field_err(
+            "container",
+            "a generated bed (soil.packing.kind = bed) needs a container: its floor and \
+             sides (or periodic sides) bound the bin",
+        ));
+    };
+    let d = 2.0 * b.radius_m.max;
+    for k in 0..2 {
+        if hi[k] - lo[k] < 2.0 * d {
+            return Err(field_err(
+                format!("container.hi_m[{k}]"),
+                format!(
+                    "the bin must be at least two ball diameters ({} m) wide, got {} m",
+                    2.0 * d,
+                    hi[k] - lo[k]
+                ),
+            ));
+        }
+    }
+    in_range(
+        &format!("{f}.depth_m"),
+        b.depth_m,
+        2.0 * d,
+        100.0,
+        "m (at least two ball diameters)",
+    )?;
+    if let Some(n) = b.target_porosity {
+        in_range(&format!("{f}.target_porosity"), n, 0.2, 0.9, "")?;
+    }
+    in_range(
+        &format!("{f}.porosity_tolerance"),
+        b.porosity_tolerance,
+        0.0,
+        0.5,
+        "",
+    )?;
+    if let Some(m) = b.settle_mu {
+        in_range(&format!("{f}.settle_mu"), m, 0.0, 10.0, "")?;
+    }
+    in_range_open_low(&format!("{f}.max_settle_s"), b.max_settle_s, 0.0, 1e3, "s")?;
+    in_range(
+        &format!("{f}.ke_per_ball_j"),
+        b.ke_per_ball_j,
+        0.0,
+        1e3,
+        "J",
+    )?;
+    in_range(
+        &format!("{f}.unbalanced_ratio"),
+        b.unbalanced_ratio,
+        0.0,
+        10.0,
+        "",
+    )?;
+    in_range(
+        &format!("{f}.local_damping"),
+        b.local_damping,
+        0.0,
+        0.99,
+        "",
+    )?;
+    let n = bed_ball_count(s, b);
+    if n > MAX_BALLS {
+        return Err(field_err(
+            f,
+            format!(
+                "the bed would pour about {n} balls; at most {MAX_BALLS} are allowed (use larger \
+                 radii or a smaller bin)"
+            ),
+        ));
+    }
+    if s.settle.is_some() {
+        return Err(field_err(
+            "settle",
+            "a generated bed settles by its own criterion (soil.packing.max_settle_s, \
+             ke_per_ball_j, unbalanced_ratio): leave `settle` out",
+        ));
     }
     Ok(())
 }

@@ -5,8 +5,11 @@
 
 use crate::engine::World;
 use crate::output::{Provenance, vtk::VtkSeries, write_outputs};
+use crate::runner::bed::{BedOutcome, generate_bed};
 use crate::runner::{self, Control, Observer, Progress, Status};
+use crate::scenario::bed::{BedSnapshot, bed_definition, bed_hash};
 use crate::scenario::{self, Scenario};
+use crate::study::bed_cache::BedCache;
 use serde_json::Value;
 use std::path::Path;
 
@@ -32,11 +35,15 @@ struct WithVtk<'a> {
     inner: &'a mut (dyn Observer + Send),
     vtk: Option<VtkSeries>,
     error: Option<String>,
+    /// Share of the job already done before the run (a freshly built bed).
+    done_before: f64,
 }
 
 impl Observer for WithVtk<'_> {
     fn progress(&mut self, p: &Progress) -> Control {
-        self.inner.progress(p)
+        let mut q = *p;
+        q.fraction = self.done_before + (1.0 - self.done_before) * p.fraction;
+        self.inner.progress(&q)
     }
 
     fn frame(&mut self, world: &World) {
@@ -69,8 +76,18 @@ pub fn execute_scenario(
 ) -> Result<Executed, String> {
     let _ = &opts.cache_dir;
     let threads = pool.current_num_threads();
-    let built = scenario::build_world(sc, base).map_err(|e| e.to_string())?;
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let mut bed_from_cache = None;
+    let bed = match prepare_bed(sc, pool, obs, opts)? {
+        BedStage::None => None,
+        BedStage::Ready(b, cached) => {
+            bed_from_cache = Some(cached);
+            Some(b)
+        }
+        BedStage::Stopped(status) => return stopped(out, status),
+    };
+    let built =
+        scenario::build::build_world_on_bed(sc, base, bed.as_ref()).map_err(|e| e.to_string())?;
     let vtk = match sc.run.vtk_every {
         Some(_) => {
             let size = sc
@@ -88,6 +105,11 @@ pub fn execute_scenario(
         inner: obs,
         vtk,
         error: None,
+        done_before: if bed_from_cache == Some(false) {
+            BED_PROGRESS_SHARE
+        } else {
+            0.0
+        },
     };
     let res = pool.install(|| runner::run(built, &mut watch));
     let mut notes = Vec::new();
@@ -102,11 +124,80 @@ pub fn execute_scenario(
         threads,
         scenario: sc.clone(),
     };
-    let doc = write_outputs(out, &res, &prov)
+    let mut doc = write_outputs(out, &res, &prov)
         .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    if let (Some(b), Some(cached)) = (&bed, bed_from_cache) {
+        doc["provenance"]["bed_hash"] = serde_json::json!(b.hash);
+        doc["provenance"]["bed_from_cache"] = serde_json::json!(cached);
+        crate::output::write_result(out, &doc)
+            .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    }
     Ok(Executed {
         status: res.status,
         doc,
         notes,
+    })
+}
+
+enum BedStage {
+    None,
+    Ready(BedSnapshot, bool),
+    Stopped(Status),
+}
+
+/// Share of a job's progress the bed stage stands for.
+const BED_PROGRESS_SHARE: f64 = 0.3;
+
+fn prepare_bed(
+    sc: &Scenario,
+    pool: &rayon::ThreadPool,
+    obs: &mut (dyn Observer + Send),
+    opts: &ExecOptions,
+) -> Result<BedStage, String> {
+    let (Some(hash), Some(def)) = (bed_hash(sc), bed_definition(sc)) else {
+        return Ok(BedStage::None);
+    };
+    let mut stop = None;
+    let mut build = || -> Result<Option<BedSnapshot>, String> {
+        match pool
+            .install(|| generate_bed(sc, obs, BED_PROGRESS_SHARE))
+            .map_err(|e| e.to_string())?
+        {
+            BedOutcome::Ready(b) => Ok(Some(b)),
+            BedOutcome::Stopped(s) => {
+                stop = Some(s);
+                Ok(None)
+            }
+        }
+    };
+    let got = match &opts.cache_dir {
+        Some(dir) => BedCache::new(dir).get_or_build(&hash, &def, &sc.name, &mut build)??,
+        None => build()?.map(|b| (b, false)),
+    };
+    Ok(match (got, stop) {
+        (Some((b, cached)), _) => BedStage::Ready(b, cached),
+        (None, Some(s)) => BedStage::Stopped(s),
+        (None, None) => BedStage::Stopped(Status::Cancelled),
+    })
+}
+
+/// The result of a job stopped before its run began.
+fn stopped(out: &Path, status: Status) -> Result<Executed, String> {
+    let (st, reason) = match &status {
+        Status::Done => ("done", String::new()),
+        Status::Unstable(r) => ("unstable", r.clone()),
+        Status::Cancelled => ("cancelled", "cancelled by the user".to_string()),
+    };
+    let doc = serde_json::json!({
+        "schema_version": crate::output::RESULT_SCHEMA_VERSION,
+        "status": st,
+        "reason": reason,
+    });
+    crate::output::write_result(out, &doc)
+        .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    Ok(Executed {
+        status,
+        doc,
+        notes: Vec::new(),
     })
 }

@@ -1,6 +1,7 @@
 //! Runs of scenarios as a user submits them: one scenario written to an output folder
 //! (the path the CLI and the service share), and later sweeps and studies of many runs.
 
+pub mod bed_cache;
 pub mod execute;
 
 pub use execute::{ExecOptions, Executed, execute_scenario};
