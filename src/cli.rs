@@ -82,13 +82,67 @@ pub fn run_command(
     cache_dir: Option<std::path::PathBuf>,
 ) -> Result<ExitCode, String> {
     let pool = thread_pool(threads)?;
-    let sc = load_scenario(path)?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let raw: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     let base = path.parent().unwrap_or(Path::new("."));
     let mut bar = Bar {
         tty: std::io::stderr().is_terminal(),
         last: -100.0,
         quiet,
     };
+    if crate::study::sweep::is_sweep(&raw) {
+        let spec: crate::study::sweep::SweepSpec =
+            serde_json::from_value(raw).map_err(|e| format!("{}: {e}", path.display()))?;
+        let ex = crate::study::sweep::execute_sweep(
+            &spec,
+            base,
+            out,
+            &pool,
+            &mut bar,
+            &crate::study::ExecOptions { cache_dir },
+        )?;
+        if bar.tty && !quiet {
+            eprintln!();
+        }
+        for (k, p) in ex.doc["points"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .enumerate()
+        {
+            let f = |key: &str| {
+                let m = &p["summary"][key];
+                format!(
+                    "{key}={:.4}{}",
+                    m["mean"].as_f64().unwrap_or(f64::NAN),
+                    p["replicates"][key]["between_seed_std"]
+                        .as_f64()
+                        .map(|s| format!("+-{s:.4}"))
+                        .unwrap_or_default()
+                )
+            };
+            println!(
+                "point {k} {} {} {} {}",
+                p["params"],
+                p["status"].as_str().unwrap_or(""),
+                f("draft_n"),
+                f("vertical_n")
+            );
+        }
+        println!("wrote {}", out.join("result.json").display());
+        return Ok(match ex.status {
+            Status::Done => ExitCode::SUCCESS,
+            Status::Unstable(r) => {
+                eprintln!("error: {r}");
+                ExitCode::from(3)
+            }
+            Status::Cancelled => ExitCode::from(4),
+        });
+    }
+    let sc: Scenario =
+        serde_json::from_value(raw).map_err(|e| format!("{}: {e}", path.display()))?;
     let ex = crate::study::execute_scenario(
         &sc,
         base,

@@ -2,6 +2,7 @@
 //! VTK frames for ParaView.
 
 pub mod svg;
+pub mod sweep_plots;
 pub mod vtk;
 
 use crate::runner::{RunOutput, Status, sanity::sanity};

@@ -63,12 +63,61 @@ fn fmt_tick(v: f64, step: f64) -> String {
     }
 }
 
+/// One line with error bars (points x, y, half-width of the bar).
+pub struct ErrorSeries<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// Points (x, y, error): the bar spans y - error .. y + error.
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+struct Line<'a> {
+    label: &'a str,
+    pts: Vec<(f64, f64)>,
+    err: Option<Vec<f64>>,
+}
+
 /// An SVG document of the series against a shared x axis.
 pub fn line_plot(title: &str, x_label: &str, y_label: &str, series: &[Series]) -> String {
+    let lines: Vec<Line> = series
+        .iter()
+        .map(|s| Line {
+            label: s.label,
+            pts: s.points.clone(),
+            err: None,
+        })
+        .collect();
+    render(title, x_label, y_label, &lines)
+}
+
+/// Lines with markers and error bars (a mean and its spread against a condition).
+pub fn error_plot(title: &str, x_label: &str, y_label: &str, series: &[ErrorSeries]) -> String {
+    let lines: Vec<Line> = series
+        .iter()
+        .map(|s| Line {
+            label: s.label,
+            pts: s.points.iter().map(|p| (p.0, p.1)).collect(),
+            err: Some(s.points.iter().map(|p| p.2).collect()),
+        })
+        .collect();
+    render(title, x_label, y_label, &lines)
+}
+
+fn render(title: &str, x_label: &str, y_label: &str, series: &[Line]) -> String {
     let (w, h) = (720.0, 420.0);
     let (ml, mr, mt, mb) = (80.0, 20.0, 40.0, 60.0);
-    let (x0, x1) = range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
-    let (y0, y1) = range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let (x0, x1) = range(series.iter().flat_map(|s| s.pts.iter().map(|p| p.0)));
+    let (y0, y1) = range(series.iter().flat_map(|s| {
+        s.pts.iter().enumerate().flat_map(move |(k, p)| {
+            let e = s
+                .err
+                .as_ref()
+                .map(|e| e[k])
+                .filter(|e| e.is_finite())
+                .unwrap_or(0.0);
+            [p.1 - e, p.1 + e]
+        })
+    }));
     let (sx, sy) = (tick_step(x1 - x0), tick_step(y1 - y0));
     let (x0, x1) = ((x0 / sx).floor() * sx, (x1 / sx).ceil() * sx);
     let (y0, y1) = ((y0 / sy).floor() * sy, (y1 / sy).ceil() * sy);
@@ -135,7 +184,7 @@ pub fn line_plot(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
     for (k, ser) in series.iter().enumerate() {
         let c = COLOURS[k % COLOURS.len()];
         let pts: Vec<String> = ser
-            .points
+            .pts
             .iter()
             .filter(|p| p.0.is_finite() && p.1.is_finite())
             .map(|p| format!("{:.1},{:.1}", px(p.0), py(p.1)))
@@ -145,6 +194,27 @@ pub fn line_plot(title: &str, x_label: &str, y_label: &str, series: &[Series]) -
             "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"1.5\" points=\"{}\"/>",
             pts.join(" ")
         );
+        if let Some(err) = &ser.err {
+            for (p, e) in ser.pts.iter().zip(err) {
+                if !(p.0.is_finite() && p.1.is_finite()) {
+                    continue;
+                }
+                let (gx, gy) = (px(p.0), py(p.1));
+                let _ = writeln!(
+                    s,
+                    "<circle cx=\"{gx:.1}\" cy=\"{gy:.1}\" r=\"3\" fill=\"{c}\"/>"
+                );
+                if e.is_finite() && *e > 0.0 {
+                    let (a, b) = (py(p.1 - e), py(p.1 + e));
+                    let _ = writeln!(
+                        s,
+                        "<path d=\"M{gx:.1},{a:.1}V{b:.1}M{:.1},{a:.1}h8M{:.1},{b:.1}h8\" stroke=\"{c}\" fill=\"none\"/>",
+                        gx - 4.0,
+                        gx - 4.0
+                    );
+                }
+            }
+        }
         let ly = mt + 16.0 + 16.0 * k as f64;
         let _ = writeln!(
             s,

@@ -3,5 +3,6 @@
 
 pub mod bed_cache;
 pub mod execute;
+pub mod sweep;
 
 pub use execute::{ExecOptions, Executed, execute_scenario};

@@ -1,0 +1,453 @@
+//! Sweeps: one base scenario run over lists of values of any of its parameters (depth,
+//! speed, offset angle, a stiffness, ...), each point optionally on several packing seeds,
+//! as one job with one combined result.
+//!
+//! A parameter is named by its path in the scenario JSON, dots between keys and indices:
+//! `tools.0.depth_m`, `soil.kn_n_m`, `contact.dashpot.beta_n` (`tools[0].depth_m` works
+//! too). Every point is a complete scenario, validated like any other.
+
+use super::execute::{ExecOptions, Executed, execute_scenario};
+use crate::runner::{Control, Observer, Progress, Status};
+use crate::scenario::Scenario;
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value, json};
+use std::path::Path;
+
+/// How the lists of a sweep combine.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Combine {
+    /// Every combination (the Cartesian product), the first parameter varying slowest.
+    #[default]
+    Grid,
+    /// The lists side by side (all the same length): point k takes the k-th of each.
+    Zip,
+}
+
+fn one() -> u32 {
+    1
+}
+
+/// A sweep file (`"kind": "sweep"`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepSpec {
+    /// Always `sweep`.
+    pub kind: String,
+    /// Free text name.
+    #[serde(default)]
+    pub name: String,
+    /// The base scenario, inline ...
+    #[serde(default)]
+    pub base: Option<Value>,
+    /// ... or a path to it, relative to the sweep file.
+    #[serde(default)]
+    pub base_path: Option<String>,
+    /// Parameter path -> list of values, in the order given.
+    pub vary: Map<String, Value>,
+    /// How the lists combine.
+    #[serde(default)]
+    pub combine: Combine,
+    /// Packing seeds per point: the base seed, base seed + 1, ... (default 1).
+    #[serde(default = "one")]
+    pub replicates: u32,
+}
+
+/// One run of a sweep.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SweepRun {
+    /// Point index.
+    pub point: usize,
+    /// Replicate index (0-based).
+    pub replicate: u32,
+    /// The parameter values of the point.
+    pub params: Map<String, Value>,
+    /// The complete scenario.
+    pub scenario: Scenario,
+}
+
+/// Is this JSON document a sweep file?
+pub fn is_sweep(doc: &Value) -> bool {
+    doc.get("kind").and_then(Value::as_str) == Some("sweep")
+}
+
+/// Split a parameter path into keys and indices.
+fn path_parts(path: &str) -> Vec<String> {
+    path.replace('[', ".")
+        .replace(']', "")
+        .split('.')
+        .filter(|s| !s.is_empty())
+        .map(str::to_string)
+        .collect()
+}
+
+/// Set `value` at `path` inside `doc`; the path must exist up to its last key (a missing
+/// last key of an object is added: an optional field).
+pub fn set_path(doc: &mut Value, path: &str, value: Value) -> Result<(), String> {
+    let parts = path_parts(path);
+    if parts.is_empty() {
+        return Err(format!("vary: `{path}` is not a parameter path"));
+    }
+    let mut cur = doc;
+    for (k, p) in parts.iter().enumerate() {
+        let last = k + 1 == parts.len();
+        cur = match cur {
+            Value::Object(m) => {
+                if last {
+                    m.insert(p.clone(), value);
+                    return Ok(());
+                }
+                m.get_mut(p).ok_or_else(|| {
+                    format!(
+                        "vary: `{path}`: the base scenario has no `{}`",
+                        parts[..=k].join(".")
+                    )
+                })?
+            }
+            Value::Array(a) => {
+                let i: usize = p
+                    .parse()
+                    .map_err(|_| format!("vary: `{path}`: `{p}` must be an index into a list"))?;
+                let len = a.len();
+                let slot = a.get_mut(i).ok_or_else(|| {
+                    format!("vary: `{path}`: index {i} is past the end of a list of {len}")
+                })?;
+                if last {
+                    *slot = value;
+                    return Ok(());
+                }
+                slot
+            }
+            _ => {
+                return Err(format!(
+                    "vary: `{path}`: `{}` is not an object or a list",
+                    parts[..k].join(".")
+                ));
+            }
+        };
+    }
+    Ok(())
+}
+
+/// Load a sweep's base scenario as JSON.
+pub fn base_document(spec: &SweepSpec, dir: &Path) -> Result<Value, String> {
+    match (&spec.base, &spec.base_path) {
+        (Some(b), None) => Ok(b.clone()),
+        (None, Some(p)) => {
+            let path = dir.join(p);
+            let text = std::fs::read_to_string(&path)
+                .map_err(|e| format!("base_path: cannot read {}: {e}", path.display()))?;
+            serde_json::from_str(&text).map_err(|e| format!("base_path: {}: {e}", path.display()))
+        }
+        _ => Err("give exactly one of `base` (inline) and `base_path`".into()),
+    }
+}
+
+/// Largest number of runs one sweep may expand to.
+pub const MAX_SWEEP_RUNS: usize = 10_000;
+
+/// Every run of a sweep, points in order, replicates within a point.
+pub fn expand(spec: &SweepSpec, base: &Value) -> Result<Vec<SweepRun>, String> {
+    if spec.kind != "sweep" {
+        return Err(format!("kind: must be `sweep`, got `{}`", spec.kind));
+    }
+    if spec.vary.is_empty() {
+        return Err("vary: give at least one parameter with a list of values".into());
+    }
+    if !(1..=100).contains(&spec.replicates) {
+        return Err(format!(
+            "replicates: must be in [1, 100], got {}",
+            spec.replicates
+        ));
+    }
+    let mut lists = Vec::new();
+    for (k, v) in &spec.vary {
+        let a = v
+            .as_array()
+            .filter(|a| !a.is_empty())
+            .ok_or_else(|| format!("vary.{k}: must be a non-empty list of values"))?;
+        lists.push((k.clone(), a.clone()));
+    }
+    let combos: Vec<Vec<usize>> = match spec.combine {
+        Combine::Zip => {
+            let n = lists[0].1.len();
+            if let Some((k, a)) = lists.iter().find(|(_, a)| a.len() != n) {
+                return Err(format!(
+                    "vary.{k}: has {} values; with combine = zip every list needs {n}",
+                    a.len()
+                ));
+            }
+            (0..n).map(|i| vec![i; lists.len()]).collect()
+        }
+        Combine::Grid => {
+            let total: usize = lists.iter().map(|(_, a)| a.len()).product();
+            if total.saturating_mul(spec.replicates as usize) > MAX_SWEEP_RUNS {
+                return Err(format!(
+                    "vary: {total} points x {} replicates is more than {MAX_SWEEP_RUNS} runs",
+                    spec.replicates
+                ));
+            }
+            let mut out = vec![vec![]];
+            for (_, a) in &lists {
+                out = out
+                    .into_iter()
+                    .flat_map(|c| {
+                        (0..a.len()).map(move |i| {
+                            let mut c = c.clone();
+                            c.push(i);
+                            c
+                        })
+                    })
+                    .collect();
+            }
+            out
+        }
+    };
+    if combos.len().saturating_mul(spec.replicates as usize) > MAX_SWEEP_RUNS {
+        return Err(format!("vary: more than {MAX_SWEEP_RUNS} runs"));
+    }
+    let base_seed = base.get("seed").and_then(Value::as_u64).unwrap_or(1);
+    let mut runs = Vec::new();
+    for (p, c) in combos.iter().enumerate() {
+        let mut doc = base.clone();
+        let mut params = Map::new();
+        for (l, &i) in c.iter().enumerate() {
+            let (k, a) = &lists[l];
+            set_path(&mut doc, k, a[i].clone())?;
+            params.insert(k.clone(), a[i].clone());
+        }
+        for r in 0..spec.replicates {
+            let mut d = doc.clone();
+            set_path(&mut d, "seed", json!(base_seed.wrapping_add(u64::from(r))))?;
+            let sc: Scenario = serde_json::from_value(d)
+                .map_err(|e| format!("point {p} ({}): {e}", Value::Object(params.clone())))?;
+            crate::scenario::validate::validate(&sc)
+                .map_err(|e| format!("point {p} ({}): {e}", Value::Object(params.clone())))?;
+            runs.push(SweepRun {
+                point: p,
+                replicate: r,
+                params: params.clone(),
+                scenario: sc,
+            });
+        }
+    }
+    Ok(runs)
+}
+
+/// The folder of one run inside the sweep's output folder.
+pub fn run_dir(out: &Path, run: &SweepRun, replicates: u32) -> std::path::PathBuf {
+    let p = out.join("points").join(format!("{:04}", run.point));
+    if replicates > 1 {
+        p.join(format!("seed_{}", run.scenario.seed))
+    } else {
+        p
+    }
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let m = v.iter().sum::<f64>() / n;
+    let s = if v.len() > 1 {
+        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    (m, s)
+}
+
+/// Combine the replicates of one point: the mean of each force over seeds, the mean
+/// between-pass std, the total passes, and the between-seed std.
+pub fn combine_replicates(docs: &[&Value]) -> (Value, Value) {
+    let first = docs
+        .first()
+        .map(|d| d["summary"].clone())
+        .unwrap_or(Value::Null);
+    let mut summary = first.clone();
+    let mut reps = Map::new();
+    reps.insert("n".into(), json!(docs.len()));
+    reps.insert(
+        "seeds".into(),
+        json!(
+            docs.iter()
+                .map(|d| d["provenance"]["seed"].clone())
+                .collect::<Vec<_>>()
+        ),
+    );
+    let keys = [
+        "draft_n",
+        "vertical_n",
+        "lateral_n",
+        "torque_nm",
+        "draft_power_kw",
+        "draft_per_m_n_m",
+    ];
+    for key in keys {
+        let means: Vec<f64> = docs
+            .iter()
+            .filter_map(|d| d["summary"][key]["mean"].as_f64())
+            .collect();
+        if means.len() != docs.len() || means.is_empty() {
+            continue;
+        }
+        let stds: Vec<f64> = docs
+            .iter()
+            .filter_map(|d| d["summary"][key]["std"].as_f64())
+            .collect();
+        let passes: u64 = docs
+            .iter()
+            .filter_map(|d| d["summary"][key]["passes"].as_u64())
+            .sum();
+        let (m, s) = mean_std(&means);
+        let pass_std = if stds.is_empty() {
+            Value::Null
+        } else {
+            json!(stds.iter().sum::<f64>() / stds.len() as f64)
+        };
+        summary[key] = json!({"mean": m, "std": pass_std, "passes": passes});
+        reps.insert(key.into(), json!({"between_seed_std": s, "means": means}));
+    }
+    if let Some(ci) = first.get("cone_index").and_then(Value::as_array) {
+        // Cone index per depth: mean and between-seed std over the replicates.
+        let mut rows = Vec::new();
+        for (k, row) in ci.iter().enumerate() {
+            let v: Vec<f64> = docs
+                .iter()
+                .filter_map(|d| d["summary"]["cone_index"][k]["kpa"].as_f64())
+                .collect();
+            let (m, s) = mean_std(&v);
+            rows.push(json!({"depth_m": row["depth_m"], "kpa": m, "between_seed_std_kpa": s}));
+        }
+        summary["cone_index"] = json!(rows);
+    }
+    (summary, Value::Object(reps))
+}
+
+/// The combined result of a sweep from its runs' result documents (in run order).
+pub fn combine(spec: &SweepSpec, runs: &[SweepRun], docs: &[Value], wall_s: f64) -> Value {
+    let mut points = Vec::new();
+    let mut statuses = Vec::new();
+    let npoints = runs.iter().map(|r| r.point + 1).max().unwrap_or(0);
+    for p in 0..npoints {
+        let idx: Vec<usize> = (0..runs.len()).filter(|&k| runs[k].point == p).collect();
+        let pd: Vec<&Value> = idx.iter().filter_map(|&k| docs.get(k)).collect();
+        let (summary, reps) = combine_replicates(&pd);
+        let status = if pd.iter().all(|d| d["status"] == "done") {
+            "done"
+        } else {
+            "failed"
+        };
+        statuses.push(status);
+        let mut pt = json!({
+            "params": runs[idx[0]].params,
+            "status": status,
+            "summary": summary,
+            "runs": idx.iter().map(|&k| json!({
+                "seed": runs[k].scenario.seed,
+                "status": docs.get(k).map(|d| d["status"].clone()).unwrap_or(Value::Null),
+                "reason": docs.get(k).map(|d| d["reason"].clone()).unwrap_or(Value::Null),
+            })).collect::<Vec<_>>(),
+        });
+        if spec.replicates > 1 {
+            pt["replicates"] = reps;
+        }
+        points.push(pt);
+    }
+    json!({
+        "schema_version": crate::output::RESULT_SCHEMA_VERSION,
+        "kind": "sweep",
+        "status": if statuses.iter().all(|s| *s == "done") { "done" } else { "failed" },
+        "name": spec.name,
+        "summary": {
+            "points": npoints,
+            "runs": runs.len(),
+            "replicates": spec.replicates,
+            "wall_time_s": wall_s,
+        },
+        "points": points,
+        "provenance": {
+            "version": env!("CARGO_PKG_VERSION"),
+            "sweep": spec,
+        },
+    })
+}
+
+struct Share<'a> {
+    inner: &'a mut (dyn Observer + Send),
+    k: usize,
+    n: usize,
+}
+
+impl Observer for Share<'_> {
+    fn progress(&mut self, p: &Progress) -> Control {
+        let mut q = *p;
+        q.fraction = (self.k as f64 + p.fraction) / self.n as f64;
+        self.inner.progress(&q)
+    }
+    fn cancelled(&self) -> bool {
+        self.inner.cancelled()
+    }
+}
+
+/// Run a whole sweep, one run after another, into `out` (each run in its own folder, the
+/// combined `result.json` and plots at the top).
+pub fn execute_sweep(
+    spec: &SweepSpec,
+    dir: &Path,
+    out: &Path,
+    pool: &rayon::ThreadPool,
+    obs: &mut (dyn Observer + Send),
+    opts: &ExecOptions,
+) -> Result<Executed, String> {
+    let start = std::time::Instant::now();
+    let base = base_document(spec, dir)?;
+    let runs = expand(spec, &base)?;
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let mut docs = Vec::new();
+    let mut status = Status::Done;
+    for (k, r) in runs.iter().enumerate() {
+        let mut share = Share {
+            inner: obs,
+            k,
+            n: runs.len(),
+        };
+        let ex = execute_scenario(
+            &r.scenario,
+            dir,
+            &run_dir(out, r, spec.replicates),
+            pool,
+            &mut share,
+            opts,
+        )?;
+        docs.push(ex.doc);
+        match ex.status {
+            Status::Done => {}
+            Status::Cancelled => {
+                status = Status::Cancelled;
+                break;
+            }
+            Status::Unstable(reason) => {
+                if status == Status::Done {
+                    status = Status::Unstable(format!("point {}: {reason}", r.point));
+                }
+            }
+        }
+    }
+    let doc = combine(
+        spec,
+        &runs[..docs.len()],
+        &docs,
+        start.elapsed().as_secs_f64(),
+    );
+    crate::output::write_result(out, &doc)
+        .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    crate::output::sweep_plots::write_sweep_plots(&out.join("plots"), &doc)
+        .map_err(|e| format!("cannot write plots: {e}"))?;
+    Ok(Executed {
+        status,
+        doc,
+        notes: Vec::new(),
+    })
+}
