@@ -141,8 +141,9 @@ pub fn run_command(
             Status::Cancelled => ExitCode::from(4),
         });
     }
+    drop(raw);
     let sc: Scenario =
-        serde_json::from_value(raw).map_err(|e| format!("{}: {e}", path.display()))?;
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     let ex = crate::study::execute_scenario(
         &sc,
         base,
