@@ -212,6 +212,7 @@ pub fn bench_scenario(data: &Path, steps: u64, bonded: bool) -> Scenario {
             shear_pa: scenario::Field::Value(1e12),
             radius_mult: 0.5,
             gap_tol_m: Some(0.0),
+            stiffness_basis: scenario::StiffnessBasis::PerArea,
         });
     }
     s
@@ -312,5 +313,21 @@ pub fn cache_command(action: CacheAction, dir: &Path) -> Result<ExitCode, String
             println!("removed {n} beds from {}", dir.display());
         }
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `soilbin reproduce`.
+pub fn reproduce_command(
+    o: crate::study::reproduction::ReproOptions,
+    threads: Option<usize>,
+) -> Result<ExitCode, String> {
+    let pool = thread_pool(threads)?;
+    let mut bar = Bar {
+        tty: std::io::stderr().is_terminal(),
+        last: -100.0,
+        quiet: true,
+    };
+    let doc = crate::study::reproduction::reproduce(&o, &pool, &mut bar)?;
+    println!("wrote {}", doc.display());
     Ok(ExitCode::SUCCESS)
 }

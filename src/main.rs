@@ -39,6 +39,41 @@ enum Cmd {
         #[arg(long)]
         no_cache: bool,
     },
+    /// Rerun the reference study and write docs/reproduction.md with its plots.
+    Reproduce {
+        /// The Markdown to write (plots and runs go into a folder of the same name).
+        #[arg(long, default_value = "docs/reproduction.md")]
+        out: PathBuf,
+        /// The examples folder with study-tine.json and study-cone.json.
+        #[arg(long, default_value = "examples")]
+        examples: PathBuf,
+        /// Packing seeds per point.
+        #[arg(long, default_value_t = 2)]
+        seeds: u32,
+        /// `study` (the study's ball size) or `coarse` (1.5 times larger balls).
+        #[arg(long, value_enum, default_value_t = soilbin::study::reproduction::Fidelity::Study)]
+        fidelity: soilbin::study::reproduction::Fidelity,
+        /// Tine depths [m], comma separated.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "0.075,0.1,0.125,0.15,0.175,0.2"
+        )]
+        depths: Vec<f64>,
+        /// Ball stiffnesses of the cone runs [N/m], comma separated.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "5000,10000,15000,25000,50000"
+        )]
+        cone_kn: Vec<f64>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Bed cache folder.
+        #[arg(long)]
+        cache_dir: Option<PathBuf>,
+    },
     /// The bed cache: list or clear the settled beds kept for reuse.
     Cache {
         /// `list` or `clear`.
@@ -81,6 +116,27 @@ fn main() -> ExitCode {
             threads,
             quiet,
             (!no_cache).then(|| cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir)),
+        ),
+        Cmd::Reproduce {
+            out,
+            examples,
+            seeds,
+            fidelity,
+            depths,
+            cone_kn,
+            threads,
+            cache_dir,
+        } => cli::reproduce_command(
+            soilbin::study::reproduction::ReproOptions {
+                examples,
+                doc: out,
+                seeds,
+                fidelity,
+                depths_m: depths,
+                cone_kn_n_m: cone_kn,
+                cache_dir: Some(cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir)),
+            },
+            threads,
         ),
         Cmd::Cache { action, cache_dir } => cli::cache_command(
             action,

@@ -273,8 +273,19 @@ fn examples_parse_and_validate() {
     for e in std::fs::read_dir(dir).unwrap() {
         let p = e.unwrap().path();
         if p.extension().is_some_and(|x| x == "json") {
-            let sc = soilbin::cli::load_scenario(&p).unwrap();
-            scenario::validate::validate(&sc).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            let raw: Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+            if soilbin::study::sweep::is_sweep(&raw) {
+                // A sweep: every point is a valid scenario.
+                let spec: soilbin::study::sweep::SweepSpec = serde_json::from_value(raw).unwrap();
+                let base = soilbin::study::sweep::base_document(&spec, Path::new(dir)).unwrap();
+                let runs = soilbin::study::sweep::expand(&spec, &base)
+                    .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                assert!(!runs.is_empty());
+            } else {
+                let sc = soilbin::cli::load_scenario(&p).unwrap();
+                scenario::validate::validate(&sc)
+                    .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            }
             n += 1;
         }
     }

@@ -76,6 +76,70 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
         summary["travelling_tool"] = json!(w.tools[k].name);
         summary["pass_length_m"] = json!(out.tools[k].pass_length_m);
         summary["speed_m_s"] = json!(out.tools[k].speed_m_s);
+        summary["pass_start_s"] = json!(out.tools[k].pass_start_s);
+        let meta = &out.tools[k];
+        let d = out.series.pass_stats(0);
+        let scale = |f: f64| json!({"mean": d.mean * f, "std": d.std * f, "passes": d.passes});
+        summary["draft_power_kw"] = scale(meta.speed_m_s / 1000.0);
+        if let Some(sp) = meta.spacing_m {
+            summary["draft_per_m_n_m"] = scale(1.0 / sp);
+            summary["tine_spacing_m"] = json!(sp);
+        }
+        if out.series.has_shaft_torque() {
+            let t = out.series.pass_stats(crate::runner::series::SHAFT_TORQUE);
+            summary["torque_nm"] = json!({"mean": t.mean, "std": t.std, "passes": t.passes});
+        }
+        let mut per = Map::new();
+        for (p, name) in out.series.primary_part_names().iter().enumerate() {
+            let mut e = Map::new();
+            for (idx, key) in ["draft_n", "vertical_n", "lateral_n"].iter().enumerate() {
+                let s = out.series.part_pass_stats(p, idx);
+                e.insert(
+                    key.to_string(),
+                    json!({"mean": s.mean, "std": s.std, "passes": s.passes}),
+                );
+            }
+            per.insert(name.to_string(), Value::Object(e));
+        }
+        summary["per_part"] = Value::Object(per);
+        if !meta.facts.is_null() {
+            summary["placement"] = meta.facts.clone();
+        }
+    }
+    if let Some((k, cone)) = out
+        .tools
+        .iter()
+        .enumerate()
+        .find_map(|(k, m)| m.cone.map(|c| (k, c)))
+    {
+        let (series, steps) = cone_index(out, k, &cone);
+        summary["cone_index"] = json!(
+            steps
+                .iter()
+                .map(|(d, kpa)| json!({"depth_m": d, "kpa": kpa}))
+                .collect::<Vec<_>>()
+        );
+        summary["cone_index_series"] = json!(
+            series
+                .iter()
+                .map(|(d, kpa)| json!([d, kpa]))
+                .collect::<Vec<_>>()
+        );
+        summary["cone"] = json!({
+            "base_area_m2": cone.base_area_m2,
+            "base_diameter_m": cone.base_diameter_m,
+            "push_speed_m_s": cone.speed_m_s,
+            "depth_m": cone.depth_m,
+            "cone_to_particle_diameter": cone.base_diameter_m / (2.0 * mean_radius(w)),
+        });
+        if cone.base_diameter_m < 2.0 * mean_radius(w) * 5.0 {
+            warnings.push(format!(
+                "the cone base ({:.1} mm) is only {:.2} mean particle diameters wide: the cone \
+                 index is a particle-scale reading (want >= 5)",
+                1e3 * cone.base_diameter_m,
+                cone.base_diameter_m / (2.0 * mean_radius(w))
+            ));
+        }
     }
     if let Some(st) = &out.settle {
         summary["settle"] = json!({
@@ -114,6 +178,56 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
             "scenario": prov.scenario,
         },
     })
+}
+
+fn mean_radius(w: &crate::engine::World) -> f64 {
+    let r = &w.balls.radius;
+    if r.is_empty() {
+        return f64::NAN;
+    }
+    r.iter().sum::<f64>() / r.len() as f64
+}
+
+/// Points (x, y) of a curve.
+pub type CurvePoints = Vec<(f64, f64)>;
+
+/// Half-width of the depth window of each cone-index reading [m].
+pub const CONE_WINDOW_M: f64 = 0.0125;
+
+/// Cone index against the depth of the cone base: the full series `(depth_m, kPa)` from the
+/// recorded rows, and the readings at 25 mm steps (means over +-12.5 mm).
+pub fn cone_index(
+    out: &RunOutput,
+    tool: usize,
+    cone: &crate::scenario::presets::ConeMeta,
+) -> (CurvePoints, CurvePoints) {
+    let cols: Vec<usize> = (0..out.series.part_index.len())
+        .filter(|&i| out.series.part_index[i].0 == tool)
+        .collect();
+    let mut series = Vec::new();
+    let mut prev_t = 0.0;
+    for r in &out.series.rows {
+        let tm = 0.5 * (prev_t + r.t_s);
+        prev_t = r.t_s;
+        let fz: f64 = cols.iter().map(|&c| r.parts[c].0.z).sum();
+        let base_z = cone.apex_z0 - cone.speed_m_s * tm + cone.cone_height_m;
+        let depth = cone.surface_z - base_z;
+        series.push((depth, fz / cone.base_area_m2 / 1e3));
+    }
+    let mut steps = Vec::new();
+    let mut d = 0.025;
+    while d <= cone.depth_m + 1e-9 {
+        let v: Vec<f64> = series
+            .iter()
+            .filter(|(z, _)| (z - d).abs() <= CONE_WINDOW_M)
+            .map(|p| p.1)
+            .collect();
+        if !v.is_empty() {
+            steps.push((d, v.iter().sum::<f64>() / v.len() as f64));
+        }
+        d += 0.025;
+    }
+    (series, steps)
 }
 
 /// Write (or rewrite) `result.json` into `dir`.
@@ -163,6 +277,30 @@ pub fn write_plots(dir: &Path, out: &RunOutput) -> std::io::Result<()> {
             ],
         );
         std::fs::write(dir.join("forces.svg"), plot)?;
+    }
+    if let Some((k, cone)) = out
+        .tools
+        .iter()
+        .enumerate()
+        .find_map(|(k, m)| m.cone.map(|c| (k, c)))
+    {
+        let (series, steps) = cone_index(out, k, &cone);
+        let plot = svg::line_plot(
+            "Cone index against depth of the cone base",
+            "depth of the cone base [m]",
+            "cone index [kPa]",
+            &[
+                svg::Series {
+                    label: "cone index",
+                    points: series.into_iter().filter(|p| p.0 >= 0.0).collect(),
+                },
+                svg::Series {
+                    label: "25 mm readings",
+                    points: steps,
+                },
+            ],
+        );
+        std::fs::write(dir.join("cone_index.svg"), plot)?;
     }
     let ke: Vec<(f64, f64)> = rows.iter().map(|r| (r.t_s, r.ke_j)).collect();
     let plot = svg::line_plot(

@@ -14,7 +14,7 @@ use std::time::Instant;
 #[derive(Clone, Debug)]
 pub enum BedOutcome {
     /// The bed is ready.
-    Ready(BedSnapshot),
+    Ready(Box<BedSnapshot>),
     /// Settling stopped: unstable or cancelled.
     Stopped(Status),
 }
@@ -178,9 +178,9 @@ pub fn generate_bed(
         warnings,
         solid_fraction_profile: m.profile,
     };
-    Ok(BedOutcome::Ready(BedSnapshot {
+    Ok(BedOutcome::Ready(Box::new(BedSnapshot {
         hash: bed_hash(s).unwrap_or_default(),
         balls,
         report,
-    }))
+    })))
 }

@@ -16,7 +16,9 @@ pub fn slab_volume(zc: f64, r: f64, z1: f64, z2: f64) -> f64 {
     PI * (r * r * (b - a) - (b * b * b - a * a * a) / 3.0)
 }
 
-/// 20-point Gauss-Legendre nodes and weights on [-1, 1] (positive half; symmetric).
+/// 20-point Gauss-Legendre nodes and weights on [-1, 1] (positive half; symmetric), to
+/// 17 digits.
+#[allow(clippy::excessive_precision)]
 const GL_X: [f64; 10] = [
     0.076_526_521_133_497_33,
     0.227_785_851_141_645_08,
@@ -29,6 +31,7 @@ const GL_X: [f64; 10] = [
     0.963_971_927_277_913_8,
     0.993_128_599_185_094_9,
 ];
+#[allow(clippy::excessive_precision)]
 const GL_W: [f64; 10] = [
     0.152_753_387_130_725_85,
     0.149_172_986_472_603_74,

@@ -21,7 +21,12 @@ pub struct Row {
     pub ke_j: f64,
     /// Bonds broken so far.
     pub bonds_broken: usize,
+    /// Torque of the travelling tool about its shaft [N m] (0 for a tool that does not turn).
+    pub shaft_torque_nm: f64,
 }
+
+/// Index of the shaft torque in the pass statistics (after draft, vertical, lateral).
+pub const SHAFT_TORQUE: usize = 3;
 
 /// Mean, between-pass std and number of complete passes.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,9 +57,12 @@ pub struct TimeSeries {
     acc_n: u64,
     total: Vec<(DVec3, DVec3)>,
     total_n: u64,
-    pass_sums: Vec<[f64; 3]>,
+    torque_axis: Option<DVec3>,
+    /// Parts of the travelling tool, indices into `part_index`.
+    primary_parts: Vec<usize>,
+    pass_sums: Vec<Vec<f64>>,
     pass_counts: Vec<u64>,
-    sum_dvl: [f64; 3],
+    sum_dvl: Vec<f64>,
     elapsed: f64,
     last_dt: f64,
 }
@@ -77,10 +85,18 @@ impl TimeSeries {
             Some(k) => (
                 metas[k].travel.unwrap_or(DVec3::X),
                 metas[k].pass_length_m / metas[k].speed_m_s,
-                metas[k].motion.start_s,
+                metas[k].pass_start_s,
             ),
             None => (DVec3::X, f64::INFINITY, 0.0),
         };
+        let torque_axis = primary.and_then(|k| metas[k].torque_axis);
+        let primary_parts: Vec<usize> = match primary {
+            Some(k) => (0..part_index.len())
+                .filter(|&i| part_index[i].0 == k)
+                .collect(),
+            None => Vec::new(),
+        };
+        let width = 4 + 3 * primary_parts.len();
         let np = part_index.len();
         Self {
             part_index,
@@ -94,9 +110,11 @@ impl TimeSeries {
             acc_n: 0,
             total: vec![(DVec3::ZERO, DVec3::ZERO); np],
             total_n: 0,
+            torque_axis,
+            primary_parts,
             pass_sums: Vec::new(),
             pass_counts: Vec::new(),
-            sum_dvl: [0.0; 3],
+            sum_dvl: vec![0.0; width],
             elapsed: 0.0,
             last_dt: 0.0,
         }
@@ -108,11 +126,27 @@ impl TimeSeries {
         [-f.dot(t), f.z, f.dot(DVec3::Z.cross(t))]
     }
 
-    fn primary_force(&self, world: &World) -> DVec3 {
-        match self.primary {
-            Some(k) => world.part_loads[k].iter().map(|l| l.force).sum(),
-            None => DVec3::ZERO,
+    /// Whether the travelling tool turns (its shaft torque is reported).
+    pub fn has_shaft_torque(&self) -> bool {
+        self.torque_axis.is_some()
+    }
+
+    /// The quantities pass statistics are kept of: draft, vertical, lateral, shaft torque,
+    /// then draft, vertical, lateral of each part of the travelling tool.
+    fn pass_quantities(&self, world: &World) -> Vec<f64> {
+        let Some(k) = self.primary else {
+            return Vec::new();
+        };
+        let loads = &world.part_loads[k];
+        let f: DVec3 = loads.iter().map(|l| l.force).sum();
+        let m: DVec3 = loads.iter().map(|l| l.torque).sum();
+        let c = self.components(f);
+        let mut q = vec![c[0], c[1], c[2], self.torque_axis.map_or(0.0, |a| m.dot(a))];
+        for &i in &self.primary_parts {
+            let (t, p) = self.part_index[i];
+            q.extend_from_slice(&self.components(world.part_loads[t][p].force));
         }
+        q
     }
 
     /// Add the current step's loads.
@@ -127,8 +161,8 @@ impl TimeSeries {
         self.acc_n += 1;
         self.total_n += 1;
         if self.primary.is_some() {
-            let c = self.components(self.primary_force(world));
-            for (s, v) in self.sum_dvl.iter_mut().zip(c) {
+            let c = self.pass_quantities(world);
+            for (s, v) in self.sum_dvl.iter_mut().zip(&c) {
                 *s += v;
             }
             let since = world.time - self.start_s;
@@ -137,10 +171,10 @@ impl TimeSeries {
             if since >= 0.0 && self.pass_time.is_finite() {
                 let k = (since / self.pass_time) as usize;
                 if self.pass_sums.len() <= k {
-                    self.pass_sums.resize(k + 1, [0.0; 3]);
+                    self.pass_sums.resize(k + 1, vec![0.0; c.len()]);
                     self.pass_counts.resize(k + 1, 0);
                 }
-                for (s, v) in self.pass_sums[k].iter_mut().zip(c) {
+                for (s, v) in self.pass_sums[k].iter_mut().zip(&c) {
                     *s += v;
                 }
                 self.pass_counts[k] += 1;
@@ -163,6 +197,16 @@ impl TimeSeries {
             None => DVec3::ZERO,
         };
         let c = self.components(f);
+        let torque = match (self.primary, self.torque_axis) {
+            (Some(k), Some(a)) => self
+                .part_index
+                .iter()
+                .zip(&parts)
+                .filter(|((t, _), _)| *t == k)
+                .map(|(_, (_, m))| m.dot(a))
+                .sum(),
+            _ => 0.0,
+        };
         let row = Row {
             t_s: world.time,
             parts,
@@ -171,6 +215,7 @@ impl TimeSeries {
             lateral_n: c[2],
             ke_j: world.balls.kinetic_energy(),
             bonds_broken: world.breaks.len(),
+            shaft_torque_nm: torque,
         };
         for a in &mut self.acc {
             *a = (DVec3::ZERO, DVec3::ZERO);
@@ -186,7 +231,22 @@ impl TimeSeries {
         self.total.iter().map(|(f, t)| (*f / n, *t / n)).collect()
     }
 
-    /// Pass statistics of draft (0), vertical (1) and lateral (2) force.
+    /// Pass statistics of the draft, vertical and lateral force of part `p` of the
+    /// travelling tool (in its part order), `which` 0, 1, 2.
+    pub fn part_pass_stats(&self, p: usize, which: usize) -> PassStats {
+        self.pass_stats(4 + 3 * p + which)
+    }
+
+    /// Names of the travelling tool's parts.
+    pub fn primary_part_names(&self) -> Vec<&str> {
+        self.primary_parts
+            .iter()
+            .map(|&i| self.part_names[i].as_str())
+            .collect()
+    }
+
+    /// Pass statistics of draft (0), vertical (1), lateral (2) force and shaft torque
+    /// ([`SHAFT_TORQUE`]).
     pub fn pass_stats(&self, which: usize) -> PassStats {
         // A pass is complete when the run covered its whole travel.
         let covered = ((self.elapsed + 0.5 * self.last_dt) / self.pass_time).floor();
@@ -227,7 +287,11 @@ impl TimeSeries {
                 s.push_str(&format!(",{name}_{c}"));
             }
         }
-        s.push_str(",draft_n,vertical_n,lateral_n,ke_j,bonds_broken\n");
+        s.push_str(",draft_n,vertical_n,lateral_n,ke_j,bonds_broken");
+        if self.has_shaft_torque() {
+            s.push_str(",shaft_torque_nm");
+        }
+        s.push('\n');
         for r in &self.rows {
             s.push_str(&format!("{:.9e}", r.t_s));
             for (f, t) in &r.parts {
@@ -236,9 +300,13 @@ impl TimeSeries {
                 }
             }
             s.push_str(&format!(
-                ",{:.9e},{:.9e},{:.9e},{:.9e},{}\n",
+                ",{:.9e},{:.9e},{:.9e},{:.9e},{}",
                 r.draft_n, r.vertical_n, r.lateral_n, r.ke_j, r.bonds_broken
             ));
+            if self.has_shaft_torque() {
+                s.push_str(&format!(",{:.9e}", r.shaft_torque_nm));
+            }
+            s.push('\n');
         }
         s
     }

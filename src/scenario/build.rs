@@ -24,6 +24,33 @@ pub struct ToolMeta {
     pub speed_m_s: f64,
     /// Motion as given (restored after settling).
     pub motion: Motion,
+    /// When passes start counting [s] (default: the motion's start).
+    pub pass_start_s: f64,
+    /// Axis of the shaft torque (unit), for a turning tool.
+    pub torque_axis: Option<DVec3>,
+    /// Spacing of neighbouring tools for the draft per metre [m].
+    pub spacing_m: Option<f64>,
+    /// A cone penetrometer's facts, for the cone index.
+    pub cone: Option<super::presets::ConeMeta>,
+    /// Facts of a preset's placement, echoed in the result.
+    pub facts: serde_json::Value,
+}
+
+impl ToolMeta {
+    /// A tool that does not travel.
+    pub fn fixed() -> Self {
+        Self {
+            travel: None,
+            pass_length_m: 0.1,
+            speed_m_s: 0.0,
+            motion: Motion::fixed(),
+            pass_start_s: 0.0,
+            torque_axis: None,
+            spacing_m: None,
+            cone: None,
+            facts: serde_json::Value::Null,
+        }
+    }
 }
 
 /// Bonds to install once the bed has settled.
@@ -43,6 +70,8 @@ pub enum PendingBonds {
         radius_mult: f64,
         /// Gap tolerance [m].
         gap_tol: f64,
+        /// How kn and ks are read.
+        basis: StiffnessBasis,
     },
     /// Contact bonds.
     Contact {
@@ -256,15 +285,28 @@ pub fn build_world_on_bed(
     }
     let mut metas = Vec::new();
     if s.container.is_some() {
-        metas.push(ToolMeta {
-            travel: None,
-            pass_length_m: 0.1,
-            speed_m_s: 0.0,
-            motion: Motion::fixed(),
-        });
+        metas.push(ToolMeta::fixed());
     }
-    for t in &s.tools {
-        let (tool, meta) = make_tool(t, 2.0 * mean_r)?;
+    let placement = if s.tools.iter().any(|t| t.preset.is_some()) {
+        Some(placement(s, bed, &specs)?)
+    } else {
+        None
+    };
+    let mut preset_duration: Option<f64> = None;
+    for (k, t) in s.tools.iter().enumerate() {
+        let (tool, meta) = match (&t.preset, &placement) {
+            (Some(p), Some(at)) => {
+                let placed = p.place(at, 2.0 * mean_r);
+                if let Some(d) = placed.duration_s {
+                    preset_duration = Some(preset_duration.map_or(d, |x: f64| x.max(d)));
+                }
+                preset_tool(t, p, placed)
+            }
+            _ => make_tool(t, 2.0 * mean_r).map_err(|e| FieldError {
+                field: e.field.replace("tools[]", &format!("tools[{k}]")),
+                message: e.message,
+            })?,
+        };
         tools.push(tool);
         metas.push(meta);
     }
@@ -302,6 +344,7 @@ pub fn build_world_on_bed(
             shear_pa,
             radius_mult,
             gap_tol_m,
+            stiffness_basis,
         } => PendingBonds::Parallel {
             kn: kn_pa_m.to_field(),
             ks: ks_pa_m.to_field(),
@@ -309,6 +352,7 @@ pub fn build_world_on_bed(
             shear: shear_pa.to_field(),
             radius_mult: *radius_mult,
             gap_tol: gap_tol_m.unwrap_or(1e-3 * min_r),
+            basis: *stiffness_basis,
         },
         BondSpec::Contact {
             tensile_n,
@@ -329,7 +373,11 @@ pub fn build_world_on_bed(
         tools: metas,
         run_damping: s.run.local_damping,
         run_steps: s.run.steps,
-        run_duration_s: s.run.duration_s,
+        run_duration_s: s.run.duration_s.or(if s.run.steps.is_none() {
+            preset_duration
+        } else {
+            None
+        }),
         record_every: s.run.record_every,
         vtk_every: s.run.vtk_every,
         bed: bed.map(|b| b.report.clone()),
@@ -346,13 +394,27 @@ pub fn install_bonds(world: &mut World, bonds: &PendingBonds) {
             shear,
             radius_mult,
             gap_tol,
-        } => world.install_parallel_bonds(*gap_tol, |p| BondProps {
-            kn: kn.at(p).max(0.0),
-            ks: ks.at(p).max(0.0),
-            tensile: tensile.at(p).max(0.0),
-            shear: shear.at(p).max(0.0),
-            radius_mult: *radius_mult,
-        }),
+            basis,
+        } => {
+            world.install_parallel_bonds(*gap_tol, |p| BondProps {
+                kn: kn.at(p).max(0.0),
+                ks: ks.at(p).max(0.0),
+                tensile: tensile.at(p).max(0.0),
+                shear: shear.at(p).max(0.0),
+                radius_mult: *radius_mult,
+            });
+            if *basis == StiffnessBasis::PerBond {
+                // The numbers are springs per bond [N/m]: per area, divide by each bond's area.
+                for b in &mut world.bonds {
+                    let a = b.area();
+                    if a > 0.0 {
+                        b.props.kn /= a;
+                        b.props.ks /= a;
+                    }
+                }
+                world.update_time_step();
+            }
+        }
         PendingBonds::Contact { props, gap_tol } => world.install_contact_bonds(*gap_tol, *props),
     }
 }
@@ -654,6 +716,111 @@ fn make_tool(t: &ToolSpec, cell: f64) -> Result<(Tool, ToolMeta), FieldError> {
             pass_length_m: t.pass_length_m.unwrap_or(0.1),
             speed_m_s: speed,
             motion,
+            pass_start_s: motion.start_s,
+            torque_axis: (motion.angular_velocity != DVec3::ZERO)
+                .then(|| motion.angular_velocity.normalize()),
+            spacing_m: None,
+            cone: None,
+            facts: serde_json::Value::Null,
         },
     ))
+}
+
+/// Where preset tools go: the bed surface (the bed's report, or measured from the balls as
+/// given) and the bin.
+fn placement(
+    s: &Scenario,
+    bed: Option<&super::bed::BedSnapshot>,
+    specs: &[BallSpec],
+) -> Result<super::presets::Placement, FieldError> {
+    let (lo, hi, floor) = match super::validate::bed_bin(s) {
+        Some(b) => b,
+        None => {
+            let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+            for b in specs {
+                lo = lo.min(b.pos - b.radius);
+                hi = hi.max(b.pos + b.radius);
+            }
+            ([lo.x, lo.y], [hi.x, hi.y], lo.z)
+        }
+    };
+    let surface_z = match bed {
+        Some(b) => b.report.surface_z_m,
+        None => {
+            if s.settle.is_some() {
+                return Err(field_err(
+                    "tools",
+                    "preset tools are placed against the bed surface: use a generated bed \
+                     (soil.packing.kind = bed) or a packing that is already settled, not a \
+                     settle stage",
+                ));
+            }
+            let pos: Vec<DVec3> = specs.iter().map(|b| b.pos).collect();
+            let rad: Vec<f64> = specs.iter().map(|b| b.radius).collect();
+            let rmin = rad.iter().copied().fold(f64::INFINITY, f64::min);
+            let rmax = rad.iter().copied().fold(0.0, f64::max);
+            let prof = crate::runner::bed_metrics::solid_fraction_profile(
+                &pos,
+                &rad,
+                lo,
+                hi,
+                floor,
+                0.5 * rmin,
+            );
+            let top = pos.iter().map(|p| p.z).fold(floor, f64::max);
+            let inner: Vec<f64> = prof
+                .iter()
+                .filter(|p| p[0] >= floor + 4.0 * rmax && p[0] <= top - 4.0 * rmax)
+                .map(|p| p[1])
+                .collect();
+            let bulk = if inner.is_empty() {
+                prof.iter().map(|p| p[1]).fold(0.0, f64::max)
+            } else {
+                inner.iter().sum::<f64>() / inner.len() as f64
+            };
+            crate::runner::bed_metrics::surface_height(&prof, bulk)
+        }
+    };
+    Ok(super::presets::Placement {
+        surface_z,
+        bin_lo: lo,
+        bin_hi: hi,
+        periodic_x: s.periodic.is_some_and(|p| p.x),
+    })
+}
+
+fn preset_tool(
+    t: &ToolSpec,
+    p: &super::presets::ToolPreset,
+    placed: super::presets::PlacedTool,
+) -> (Tool, ToolMeta) {
+    let mat = material(&p.material());
+    let parts = placed
+        .parts
+        .into_iter()
+        .map(|(name, shape)| ToolPart {
+            name,
+            shape,
+            material: mat,
+        })
+        .collect();
+    (
+        Tool {
+            name: t.name.clone(),
+            parts,
+            motion: placed.motion,
+            reference: placed.reference,
+        },
+        ToolMeta {
+            travel: placed.travel,
+            pass_length_m: placed.pass_length_m,
+            speed_m_s: placed.speed_m_s,
+            motion: placed.motion,
+            pass_start_s: placed.pass_start_s,
+            torque_axis: placed.torque_axis,
+            spacing_m: placed.spacing_m,
+            cone: placed.cone,
+            facts: placed.facts,
+        },
+    )
 }

@@ -8,7 +8,9 @@ pub mod bed;
 pub mod build;
 pub mod error;
 pub mod lammps;
+pub mod presets;
 pub mod rng;
+pub mod tools;
 pub mod validate;
 
 use crate::engine::PropertyField;
@@ -249,6 +251,11 @@ pub enum BondSpec {
         /// Largest gap bonded [m] (default 1e-3 of the smallest radius).
         #[serde(default)]
         gap_tol_m: Option<f64>,
+        /// How `kn_pa_m` and `ks_pa_m` are read: `per_area` (default, PFC's kn_bar in Pa/m)
+        /// or `per_bond` (the numbers are a bond's spring in N/m, divided by each bond's
+        /// area A = pi R_bar^2 on installation).
+        #[serde(default)]
+        stiffness_basis: StiffnessBasis,
     },
     /// Contact bonds: point bonds with strengths in newtons.
     Contact {
@@ -260,6 +267,17 @@ pub enum BondSpec {
         #[serde(default)]
         gap_tol_m: Option<f64>,
     },
+}
+
+/// How a parallel bond's stiffness numbers are read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum StiffnessBasis {
+    /// Stiffness per unit area [Pa/m] (PFC's pb_kn).
+    #[default]
+    PerArea,
+    /// One bond's spring [N/m].
+    PerBond,
 }
 
 /// Contact dashpots.
@@ -456,7 +474,13 @@ pub struct MotionSpec {
 pub struct ToolSpec {
     /// Name.
     pub name: String,
+    /// A named tool (rolling tine, blade, cone penetrometer) placed against the bed
+    /// surface; then leave `parts`, `motion`, `reference_m`, `travel_direction` and
+    /// `pass_length_m` out.
+    #[serde(default)]
+    pub preset: Option<presets::ToolPreset>,
     /// Parts.
+    #[serde(default)]
     pub parts: Vec<PartSpec>,
     /// Motion.
     #[serde(default)]

@@ -73,7 +73,7 @@ pub fn validate(s: &Scenario) -> Result<(), FieldError> {
             ));
         }
     }
-    validate_run(&s.run)
+    validate_run(&s.run, s)
 }
 
 fn validate_field(
@@ -219,6 +219,7 @@ fn validate_bonds(b: &BondSpec) -> Result<(), FieldError> {
             shear_pa,
             radius_mult,
             gap_tol_m,
+            stiffness_basis: _,
         } => {
             validate_field("bonds.kn_pa_m", kn_pa_m, 0.0, 1e16, false, "Pa/m")?;
             validate_field("bonds.ks_pa_m", ks_pa_m, 0.0, 1e16, false, "Pa/m")?;
@@ -294,10 +295,27 @@ fn validate_tool(
             "must be 1-64 characters of letters, digits and _",
         ));
     }
+    if let Some(pr) = &t.preset {
+        if !t.parts.is_empty()
+            || t.motion != MotionSpec::default()
+            || t.reference_m.is_some()
+            || t.travel_direction.is_some()
+            || t.pass_length_m.is_some()
+        {
+            return Err(field_err(
+                format!("{name}.preset"),
+                "a preset tool brings its own parts and motion: leave parts, motion, \
+                 reference_m, travel_direction and pass_length_m out",
+            ));
+        }
+        validate_material(&format!("{name}.preset.material"), &pr.material())?;
+        pr.validate(&format!("{name}.preset"))?;
+        return Ok(());
+    }
     if t.parts.is_empty() {
         return Err(field_err(
             format!("{name}.parts"),
-            "needs at least one part",
+            "needs at least one part (or a preset)",
         ));
     }
     for (k, p) in t.parts.iter().enumerate() {
@@ -456,8 +474,13 @@ fn validate_shape(name: &str, s: &ShapeSpec) -> Result<(), FieldError> {
     }
 }
 
-fn validate_run(r: &RunSpec) -> Result<(), FieldError> {
+fn validate_run(r: &RunSpec, s: &Scenario) -> Result<(), FieldError> {
+    let preset_length = s
+        .tools
+        .iter()
+        .any(|t| t.preset.as_ref().is_some_and(|p| p.sets_duration()));
     match (r.duration_s, r.steps) {
+        (None, None) if preset_length => {}
         (Some(d), None) => in_range_open_low("run.duration_s", d, 0.0, 1e4, "s")?,
         (None, Some(n)) => {
             if n == 0 || n > 1_000_000_000 {
@@ -470,7 +493,7 @@ fn validate_run(r: &RunSpec) -> Result<(), FieldError> {
         _ => {
             return Err(field_err(
                 "run",
-                "give exactly one of duration_s [s] and steps",
+                "give exactly one of duration_s [s] and steps (or a preset tool's travel_m)",
             ));
         }
     }

@@ -82,7 +82,7 @@ pub fn execute_scenario(
         BedStage::None => None,
         BedStage::Ready(b, cached) => {
             bed_from_cache = Some(cached);
-            Some(b)
+            Some(*b)
         }
         BedStage::Stopped(status) => return stopped(out, status),
     };
@@ -141,7 +141,7 @@ pub fn execute_scenario(
 
 enum BedStage {
     None,
-    Ready(BedSnapshot, bool),
+    Ready(Box<BedSnapshot>, bool),
     Stopped(Status),
 }
 
@@ -163,7 +163,7 @@ fn prepare_bed(
             .install(|| generate_bed(sc, obs, BED_PROGRESS_SHARE))
             .map_err(|e| e.to_string())?
         {
-            BedOutcome::Ready(b) => Ok(Some(b)),
+            BedOutcome::Ready(b) => Ok(Some(*b)),
             BedOutcome::Stopped(s) => {
                 stop = Some(s);
                 Ok(None)
@@ -175,7 +175,7 @@ fn prepare_bed(
         None => build()?.map(|b| (b, false)),
     };
     Ok(match (got, stop) {
-        (Some((b, cached)), _) => BedStage::Ready(b, cached),
+        (Some((b, cached)), _) => BedStage::Ready(Box::new(b), cached),
         (None, Some(s)) => BedStage::Stopped(s),
         (None, None) => BedStage::Stopped(Status::Cancelled),
     })

@@ -3,6 +3,7 @@
 
 pub mod bed_cache;
 pub mod execute;
+pub mod reproduction;
 pub mod sweep;
 
 pub use execute::{ExecOptions, Executed, execute_scenario};

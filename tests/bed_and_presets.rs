@@ -1,0 +1,337 @@
+//! Generated beds (porosity, surface, coordination, the cache), sweeps and the preset tools'
+//! placement, through the library and through the `soilbin` binary.
+
+use glam::DVec3;
+use serde_json::{Value, json};
+use soilbin::runner::bed_metrics::{ball_box_volume, slab_volume};
+use soilbin::scenario::presets::{Placement, ToolPreset};
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("soilbin-bed-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small bed: 0.12 x 0.12 m bin, radii 5-7.5 mm, levelled at 0.08 m.
+fn small_bed(seed: u64) -> Value {
+    json!({
+        "name": "small bed",
+        "seed": seed,
+        "soil": {
+            "packing": {"kind": "bed", "radius_m": {"min": 0.005, "max": 0.0075}, "depth_m": 0.08},
+            "kn_n_m": 1e4, "ks_n_m": 1e4, "mu": 0.5
+        },
+        "contact": {"dashpot": {"kind": "critical", "beta_n": 0.3}},
+        "container": {"lo_m": [0, 0, 0], "hi_m": [0.12, 0.12, 0.4],
+                      "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.42}},
+        "run": {"steps": 200}
+    })
+}
+
+fn run_cli(v: &Value, dir: &Path, out: &str, extra: &[&str]) -> Value {
+    let f = dir.join(format!("{out}.json"));
+    std::fs::write(&f, serde_json::to_string_pretty(v).unwrap()).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .arg("run")
+        .arg(&f)
+        .arg("--out")
+        .arg(dir.join(out))
+        .arg("--quiet")
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "soilbin run failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(dir.join(out).join("result.json")).unwrap())
+        .unwrap()
+}
+
+#[test]
+fn slab_and_box_volumes_match_closed_forms() {
+    // Tolerance: 1e-12 relative for the exact slab formula, 1e-6 for the quadrature.
+    let r = 0.01;
+    let v = 4.0 / 3.0 * PI * r * r * r;
+    let total: f64 = (0..10)
+        .map(|k| slab_volume(0.3, r, 0.29 + 0.002 * k as f64, 0.292 + 0.002 * k as f64))
+        .sum();
+    assert!((total - v).abs() < 1e-12 * v, "{total} vs {v}");
+    // Cap of height h: pi h^2 (3r - h) / 3.
+    let h = 0.004;
+    let cap = PI * h * h * (3.0 * r - h) / 3.0;
+    assert!((slab_volume(0.0, r, r - h, 1.0) - cap).abs() < 1e-12 * cap);
+    let lo = DVec3::ZERO;
+    let hi = DVec3::splat(1.0);
+    // Balls cut by the box: 20-point Gauss-Legendre over integrands with square-root ends,
+    // within 1e-4 of the ball's volume.
+    let half = ball_box_volume(DVec3::new(0.0, 0.5, 0.5), r, lo, hi);
+    assert!(
+        (half - 0.5 * v).abs() < 1e-4 * v,
+        "half {half} vs {}",
+        0.5 * v
+    );
+    let quarter = ball_box_volume(DVec3::new(0.0, 0.0, 0.5), r, lo, hi);
+    assert!((quarter - 0.25 * v).abs() < 1e-4 * v, "quarter {quarter}");
+    let eighth = ball_box_volume(DVec3::ZERO, r, lo, hi);
+    assert!((eighth - 0.125 * v).abs() < 1e-4 * v, "eighth {eighth}");
+    let inside = ball_box_volume(DVec3::splat(0.5), r, lo, hi);
+    assert!((inside - v).abs() < 1e-12 * v);
+}
+
+#[test]
+fn settled_bed_reports_porosity_coordination_and_surface_in_the_published_range() {
+    let dir = tmp("porosity");
+    let doc = run_cli(&small_bed(3), &dir, "bed", &["--no-cache"]);
+    let b = &doc["summary"]["bed"];
+    let n = b["interior_porosity"].as_f64().unwrap();
+    // Gravity-settled frictional spheres (mu 0.5): random loose packing, porosity about
+    // 0.40-0.44 (physics.md "Soil bed"); a small bin widens it: accept 0.37-0.47.
+    assert!((0.37..=0.47).contains(&n), "porosity {n}");
+    let rho = b["bulk_density_kg_m3"].as_f64().unwrap();
+    assert!(((1.0 - n) * 2650.0 - rho).abs() < 1e-9);
+    // Coordination of loose frictional packings: about 4-6 contacts per ball.
+    let z = b["coordination_number"].as_f64().unwrap();
+    assert!((3.5..=6.5).contains(&z), "coordination {z}");
+    // Levelled at 0.08 m: the half-solid-fraction surface lies within a mean radius of it.
+    let depth = b["depth_m"].as_f64().unwrap();
+    assert!((depth - 0.08).abs() < 0.00625, "surface depth {depth}");
+    assert!(b["converged"].as_bool().unwrap());
+    assert_eq!(
+        b["balls"].as_u64().unwrap() + b["deleted"].as_u64().unwrap(),
+        b["poured"].as_u64().unwrap()
+    );
+    assert_eq!(doc["summary"]["balls"], b["balls"]);
+}
+
+#[test]
+fn unreachable_target_porosity_is_reported_not_faked() {
+    let dir = tmp("target");
+    let mut v = small_bed(4);
+    v["soil"]["packing"]["target_porosity"] = json!(0.6);
+    let doc = run_cli(&v, &dir, "bed", &["--no-cache"]);
+    let b = &doc["summary"]["bed"];
+    assert_eq!(b["target_met"], json!(false));
+    let n = b["interior_porosity"].as_f64().unwrap();
+    assert!((n - 0.6).abs() > 0.02, "porosity {n} claims to meet 0.6");
+    let warned = doc["sanity"]["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().unwrap().contains("unreachable"));
+    assert!(warned, "{}", doc["sanity"]["warnings"]);
+}
+
+#[test]
+fn cached_bed_gives_bit_identical_results_in_a_second_process() {
+    let dir = tmp("cache");
+    let cache = dir.join("cache");
+    let c = cache.to_str().unwrap();
+    let v = small_bed(5);
+    let a = run_cli(&v, &dir, "a", &["--cache-dir", c]);
+    let b = run_cli(&v, &dir, "b", &["--cache-dir", c]);
+    let f = run_cli(&v, &dir, "f", &["--no-cache"]);
+    assert_eq!(a["provenance"]["bed_from_cache"], json!(false));
+    assert_eq!(b["provenance"]["bed_from_cache"], json!(true));
+    assert_eq!(a["provenance"]["bed_hash"], b["provenance"]["bed_hash"]);
+    assert_eq!(a["provenance"]["state_hash"], b["provenance"]["state_hash"]);
+    assert_eq!(a["provenance"]["state_hash"], f["provenance"]["state_hash"]);
+    // A different seed is a different bed.
+    let d = run_cli(&small_bed(6), &dir, "d", &["--cache-dir", c]);
+    assert_ne!(a["provenance"]["bed_hash"], d["provenance"]["bed_hash"]);
+    let list = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .args(["cache", "list", "--cache-dir", c])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&list.stdout);
+    assert!(text.contains("2 beds"), "{text}");
+    assert!(text.contains(a["provenance"]["bed_hash"].as_str().unwrap()));
+    let clear = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .args(["cache", "clear", "--cache-dir", c])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&clear.stdout).contains("removed 2"));
+    let e = run_cli(&v, &dir, "e", &["--cache-dir", c]);
+    assert_eq!(e["provenance"]["bed_from_cache"], json!(false));
+}
+
+#[test]
+fn concurrent_runs_build_the_same_bed_once() {
+    let dir = tmp("concurrent");
+    let cache = dir.join("cache");
+    let v = small_bed(7);
+    let f = dir.join("s.json");
+    std::fs::write(&f, v.to_string()).unwrap();
+    let kids: Vec<_> = (0..2)
+        .map(|k| {
+            Command::new(env!("CARGO_BIN_EXE_soilbin"))
+                .arg("run")
+                .arg(&f)
+                .arg("--out")
+                .arg(dir.join(format!("o{k}")))
+                .arg("--quiet")
+                .arg("--cache-dir")
+                .arg(&cache)
+                .arg("--threads")
+                .arg("1")
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for mut k in kids {
+        assert!(k.wait().unwrap().success());
+    }
+    let docs: Vec<Value> = (0..2)
+        .map(|k| {
+            serde_json::from_str(
+                &std::fs::read_to_string(dir.join(format!("o{k}")).join("result.json")).unwrap(),
+            )
+            .unwrap()
+        })
+        .collect();
+    let built = docs
+        .iter()
+        .filter(|d| d["provenance"]["bed_from_cache"] == json!(false))
+        .count();
+    assert_eq!(built, 1, "exactly one process builds the bed");
+    assert_eq!(
+        docs[0]["provenance"]["state_hash"],
+        docs[1]["provenance"]["state_hash"]
+    );
+}
+
+#[test]
+fn sweep_runs_every_point_and_seed_into_one_result() {
+    let dir = tmp("sweep");
+    let mut base = small_bed(8);
+    base["container"]["hi_m"] = json!([0.3, 0.12, 0.4]);
+    base["soil"]["packing"]["depth_m"] = json!(0.06);
+    base["tools"] = json!([{"name": "blade", "preset": {
+        "kind": "blade", "blade": {"width_m": 0.04, "rake_deg": 90, "thickness_m": 0.01, "length_m": 0.1},
+        "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.03, "pass_length_m": 0.02, "travel_m": 0.06}}]);
+    base["run"] = json!({});
+    std::fs::write(dir.join("base.json"), base.to_string()).unwrap();
+    let sweep = json!({"kind": "sweep", "name": "depths", "base_path": "base.json",
+                       "vary": {"tools.0.preset.depth_m": [0.02, 0.035]}, "replicates": 2});
+    let doc = run_cli(
+        &sweep,
+        &dir,
+        "sw",
+        &["--cache-dir", dir.join("c").to_str().unwrap()],
+    );
+    assert_eq!(doc["kind"], "sweep");
+    let pts = doc["points"].as_array().unwrap();
+    assert_eq!(pts.len(), 2);
+    for (p, d) in pts.iter().zip([0.02, 0.035]) {
+        assert_eq!(p["params"]["tools.0.preset.depth_m"], json!(d));
+        assert_eq!(p["runs"].as_array().unwrap().len(), 2);
+        let seeds: Vec<u64> = p["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["seed"].as_u64().unwrap())
+            .collect();
+        assert_eq!(seeds, vec![8, 9]);
+        let means = p["replicates"]["draft_n"]["means"].as_array().unwrap();
+        assert_eq!(means.len(), 2);
+        let m: f64 = means.iter().map(|x| x.as_f64().unwrap()).sum::<f64>() / 2.0;
+        assert!((p["summary"]["draft_n"]["mean"].as_f64().unwrap() - m).abs() < 1e-12);
+        assert!(
+            p["replicates"]["draft_n"]["between_seed_std"]
+                .as_f64()
+                .unwrap()
+                >= 0.0
+        );
+    }
+    // Deeper cuts need more draft (mean over seeds).
+    let d0 = pts[0]["summary"]["draft_n"]["mean"].as_f64().unwrap();
+    let d1 = pts[1]["summary"]["draft_n"]["mean"].as_f64().unwrap();
+    assert!(d1 > d0, "draft at 35 mm {d1} vs 20 mm {d0}");
+    assert!(
+        dir.join("sw/plots/forces_vs_tools_0_preset_depth_m.svg")
+            .exists()
+    );
+    assert!(dir.join("sw/points/0001/seed_9/result.json").exists());
+}
+
+#[test]
+fn sweep_errors_name_the_parameter() {
+    let base = small_bed(1);
+    let spec: soilbin::study::sweep::SweepSpec = serde_json::from_value(json!({
+        "kind": "sweep", "base": base, "vary": {"soil.nothing.here": [1, 2]}}))
+    .unwrap();
+    let e = soilbin::study::sweep::expand(&spec, spec.base.as_ref().unwrap()).unwrap_err();
+    assert!(e.contains("soil.nothing.here"), "{e}");
+    let spec: soilbin::study::sweep::SweepSpec = serde_json::from_value(json!({
+        "kind": "sweep", "base": base, "vary": {"soil.mu": [0.5, -1.0]}}))
+    .unwrap();
+    let e = soilbin::study::sweep::expand(&spec, spec.base.as_ref().unwrap()).unwrap_err();
+    assert!(e.contains("soil.mu") && e.contains("point 1"), "{e}");
+}
+
+#[test]
+fn rolling_tine_is_placed_at_depth_and_rolls_at_v_over_r_star() {
+    let preset: ToolPreset = serde_json::from_value(json!({
+        "kind": "rolling_tine", "depth_m": 0.12, "speed_m_s": 0.4, "offset_deg": 5.0
+    }))
+    .unwrap();
+    let at = Placement {
+        surface_z: 0.3,
+        bin_lo: [0.0, 0.0],
+        bin_hi: [2.0, 0.4],
+        periodic_x: false,
+    };
+    let placed = preset.place(&at, 0.03);
+    let ToolPreset::RollingTine(t) = &preset else {
+        unreachable!()
+    };
+    let g = &t.geometry;
+    // The deepest any tine point reaches over a revolution (hub height minus the largest
+    // distance of a mesh vertex from the axle) is the surface minus the depth.
+    let omega = placed.motion.angular_velocity;
+    let (hub, axle) = (placed.motion.pivot, omega.normalize());
+    let mut reach: f64 = 0.0;
+    let mut zmin = f64::INFINITY;
+    for (name, shape) in &placed.parts {
+        if let soilbin::engine::Shape::Mesh(m) = shape {
+            assert!(name.starts_with("tine_"));
+            for v in &m.vertices {
+                let d = *v - hub;
+                reach = reach.max((d - d.dot(axle) * axle).length());
+                zmin = zmin.min(v.z);
+            }
+        }
+    }
+    // Tolerance 1e-9 m: placement is exact arithmetic on the mesh's own reach.
+    assert!(
+        (hub.z - reach - (0.3 - 0.12)).abs() < 1e-9,
+        "deepest reach {}",
+        hub.z - reach
+    );
+    // At t = 0 tine 0 points down: its tip is within a millimetre of that depth.
+    assert!((zmin - 0.18).abs() < 1e-3, "lowest point at t = 0: {zmin}");
+    let r_star = g.effective_rolling_radius_m();
+    let expect = 0.4 * 5f64.to_radians().cos() / r_star;
+    assert!((omega.length() - expect).abs() < 1e-12 * expect);
+    // The axle is turned by the offset angle about the vertical.
+    let axle = omega.normalize();
+    assert!((axle.dot(DVec3::Y) - 5f64.to_radians().cos()).abs() < 1e-12);
+    assert!(axle.z.abs() < 1e-15);
+    // One pass is one tine period of travel: V (2 pi / 4) / omega.
+    let period_travel = 0.4 * (2.0 * PI / 4.0) / expect;
+    assert!((placed.pass_length_m - period_travel).abs() < 1e-12);
+    // It starts ahead of the bed and counts passes from a tine pointing straight down.
+    assert!(placed.motion.pivot.x < 0.0);
+    let turned = expect * placed.pass_start_s;
+    let k = turned / (2.0 * PI / 4.0);
+    assert!(
+        (k - k.round()).abs() < 1e-9,
+        "a tine points down at the pass start"
+    );
+    assert_eq!(placed.parts.len(), 5);
+}
