@@ -7,3 +7,9 @@ pub mod reproduction;
 pub mod sweep;
 
 pub use execute::{ExecOptions, Executed, execute_scenario};
+pub mod effects;
+pub mod loop_stats;
+pub mod measured;
+pub mod report;
+pub mod residual_loop;
+pub mod split;

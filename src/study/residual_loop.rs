@@ -1,0 +1,1921 @@
+//! The measured-data loop (closing-the-loop.md, steps 0-6), generic over a [`Simulator`]:
+//! split, numerical adequacy, baseline and noise with the chi^2 gate, signatures of the
+//! candidate effects from real runs, weighted amplitudes and leave-one-out scores, the
+//! best-of-K null test and the runner-up margin, the winner's magnitude fitted by
+//! re-simulation with its uncertainty, every point rerun, and the held-out acceptance test.
+//!
+//! Every simulation goes through [`Simulator::simulate`] as a batch of [`RunRequest`]s that
+//! the simulator may spread over a worker pool. The same packing seeds serve the baseline,
+//! every signature and the fit (common random numbers), so a DEM-backed simulator can build
+//! each settled bed once per seed and reuse it. Identical requests are never run twice.
+//!
+//! Noise model: for a measured point i with `n` seeds, sigma_i^2 = sd_meas,i^2 +
+//! sd_model,i^2 (1 + 1/n), where sd_model,i is one run's scatter between packing seeds
+//! (pooled per observable, see [`ScatterModel`]): the measurement is one more realisation of
+//! a bed, and the simulated mean over n seeds carries sd_model^2 / n of its own.
+
+use super::effects::{Applicability, DataShape, Effect, EffectName, catalogue};
+use super::loop_stats::{
+    ErrorMetrics, NullDistribution, ScatterModel, chi2, chi2_quantile, chi2_sf, error_metrics,
+    fit_parabola, loo_score, mean_sd, weighted_cosine, wls_amplitude,
+};
+use super::measured::{Condition, MeasuredData, Observable};
+use super::split::{Split, SplitRule, split};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+use std::fmt;
+use std::time::Instant;
+
+/// A numerical knob of the simulation that the adequacy check halves and doubles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NumericalKnob {
+    /// Bin width (or the periodic sides' spacing).
+    BinWidth,
+    /// Particle size (radius range scaled, ball count following).
+    ParticleSize,
+    /// Pass length: the travel over which forces are averaged.
+    PassLength,
+}
+
+impl NumericalKnob {
+    /// Name as reports print it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            NumericalKnob::BinWidth => "bin_width",
+            NumericalKnob::ParticleSize => "particle_size",
+            NumericalKnob::PassLength => "pass_length",
+        }
+    }
+}
+
+/// A numerical knob scaled by a factor (0.5: halved, 2: doubled).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct NumericsChange {
+    /// Which knob.
+    pub knob: NumericalKnob,
+    /// Factor on its default value [-].
+    pub factor: f64,
+}
+
+/// An effect switched on at a magnitude (in the effect's unit, see [`Effect::unit`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct EffectSetting {
+    /// Which effect.
+    pub name: EffectName,
+    /// Its magnitude (0 = absent).
+    pub magnitude: f64,
+}
+
+/// One simulation the loop asks for.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunRequest {
+    /// Index of the measured row whose condition this is (for caching per condition).
+    pub row: usize,
+    /// The measured condition to reproduce (depth or band, speed, offset angle).
+    pub condition: Condition,
+    /// The observables to return.
+    pub observables: Vec<Observable>,
+    /// The candidate effect switched on, or None for the base model.
+    pub effect: Option<EffectSetting>,
+    /// Packing seed (the same seeds recur for every effect: common random numbers).
+    pub seed: u64,
+    /// A numerical knob changed for the adequacy check, or None for the default fidelity.
+    pub numerics: Option<NumericsChange>,
+}
+
+/// What one simulation returns: the requested observables (N for forces, kPa for the cone
+/// index; a cone index of a band is its mean over the band).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Observed {
+    /// Draft [N].
+    pub draft_n: Option<f64>,
+    /// Vertical force [N].
+    pub vertical_n: Option<f64>,
+    /// Lateral force [N].
+    pub lateral_n: Option<f64>,
+    /// Cone index [kPa].
+    pub cone_index_kpa: Option<f64>,
+}
+
+impl Observed {
+    /// The value of one observable.
+    pub fn get(&self, o: Observable) -> Option<f64> {
+        match o {
+            Observable::Draft => self.draft_n,
+            Observable::Vertical => self.vertical_n,
+            Observable::Lateral => self.lateral_n,
+            Observable::ConeIndex => self.cone_index_kpa,
+        }
+    }
+
+    /// With one observable set.
+    pub fn with(mut self, o: Observable, v: f64) -> Self {
+        let slot = match o {
+            Observable::Draft => &mut self.draft_n,
+            Observable::Vertical => &mut self.vertical_n,
+            Observable::Lateral => &mut self.lateral_n,
+            Observable::ConeIndex => &mut self.cone_index_kpa,
+        };
+        *slot = Some(v);
+        self
+    }
+}
+
+/// Stages of the loop, for progress and run counts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoopStage {
+    /// Step 1: halved and doubled numerical knobs.
+    Adequacy,
+    /// Step 2: the base model on every fitted condition and seed.
+    Baseline,
+    /// Step 3: each candidate at its probe magnitudes.
+    Signatures,
+    /// Step 4: the winner's magnitude by re-simulation.
+    Fit,
+    /// Steps 4-5: every point rerun, and the held-out baseline.
+    Rerun,
+}
+
+impl LoopStage {
+    /// Name as reports print it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LoopStage::Adequacy => "adequacy",
+            LoopStage::Baseline => "baseline",
+            LoopStage::Signatures => "signatures",
+            LoopStage::Fit => "fit",
+            LoopStage::Rerun => "rerun",
+        }
+    }
+}
+
+/// Progress of the loop.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoopProgress<'a> {
+    /// The stage about to run.
+    pub stage: LoopStage,
+    /// Runs done so far.
+    pub runs_done: usize,
+    /// Runs in the batch about to start.
+    pub batch: usize,
+    /// What is happening.
+    pub message: &'a str,
+}
+
+/// The simulation engine behind the loop. A DEM-backed implementation turns each
+/// [`RunRequest`] into a scenario (the base scenario at the request's condition, the effect's
+/// knobs turned per [`Effect::scenario_knobs`], the seed as packing seed, the numerical knob
+/// scaled) and runs the batch on its worker pool, reusing cached beds.
+pub trait Simulator {
+    /// Run every request of the batch (in any order, in parallel if it likes) and return one
+    /// result per request, in request order: the observables, or why that run failed (an
+    /// unstable run). A result list of another length is an error of the loop.
+    fn simulate(&mut self, runs: &[RunRequest]) -> Vec<Result<Observed, String>>;
+
+    /// Whether this simulator can switch `effect` on (default: yes). Unsupported effects are
+    /// reported as not tried.
+    fn supports(&self, _effect: EffectName) -> bool {
+        true
+    }
+
+    /// The numerical knobs it can halve and double (default: none, and the adequacy check is
+    /// reported as not done).
+    fn numerical_knobs(&self) -> Vec<NumericalKnob> {
+        Vec::new()
+    }
+
+    /// Called before each batch (default: nothing).
+    fn progress(&mut self, _progress: &LoopProgress) {}
+}
+
+/// The loop's settings. Every one is written into the report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopOptions {
+    /// Packing seeds for every run (>= 2; closing-the-loop.md asks for >= 3).
+    pub seeds: Vec<u64>,
+    /// How many of `seeds` (the first ones) the signatures and the fit run on (None: all).
+    /// Their responses are differences from the baseline on the same seeds (common random
+    /// numbers); the baseline, the adequacy check and the final rerun use every seed.
+    pub trace_seeds: Option<usize>,
+    /// The held-out rule.
+    pub split: SplitRule,
+    /// Effects to try (None: the whole catalogue).
+    pub effects: Option<Vec<EffectName>>,
+    /// Parameters already calibrated on these data (they count against the points).
+    pub calibrated_parameters: usize,
+    /// A signature's response must exceed this many model sds at some point [-].
+    pub response_factor: f64,
+    /// Times the probes are tripled when the response is too small.
+    pub probe_escalations: usize,
+    /// Monte Carlo draws of the best-of-K null.
+    pub null_draws: usize,
+    /// Seed of those draws.
+    pub null_seed: u64,
+    /// Quantile of the null a winner must beat [-].
+    pub null_quantile: f64,
+    /// Leave-one-out score a winner must lead the runner-up by [chi^2 units].
+    pub margin: f64,
+    /// |cos| above which two signatures are confounded [-].
+    pub confounded_cos: f64,
+    /// Quantile of chi^2 below which the baseline is consistent with the data [-].
+    pub gate_quantile: f64,
+    /// Quantile the held-out (and the fitted) chi^2 must stay below after the fit [-].
+    pub accept_quantile: f64,
+    /// Most magnitudes the fit simulates (each on every fitted row and seed).
+    pub max_fit_evaluations: usize,
+    /// A halved or doubled knob that moves a mean by more than this many sds of the
+    /// difference is a numerical problem [-].
+    pub adequacy_z: f64,
+}
+
+impl Default for LoopOptions {
+    fn default() -> Self {
+        LoopOptions {
+            seeds: vec![1, 2, 3],
+            trace_seeds: None,
+            split: SplitRule::default(),
+            effects: None,
+            calibrated_parameters: 0,
+            response_factor: 3.0,
+            probe_escalations: 2,
+            null_draws: 4000,
+            null_seed: 0x5eed,
+            null_quantile: 0.99,
+            margin: 4.0,
+            confounded_cos: 0.95,
+            gate_quantile: 0.95,
+            accept_quantile: 0.99,
+            max_fit_evaluations: 8,
+            adequacy_z: 3.0,
+        }
+    }
+}
+
+/// Why the loop could not run.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LoopError {
+    /// Options that cannot work (the message names the option).
+    Options(String),
+    /// Data the loop cannot use.
+    Data(String),
+    /// The simulator failed where the loop cannot go on (the baseline).
+    Simulator(String),
+}
+
+impl fmt::Display for LoopError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LoopError::Options(m) => write!(f, "loop options: {m}"),
+            LoopError::Data(m) => write!(f, "measured data: {m}"),
+            LoopError::Simulator(m) => write!(f, "simulation: {m}"),
+        }
+    }
+}
+
+impl std::error::Error for LoopError {}
+
+/// The loop's conclusion (contracts.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// One effect explains the residual and passes the held-out test.
+    Effect,
+    /// A residual no single catalogued effect explains (or a numerical problem, or a tie).
+    Unexplained,
+    /// The baseline is consistent with the data and no effect beats the null.
+    NothingToExplain,
+    /// Fewer fitted points than parameters + 2.
+    InsufficientData,
+}
+
+impl Verdict {
+    /// The contract word.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Effect => "effect",
+            Verdict::Unexplained => "unexplained",
+            Verdict::NothingToExplain => "nothing_to_explain",
+            Verdict::InsufficientData => "insufficient_data",
+        }
+    }
+}
+
+/// One measured point (row x observable) through the loop.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PointResult {
+    /// Row index in the data set.
+    pub row: usize,
+    /// CSV line.
+    pub line: usize,
+    /// Its condition.
+    pub condition: Condition,
+    /// Its observable.
+    pub observable: Observable,
+    /// Whether it was held out.
+    pub held_out: bool,
+    /// Measured value (N or kPa).
+    pub measured: f64,
+    /// Its stated sd (None: not given).
+    pub sd_measured: Option<f64>,
+    /// Mean of the base model over the seeds.
+    pub simulated_before: f64,
+    /// Between-seed sd of one base run at this point (pooled).
+    pub sd_model_before: f64,
+    /// Total sigma of the residual before (see the module doc).
+    pub sigma_before: f64,
+    /// Mean with the fitted effect (None: nothing was fitted).
+    pub simulated_after: Option<f64>,
+    /// Total sigma of the residual after.
+    pub sigma_after: Option<f64>,
+}
+
+/// A ranked candidate.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RankedEffect {
+    /// Effect.
+    pub name: EffectName,
+    /// Unit of its magnitude.
+    pub unit: &'static str,
+    /// Leave-one-out chi^2 reduction [chi^2 units].
+    pub score: f64,
+    /// Weighted least-squares amplitude (magnitude, linearised, within the valid range).
+    pub amplitude: f64,
+    /// Family-wise p-value of the score against the best-of-K null.
+    pub p_null: f64,
+    /// Whether the score beats the null's `null_quantile`.
+    pub passes_null: bool,
+    /// The probe magnitudes the signature came from.
+    pub probes: [f64; 2],
+    /// Largest |response| at the upper probe over one run's sd [-].
+    pub response_ratio: f64,
+    /// Relative difference of the two probes' per-unit responses [-] (0: linear).
+    pub nonlinearity: f64,
+    /// Weighted cosine of its signature with the top-ranked one's.
+    pub cos_with_top: f64,
+}
+
+/// Why a catalogued effect was not ranked.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "status", rename_all = "snake_case")]
+pub enum SkipReason {
+    /// The data cannot excite it.
+    NotApplicable {
+        /// Why.
+        reason: String,
+    },
+    /// The simulator cannot switch it on.
+    NotSupported,
+    /// Its response stayed below `response_factor` model sds at the largest probes.
+    NoResponse {
+        /// Largest |response| over one run's sd at the last upper probe [-].
+        response_ratio: f64,
+        /// The last probes.
+        probes: [f64; 2],
+    },
+    /// A probe run failed.
+    Failed {
+        /// The simulator's message.
+        message: String,
+    },
+}
+
+/// A catalogued effect that was not ranked.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SkippedEffect {
+    /// Effect.
+    pub name: EffectName,
+    /// Why.
+    pub why: SkipReason,
+}
+
+/// The fitted effect (contracts.md `effect`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FittedEffect {
+    /// Effect.
+    pub name: EffectName,
+    /// Fitted magnitude, in `unit`.
+    pub magnitude: f64,
+    /// Unit.
+    pub unit: &'static str,
+    /// Standard uncertainty of the magnitude (delta chi^2 = 1, inflated), in `unit`.
+    pub std: f64,
+    /// Relative likelihood of this effect among the candidates and the null [0, 1].
+    pub confidence: f64,
+}
+
+/// One magnitude the fit simulated.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FitEvaluation {
+    /// Magnitude.
+    pub magnitude: f64,
+    /// chi^2 over the fitted points at that magnitude (baseline weights).
+    pub chi2: f64,
+    /// Whether it was run for the fit (false: the baseline or a signature probe).
+    pub fit_run: bool,
+}
+
+/// Step 4: the magnitude by re-simulation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FitResult {
+    /// The effect fitted, with magnitude, std and confidence.
+    pub effect: FittedEffect,
+    /// Every magnitude with a chi^2, ascending.
+    pub evaluations: Vec<FitEvaluation>,
+    /// chi^2 at the minimum of the fitted parabola.
+    pub chi2_min: f64,
+    /// Degrees of freedom after the fit.
+    pub dof: f64,
+    /// Curvature d2chi^2/dm^2 / 2 of the parabola [1/unit^2].
+    pub curvature: f64,
+    /// sqrt(chi2_min / dof) when above 1, else 1: the std's inflation.
+    pub inflation: f64,
+    /// Whether the minimum sits at the valid range's bound.
+    pub at_bound: bool,
+}
+
+/// A chi^2 with its reference distribution.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Chi2Test {
+    /// chi^2.
+    pub value: f64,
+    /// Points.
+    pub n: usize,
+    /// Degrees of freedom.
+    pub dof: f64,
+    /// Probability of the quantile below [-].
+    pub quantile_p: f64,
+    /// chi^2 quantile at `quantile_p`.
+    pub quantile: f64,
+    /// P(chi^2 > value).
+    pub p_value: f64,
+    /// value < quantile.
+    pub passes: bool,
+}
+
+impl Chi2Test {
+    fn new(value: f64, n: usize, dof: f64, quantile_p: f64) -> Self {
+        let dof = dof.max(1.0);
+        let quantile = chi2_quantile(quantile_p, dof);
+        Chi2Test {
+            value,
+            n,
+            dof,
+            quantile_p,
+            quantile,
+            p_value: chi2_sf(value, dof),
+            passes: value < quantile,
+        }
+    }
+}
+
+/// The best-of-K null test.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct NullSummary {
+    /// Candidates K.
+    pub candidates: usize,
+    /// Monte Carlo draws.
+    pub draws: usize,
+    /// Seed of the draws.
+    pub seed: u64,
+    /// Quantile used.
+    pub quantile_p: f64,
+    /// The best-of-K score at that quantile: a winner must beat it.
+    pub threshold: f64,
+}
+
+/// The runner-up margin.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MarginSummary {
+    /// Required lead [chi^2 units].
+    pub required: f64,
+    /// Top score minus the runner-up's (None: fewer than two ranked).
+    pub observed: Option<f64>,
+    /// The runner-up.
+    pub runner_up: Option<EffectName>,
+}
+
+/// One adequacy comparison (one knob, one factor, one point).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AdequacyCheck {
+    /// Knob.
+    pub knob: NumericalKnob,
+    /// Factor.
+    pub factor: f64,
+    /// Row.
+    pub row: usize,
+    /// Observable.
+    pub observable: Observable,
+    /// Mean at the default fidelity.
+    pub base: f64,
+    /// Mean with the knob changed (None: the runs failed).
+    pub changed: Option<f64>,
+    /// |change| over the sd of a difference of two seed means [-].
+    pub z: Option<f64>,
+    /// Whether it moved more than the noise (or failed).
+    pub moved: bool,
+}
+
+/// Step 1.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Adequacy {
+    /// Whether any knob was checked.
+    pub checked: bool,
+    /// The comparisons.
+    pub checks: Vec<AdequacyCheck>,
+    /// Whether a result moved more than the noise: a numerical problem, not physics.
+    pub problem: bool,
+}
+
+/// Error figures on the fitted and held-out points.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ErrorPair {
+    /// Fitted points.
+    pub fitted: ErrorMetrics,
+    /// Held-out points.
+    pub held_out: ErrorMetrics,
+}
+
+/// Everything the loop found, for `report.json` and the readable report.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoopOutcome {
+    /// The verdict.
+    pub verdict: Verdict,
+    /// Why, in words.
+    pub reason: String,
+    /// The accepted effect (Some only for [`Verdict::Effect`]).
+    pub effect: Option<FittedEffect>,
+    /// Ranked candidates, best first.
+    pub ranking: Vec<RankedEffect>,
+    /// Catalogued effects not ranked, with why.
+    pub skipped: Vec<SkippedEffect>,
+    /// Effects the data cannot tell apart from the top one (empty when a winner stands).
+    pub confounded_with: Vec<EffectName>,
+    /// The split.
+    pub split: Split,
+    /// Every measured point.
+    pub points: Vec<PointResult>,
+    /// Errors of the base model.
+    pub error_before: ErrorPair,
+    /// Errors of the model the verdict stands on (the base one unless an effect is accepted).
+    pub error_after: ErrorPair,
+    /// Errors of a fitted candidate that was not accepted.
+    pub candidate_error: Option<ErrorPair>,
+    /// Baseline chi^2 on the fitted points against its gate quantile.
+    pub chi2_before: Chi2Test,
+    /// chi^2 on the fitted points after the fit, against the acceptance quantile.
+    pub chi2_after_fitted: Option<Chi2Test>,
+    /// Held-out chi^2 before (base model).
+    pub chi2_held_out_before: Option<Chi2Test>,
+    /// Held-out chi^2 after the fit, against the acceptance quantile (step 5).
+    pub chi2_held_out_after: Option<Chi2Test>,
+    /// The null test (None when nothing was ranked).
+    pub null: Option<NullSummary>,
+    /// The margin.
+    pub margin: MarginSummary,
+    /// The fit (None when nothing was fitted).
+    pub fit: Option<FitResult>,
+    /// Step 1.
+    pub adequacy: Adequacy,
+    /// Pooled scatter per observable.
+    pub scatter: Vec<(Observable, ScatterModel)>,
+    /// Effects ranked or skipped: everything tried.
+    pub effects_tried: Vec<EffectName>,
+    /// Runs the simulator did.
+    pub runs: usize,
+    /// Runs per stage.
+    pub runs_by_stage: BTreeMap<LoopStage, usize>,
+    /// Wall time of the loop [s].
+    pub wall_time_s: f64,
+    /// The options used.
+    pub options: LoopOptions,
+    /// Things the reader should know.
+    pub notes: Vec<String>,
+}
+
+/// One measured point, flattened.
+#[derive(Clone, Copy, Debug)]
+struct Pt {
+    row: usize,
+    obs: Observable,
+    value: f64,
+    sd: Option<f64>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+struct RunKey {
+    row: usize,
+    effect: Option<(EffectName, u64)>,
+    seed: u64,
+    numerics: Option<(NumericalKnob, u64)>,
+}
+
+impl RunKey {
+    fn of(r: &RunRequest) -> Self {
+        RunKey {
+            row: r.row,
+            effect: r.effect.map(|e| (e.name, e.magnitude.to_bits())),
+            seed: r.seed,
+            numerics: r.numerics.map(|n| (n.knob, n.factor.to_bits())),
+        }
+    }
+}
+
+/// Per row: mean and sd over seeds of each observable (indexed as [`Observable::ALL`]).
+type RowStats = [Option<(f64, f64)>; 4];
+
+fn obs_index(o: Observable) -> usize {
+    Observable::ALL.iter().position(|x| *x == o).unwrap_or(0)
+}
+
+/// An ensemble to simulate: rows x seeds with one setting.
+struct Spec {
+    rows: Vec<usize>,
+    effect: Option<EffectSetting>,
+    numerics: Option<NumericsChange>,
+    seeds: Vec<u64>,
+}
+
+struct Runner<'a, S: Simulator + ?Sized> {
+    sim: &'a mut S,
+    data: &'a MeasuredData,
+    observables: Vec<Observable>,
+    cache: HashMap<RunKey, Observed>,
+    runs: usize,
+    by_stage: BTreeMap<LoopStage, usize>,
+}
+
+impl<S: Simulator + ?Sized> Runner<'_, S> {
+    /// Simulate every spec in one batch; per spec, per row: the stats or the first failure.
+    fn ensembles(
+        &mut self,
+        stage: LoopStage,
+        specs: &[Spec],
+        message: &str,
+    ) -> Result<Vec<Vec<Result<RowStats, String>>>, LoopError> {
+        let mut reqs = Vec::new();
+        for sp in specs {
+            for &row in &sp.rows {
+                for &seed in &sp.seeds {
+                    reqs.push(RunRequest {
+                        row,
+                        condition: self.data.rows[row].condition,
+                        observables: self.observables.clone(),
+                        effect: sp.effect,
+                        seed,
+                        numerics: sp.numerics,
+                    });
+                }
+            }
+        }
+        let mut todo: Vec<RunRequest> = Vec::new();
+        let mut queued: HashMap<RunKey, ()> = HashMap::new();
+        for r in &reqs {
+            let k = RunKey::of(r);
+            if !self.cache.contains_key(&k) && queued.insert(k, ()).is_none() {
+                todo.push(r.clone());
+            }
+        }
+        let mut failures: HashMap<RunKey, String> = HashMap::new();
+        if !todo.is_empty() {
+            self.sim.progress(&LoopProgress {
+                stage,
+                runs_done: self.runs,
+                batch: todo.len(),
+                message,
+            });
+            let out = self.sim.simulate(&todo);
+            if out.len() != todo.len() {
+                return Err(LoopError::Simulator(format!(
+                    "the simulator returned {} results for {} runs",
+                    out.len(),
+                    todo.len()
+                )));
+            }
+            self.runs += todo.len();
+            *self.by_stage.entry(stage).or_insert(0) += todo.len();
+            for (r, o) in todo.iter().zip(out) {
+                let k = RunKey::of(r);
+                match o {
+                    Ok(obs) => {
+                        if let Some(missing) = self
+                            .observables
+                            .iter()
+                            .find(|x| obs.get(**x).is_none_or(|v| !v.is_finite()))
+                        {
+                            failures.insert(
+                                k,
+                                format!(
+                                    "no finite {} at row {} (line {}), seed {}",
+                                    missing.column(),
+                                    r.row,
+                                    self.data.rows[r.row].line,
+                                    r.seed
+                                ),
+                            );
+                        } else {
+                            self.cache.insert(k, obs);
+                        }
+                    }
+                    Err(m) => {
+                        failures.insert(
+                            k,
+                            format!(
+                                "row {} (line {}), seed {}: {m}",
+                                r.row, self.data.rows[r.row].line, r.seed
+                            ),
+                        );
+                    }
+                }
+            }
+        }
+        let mut result = Vec::with_capacity(specs.len());
+        let mut it = reqs.iter();
+        for sp in specs {
+            let mut per_row = Vec::with_capacity(sp.rows.len());
+            for _ in &sp.rows {
+                let mut vals: Vec<Observed> = Vec::with_capacity(sp.seeds.len());
+                let mut fail: Option<String> = None;
+                for _ in &sp.seeds {
+                    let Some(r) = it.next() else {
+                        return Err(LoopError::Simulator("internal: request bookkeeping".into()));
+                    };
+                    let k = RunKey::of(r);
+                    match self.cache.get(&k) {
+                        Some(o) => vals.push(*o),
+                        None => {
+                            if fail.is_none() {
+                                fail = Some(
+                                    failures
+                                        .get(&k)
+                                        .cloned()
+                                        .unwrap_or_else(|| "run failed".into()),
+                                );
+                            }
+                        }
+                    }
+                }
+                per_row.push(match fail {
+                    Some(m) => Err(m),
+                    None => Ok(stats_of(&vals)),
+                });
+            }
+            result.push(per_row);
+        }
+        Ok(result)
+    }
+}
+
+fn stats_of(vals: &[Observed]) -> RowStats {
+    let mut s: RowStats = [None; 4];
+    for o in Observable::ALL {
+        let v: Vec<f64> = vals.iter().filter_map(|x| x.get(o)).collect();
+        if v.len() == vals.len() && !v.is_empty() {
+            s[obs_index(o)] = Some(mean_sd(&v));
+        }
+    }
+    s
+}
+
+/// Rows -> stats, from one ensemble's per-row results.
+fn collect_rows(
+    rows: &[usize],
+    res: Vec<Result<RowStats, String>>,
+) -> Result<HashMap<usize, RowStats>, String> {
+    let mut m = HashMap::new();
+    for (row, r) in rows.iter().zip(res) {
+        m.insert(*row, r?);
+    }
+    Ok(m)
+}
+
+fn mean_at(stats: &HashMap<usize, RowStats>, p: &Pt) -> f64 {
+    stats
+        .get(&p.row)
+        .and_then(|s| s[obs_index(p.obs)])
+        .map(|x| x.0)
+        .unwrap_or(f64::NAN)
+}
+
+/// The winning effect, its linearised amplitude, and the (magnitude, chi^2) already known.
+type Winner = (Effect, f64, Vec<(f64, f64)>);
+
+/// Run the loop on `data` with `sim`.
+pub fn run_loop<S: Simulator + ?Sized>(
+    sim: &mut S,
+    data: &MeasuredData,
+    options: &LoopOptions,
+) -> Result<LoopOutcome, LoopError> {
+    let start = Instant::now();
+    check_options(options)?;
+    let opts = options.clone();
+    let mut notes = Vec::new();
+    if opts.seeds.len() < 3 {
+        notes.push(format!(
+            "only {} packing seeds: closing-the-loop.md asks for at least 3",
+            opts.seeds.len()
+        ));
+    }
+    let n_seeds = opts.seeds.len() as f64;
+    let model_factor = (1.0 + 1.0 / n_seeds).sqrt();
+
+    // Step 0: the split, before anything else.
+    let sp = split(&data.conditions(), &opts.split).map_err(LoopError::Options)?;
+    let pts: Vec<Pt> = data
+        .rows
+        .iter()
+        .enumerate()
+        .flat_map(|(row, r)| {
+            r.values.iter().map(move |m| Pt {
+                row,
+                obs: m.observable,
+                value: m.value,
+                sd: m.sd,
+            })
+        })
+        .collect();
+    let fit_idx: Vec<usize> = (0..pts.len())
+        .filter(|&i| !sp.is_held_out(pts[i].row))
+        .collect();
+    let held_idx: Vec<usize> = (0..pts.len())
+        .filter(|&i| sp.is_held_out(pts[i].row))
+        .collect();
+    let fit_rows = sp.fitted.clone();
+    let observables = data.observables();
+
+    let mut runner = Runner {
+        sim,
+        data,
+        observables: observables.clone(),
+        cache: HashMap::new(),
+        runs: 0,
+        by_stage: BTreeMap::new(),
+    };
+
+    // Steps 1 and 2 in one batch: the baseline on the fitted rows, and the numerical knobs
+    // halved and doubled at the shallowest and deepest fitted rows.
+    let knobs = runner.sim.numerical_knobs();
+    let adequacy_rows = extreme_rows(data, &fit_rows);
+    let mut specs = vec![Spec {
+        rows: fit_rows.clone(),
+        effect: None,
+        numerics: None,
+        seeds: opts.seeds.clone(),
+    }];
+    let mut knob_specs = Vec::new();
+    for &knob in &knobs {
+        for factor in [0.5, 2.0] {
+            knob_specs.push(NumericsChange { knob, factor });
+            specs.push(Spec {
+                rows: adequacy_rows.clone(),
+                effect: None,
+                numerics: Some(NumericsChange { knob, factor }),
+                seeds: opts.seeds.clone(),
+            });
+        }
+    }
+    let mut batch = runner.ensembles(LoopStage::Baseline, &specs, "baseline and adequacy")?;
+    // Count the knob runs under adequacy.
+    let knob_runs = knob_specs.len() * adequacy_rows.len() * opts.seeds.len();
+    let knob_runs = knob_runs.min(*runner.by_stage.get(&LoopStage::Baseline).unwrap_or(&0));
+    if knob_runs > 0 {
+        *runner.by_stage.entry(LoopStage::Baseline).or_insert(0) -= knob_runs;
+        *runner.by_stage.entry(LoopStage::Adequacy).or_insert(0) += knob_runs;
+    }
+    let knob_results: Vec<Vec<Result<RowStats, String>>> = batch.split_off(1);
+    let base_fit = collect_rows(&fit_rows, batch.remove(0))
+        .map_err(|m| LoopError::Simulator(format!("baseline run failed: {m}")))?;
+
+    // Pooled scatter per observable, from the fitted rows only.
+    let mut scatter = Vec::new();
+    for &o in &observables {
+        let (means, sds): (Vec<f64>, Vec<f64>) = fit_rows
+            .iter()
+            .filter_map(|r| base_fit.get(r).and_then(|s| s[obs_index(o)]))
+            .unzip();
+        if !means.is_empty() {
+            scatter.push((o, ScatterModel::pool(&means, &sds)));
+        }
+    }
+    let sd_model = |o: Observable, mean: f64| -> f64 {
+        scatter
+            .iter()
+            .find(|(x, _)| *x == o)
+            .map(|(_, s)| s.sd_at(mean))
+            .unwrap_or(0.0)
+    };
+    let sigma_of = |p: &Pt, mean: f64| -> f64 {
+        let m = sd_model(p.obs, mean) * model_factor;
+        (p.sd.unwrap_or(0.0).powi(2) + m * m).sqrt()
+    };
+
+    let base_mean_fit: Vec<f64> = fit_idx
+        .iter()
+        .map(|&i| mean_at(&base_fit, &pts[i]))
+        .collect();
+    let sigma_fit: Vec<f64> = fit_idx
+        .iter()
+        .zip(&base_mean_fit)
+        .map(|(&i, &m)| sigma_of(&pts[i], m))
+        .collect();
+    if let Some(k) = sigma_fit.iter().position(|s| !(*s > 0.0 && s.is_finite())) {
+        let p = &pts[fit_idx[k]];
+        return Err(LoopError::Data(format!(
+            "no uncertainty at line {} ({}): the data give no sd and the model does not scatter between seeds",
+            data.rows[p.row].line,
+            p.obs.column()
+        )));
+    }
+    let w_fit: Vec<f64> = sigma_fit.iter().map(|s| 1.0 / (s * s)).collect();
+    let r_fit: Vec<f64> = fit_idx
+        .iter()
+        .zip(&base_mean_fit)
+        .map(|(&i, m)| pts[i].value - m)
+        .collect();
+    let n_fit = fit_idx.len();
+    let chi2_base = chi2(&r_fit, &w_fit);
+    let dof_base = n_fit as f64 - opts.calibrated_parameters as f64;
+    let chi2_before = Chi2Test::new(chi2_base, n_fit, dof_base, opts.gate_quantile);
+
+    // Step 1's verdict.
+    let mut adequacy = Adequacy {
+        checked: !knob_specs.is_empty(),
+        checks: Vec::new(),
+        problem: false,
+    };
+    for (spec, res) in knob_specs.iter().zip(knob_results) {
+        for (row, r) in adequacy_rows.iter().zip(res) {
+            for &o in &observables {
+                let Some((base, _)) = base_fit.get(row).and_then(|s| s[obs_index(o)]) else {
+                    continue;
+                };
+                let noise = sd_model(o, base) * (2.0 / n_seeds).sqrt();
+                let (changed, z) = match &r {
+                    Ok(s) => match s[obs_index(o)] {
+                        Some((m, _)) => {
+                            let z = if noise > 0.0 {
+                                (m - base).abs() / noise
+                            } else if m == base {
+                                0.0
+                            } else {
+                                f64::INFINITY
+                            };
+                            (Some(m), Some(z))
+                        }
+                        None => (None, None),
+                    },
+                    Err(_) => (None, None),
+                };
+                let moved = z.is_none_or(|z| z > opts.adequacy_z);
+                adequacy.problem |= moved;
+                adequacy.checks.push(AdequacyCheck {
+                    knob: spec.knob,
+                    factor: spec.factor,
+                    row: *row,
+                    observable: o,
+                    base,
+                    changed,
+                    z,
+                    moved,
+                });
+            }
+        }
+    }
+    if !adequacy.checked {
+        notes.push(
+            "numerical adequacy not checked: the simulator offers no knob to halve and double"
+                .into(),
+        );
+    }
+
+    // Signatures and the fit run on the first `trace_seeds` seeds; their responses are
+    // differences from the baseline on those same seeds (common random numbers), added to
+    // the all-seed baseline mean.
+    let trace_seeds: Vec<u64> = opts.seeds[..opts.trace_seeds.unwrap_or(opts.seeds.len())].to_vec();
+    let base_trace_mean_fit: Vec<f64> = if trace_seeds.len() == opts.seeds.len() {
+        base_mean_fit.clone()
+    } else {
+        let spec = [Spec {
+            rows: fit_rows.clone(),
+            effect: None,
+            numerics: None,
+            seeds: trace_seeds.clone(),
+        }];
+        let mut r = runner.ensembles(LoopStage::Baseline, &spec, "baseline on the trace seeds")?;
+        let stats = collect_rows(&fit_rows, r.pop().unwrap_or_default())
+            .map_err(|m| LoopError::Simulator(format!("baseline run failed: {m}")))?;
+        fit_idx.iter().map(|&i| mean_at(&stats, &pts[i])).collect()
+    };
+    let st = State {
+        pts: &pts,
+        fit_idx: &fit_idx,
+        split: sp.clone(),
+        opts: &opts,
+        w_fit: &w_fit,
+        base_mean_fit: &base_mean_fit,
+        base_trace_mean_fit: &base_trace_mean_fit,
+        trace_seeds,
+    };
+
+    let n_params = 1 + opts.calibrated_parameters;
+    let mut outcome = LoopOutcome {
+        verdict: Verdict::InsufficientData,
+        reason: String::new(),
+        effect: None,
+        ranking: Vec::new(),
+        skipped: Vec::new(),
+        confounded_with: Vec::new(),
+        split: sp.clone(),
+        points: Vec::new(),
+        error_before: empty_pair(),
+        error_after: empty_pair(),
+        candidate_error: None,
+        chi2_before,
+        chi2_after_fitted: None,
+        chi2_held_out_before: None,
+        chi2_held_out_after: None,
+        null: None,
+        margin: MarginSummary {
+            required: opts.margin,
+            observed: None,
+            runner_up: None,
+        },
+        fit: None,
+        adequacy,
+        scatter: scatter.clone(),
+        effects_tried: Vec::new(),
+        runs: 0,
+        runs_by_stage: BTreeMap::new(),
+        wall_time_s: 0.0,
+        options: opts.clone(),
+        notes,
+    };
+
+    let mut winner: Option<Winner> = None;
+    if n_fit < n_params + 2 {
+        outcome.verdict = Verdict::InsufficientData;
+        outcome.reason = format!(
+            "{n_fit} fitted points for {n_params} parameter(s) ({} calibrated on these data + 1 effect magnitude): at least {} are needed",
+            opts.calibrated_parameters,
+            n_params + 2
+        );
+    } else {
+        // Step 3: trace.
+        let shape = DataShape::of(
+            &fit_rows
+                .iter()
+                .map(|&r| data.rows[r].condition)
+                .collect::<Vec<_>>(),
+            &observables,
+            data.offset_stated(),
+        );
+        let wanted: Vec<EffectName> = opts
+            .effects
+            .clone()
+            .unwrap_or_else(|| EffectName::ALL.to_vec());
+        let mut applicable = Vec::new();
+        for e in catalogue().into_iter().filter(|e| wanted.contains(&e.name)) {
+            outcome.effects_tried.push(e.name);
+            if !runner.sim.supports(e.name) {
+                outcome.skipped.push(SkippedEffect {
+                    name: e.name,
+                    why: SkipReason::NotSupported,
+                });
+                continue;
+            }
+            match e.applicability(&shape) {
+                Applicability::Applicable => applicable.push(e),
+                Applicability::NotApplicable { reason } => outcome.skipped.push(SkippedEffect {
+                    name: e.name,
+                    why: SkipReason::NotApplicable { reason },
+                }),
+            }
+        }
+        let sd_model_fit: Vec<f64> = fit_idx
+            .iter()
+            .zip(&base_mean_fit)
+            .map(|(&i, &m)| sd_model(pts[i].obs, m))
+            .collect();
+        let cands = st.signatures(
+            &mut runner,
+            &applicable,
+            &sd_model_fit,
+            &mut outcome.skipped,
+        )?;
+        let trace = st.rank(&cands, &r_fit);
+        outcome.null = trace.null.clone();
+        outcome.ranking = trace.ranking.clone();
+        outcome.margin.observed = trace.margin;
+        outcome.margin.runner_up = trace.ranking.get(1).map(|r| r.name);
+
+        let top_passes = trace.ranking.first().is_some_and(|t| t.passes_null);
+        if !top_passes {
+            if chi2_before.passes {
+                outcome.verdict = Verdict::NothingToExplain;
+                outcome.reason = format!(
+                    "chi^2 {:.2} on {} points is below its {:.0}% quantile {:.2}, and no candidate beats the {:.0}th percentile of the best-of-{} null",
+                    chi2_base,
+                    n_fit,
+                    100.0 * opts.gate_quantile,
+                    chi2_before.quantile,
+                    100.0 * opts.null_quantile,
+                    trace.ranking.len()
+                );
+            } else {
+                outcome.verdict = Verdict::Unexplained;
+                outcome.reason = format!(
+                    "chi^2 {:.2} on {} points is above its {:.0}% quantile {:.2}, but no candidate effect beats the {:.0}th percentile of the best-of-{} null",
+                    chi2_base,
+                    n_fit,
+                    100.0 * opts.gate_quantile,
+                    chi2_before.quantile,
+                    100.0 * opts.null_quantile,
+                    trace.ranking.len()
+                );
+            }
+        } else if trace.margin.is_some_and(|m| m < opts.margin) {
+            let top = &trace.ranking[0];
+            let mut set = vec![top.name];
+            for r in trace.ranking.iter().skip(1) {
+                let tied = r.passes_null && top.score - r.score < opts.margin;
+                if tied || r.cos_with_top.abs() > opts.confounded_cos {
+                    set.push(r.name);
+                }
+            }
+            outcome.confounded_with = set.clone();
+            outcome.verdict = Verdict::Unexplained;
+            outcome.reason = format!(
+                "{} leads {} by {:.2} in leave-one-out score, less than the margin {:.2}: the data cannot tell {} apart",
+                top.name,
+                trace.ranking[1].name,
+                trace.margin.unwrap_or(0.0),
+                opts.margin,
+                set.iter()
+                    .map(|e| e.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        } else if outcome.adequacy.problem {
+            outcome.verdict = Verdict::Unexplained;
+            outcome.reason = format!(
+                "{} would win, but halving or doubling a numerical knob moved the result by more than {} sds: a numerical problem first, not fitted as physics",
+                trace.ranking[0].name, opts.adequacy_z
+            );
+        } else {
+            let top = &trace.ranking[0];
+            let eff = top.name.effect();
+            let cand = cands.iter().find(|c| c.effect.name == top.name);
+            let known: Vec<(f64, f64)> = cand.map(|c| c.known_chi2.clone()).unwrap_or_default();
+            let mut known = known;
+            known.push((0.0, chi2_base));
+            winner = Some((eff, top.amplitude, known));
+        }
+        outcome.runs = runner.runs;
+    }
+
+    // Step 4: fit the winner by re-simulation.
+    let mut fitted: Option<(FitResult, f64)> = None;
+    if let Some((eff, guess, known)) = winner {
+        match st.fit(&mut runner, &eff, guess, known) {
+            Ok(f) => {
+                let conf = confidence(&outcome.ranking, outcome.null.as_ref().map(|n| n.threshold));
+                let mut f = f;
+                f.effect.confidence = conf;
+                let m = f.effect.magnitude;
+                fitted = Some((f, m));
+            }
+            Err(m) => {
+                outcome.verdict = Verdict::Unexplained;
+                outcome.reason = format!("{} won the ranking but its fit failed: {m}", eff.name);
+            }
+        }
+    }
+
+    // Steps 4-5: every point rerun (with the effect), and the held-out baseline.
+    let all_rows: Vec<usize> = (0..data.rows.len()).collect();
+    let mut specs = vec![Spec {
+        rows: sp.held_out.clone(),
+        effect: None,
+        numerics: None,
+        seeds: opts.seeds.clone(),
+    }];
+    if let Some((f, m)) = &fitted {
+        specs.push(Spec {
+            rows: all_rows.clone(),
+            effect: Some(EffectSetting {
+                name: f.effect.name,
+                magnitude: *m,
+            }),
+            numerics: None,
+            seeds: opts.seeds.clone(),
+        });
+    }
+    let mut res = runner.ensembles(LoopStage::Rerun, &specs, "every point rerun")?;
+    let after_res = if fitted.is_some() { res.pop() } else { None };
+    let base_held = collect_rows(&sp.held_out, res.remove(0))
+        .map_err(|m| LoopError::Simulator(format!("held-out baseline run failed: {m}")))?;
+    let mut base_all = base_fit.clone();
+    base_all.extend(base_held);
+    let after_all = match after_res {
+        Some(r) => match collect_rows(&all_rows, r) {
+            Ok(m) => Some(m),
+            Err(m) => {
+                outcome.verdict = Verdict::Unexplained;
+                outcome.reason = format!("the rerun with the fitted effect failed: {m}");
+                fitted = None;
+                None
+            }
+        },
+        None => None,
+    };
+
+    // Points and errors.
+    for p in &pts {
+        let before = mean_at(&base_all, p);
+        let after = after_all.as_ref().map(|a| mean_at(a, p));
+        outcome.points.push(PointResult {
+            row: p.row,
+            line: data.rows[p.row].line,
+            condition: data.rows[p.row].condition,
+            observable: p.obs,
+            held_out: sp.is_held_out(p.row),
+            measured: p.value,
+            sd_measured: p.sd,
+            simulated_before: before,
+            sd_model_before: sd_model(p.obs, before),
+            sigma_before: sigma_of(p, before),
+            simulated_after: after,
+            sigma_after: after.map(|a| sigma_of(p, a)),
+        });
+    }
+    let pr = &outcome.points;
+    let errs = |idx: &[usize], after: bool| -> ErrorMetrics {
+        let m: Vec<f64> = idx.iter().map(|&i| pr[i].measured).collect();
+        let s: Vec<f64> = idx
+            .iter()
+            .map(|&i| {
+                if after {
+                    pr[i].simulated_after.unwrap_or(pr[i].simulated_before)
+                } else {
+                    pr[i].simulated_before
+                }
+            })
+            .collect();
+        let u: Vec<&str> = idx.iter().map(|&i| pr[i].observable.unit()).collect();
+        error_metrics(&m, &s, &u)
+    };
+    let chi = |idx: &[usize], after: bool| -> f64 {
+        idx.iter()
+            .map(|&i| {
+                let p = &pr[i];
+                let (s, sig) = if after {
+                    (
+                        p.simulated_after.unwrap_or(f64::NAN),
+                        p.sigma_after.unwrap_or(f64::NAN),
+                    )
+                } else {
+                    (p.simulated_before, p.sigma_before)
+                };
+                ((p.measured - s) / sig).powi(2)
+            })
+            .sum()
+    };
+    outcome.error_before = ErrorPair {
+        fitted: errs(&fit_idx, false),
+        held_out: errs(&held_idx, false),
+    };
+    outcome.error_after = outcome.error_before.clone();
+    let n_held = held_idx.len();
+    if n_held > 0 {
+        outcome.chi2_held_out_before = Some(Chi2Test::new(
+            chi(&held_idx, false),
+            n_held,
+            n_held as f64,
+            opts.accept_quantile,
+        ));
+    }
+
+    // Step 5: accept only if the held-out (and the fitted) chi^2 stay below their quantiles.
+    if let Some((f, _)) = fitted {
+        let cand = ErrorPair {
+            fitted: errs(&fit_idx, true),
+            held_out: errs(&held_idx, true),
+        };
+        let fit_test = Chi2Test::new(chi(&fit_idx, true), n_fit, f.dof, opts.accept_quantile);
+        outcome.chi2_after_fitted = Some(fit_test);
+        let held_test = (n_held > 0).then(|| {
+            Chi2Test::new(
+                chi(&held_idx, true),
+                n_held,
+                n_held as f64,
+                opts.accept_quantile,
+            )
+        });
+        outcome.chi2_held_out_after = held_test;
+        let name = f.effect.name;
+        match held_test {
+            None => {
+                outcome.verdict = Verdict::Unexplained;
+                outcome.reason = format!(
+                    "{name} was fitted, but no rows are held out: without the held-out test no effect is accepted"
+                );
+                outcome.candidate_error = Some(cand);
+            }
+            Some(h) if !h.passes => {
+                outcome.verdict = Verdict::Unexplained;
+                outcome.reason = format!(
+                    "{name} fitted at {:.4} [{}], but the held-out chi^2/n {:.3} is above its {:.0}% quantile {:.3}",
+                    f.effect.magnitude,
+                    f.effect.unit,
+                    h.value / h.n as f64,
+                    100.0 * opts.accept_quantile,
+                    h.quantile / h.n as f64
+                );
+                outcome.candidate_error = Some(cand);
+            }
+            Some(h) if !fit_test.passes => {
+                outcome.verdict = Verdict::Unexplained;
+                outcome.reason = format!(
+                    "{name} explains part of the residual, but the fitted points' chi^2 {:.2} stays above its {:.0}% quantile {:.2} on {} dof (held-out chi^2/n {:.3})",
+                    fit_test.value,
+                    100.0 * opts.accept_quantile,
+                    fit_test.quantile,
+                    fit_test.dof,
+                    h.value / h.n as f64
+                );
+                outcome.candidate_error = Some(cand);
+            }
+            Some(h) => {
+                outcome.verdict = Verdict::Effect;
+                outcome.reason = format!(
+                    "{name} = {:.4} +- {:.4} [{}]: beats the best-of-{} null (p = {:.4}) and the runner-up by {}; held-out chi^2/n {:.3} below its {:.0}% quantile {:.3}",
+                    f.effect.magnitude,
+                    f.effect.std,
+                    f.effect.unit,
+                    outcome.null.as_ref().map(|n| n.candidates).unwrap_or(0),
+                    outcome.ranking.first().map(|r| r.p_null).unwrap_or(1.0),
+                    outcome
+                        .margin
+                        .observed
+                        .map(|m| format!("{m:.2}"))
+                        .unwrap_or_else(|| "default (no runner-up)".into()),
+                    h.value / h.n as f64,
+                    100.0 * opts.accept_quantile,
+                    h.quantile / h.n as f64
+                );
+                outcome.effect = Some(f.effect.clone());
+                outcome.error_after = cand;
+            }
+        }
+        outcome.fit = Some(f);
+    }
+    outcome.runs = runner.runs;
+    outcome.runs_by_stage = runner.by_stage.clone();
+    outcome.wall_time_s = start.elapsed().as_secs_f64();
+    Ok(outcome)
+}
+
+fn empty_pair() -> ErrorPair {
+    let e = error_metrics(&[], &[], &[]);
+    ErrorPair {
+        fitted: e.clone(),
+        held_out: e,
+    }
+}
+
+fn check_options(o: &LoopOptions) -> Result<(), LoopError> {
+    let bad = |m: String| Err(LoopError::Options(m));
+    if o.seeds.len() < 2 {
+        return bad(format!(
+            "seeds: {} given; at least 2 packing seeds are needed for the model's scatter (3 recommended)",
+            o.seeds.len()
+        ));
+    }
+    if let Some(k) = o.trace_seeds
+        && (k == 0 || k > o.seeds.len())
+    {
+        return bad(format!(
+            "trace_seeds: {k}; must be in 1..={} (the number of seeds)",
+            o.seeds.len()
+        ));
+    }
+    let mut s = o.seeds.clone();
+    s.sort_unstable();
+    s.dedup();
+    if s.len() != o.seeds.len() {
+        return bad("seeds: a seed is given twice".into());
+    }
+    for (name, v) in [
+        ("null_quantile", o.null_quantile),
+        ("gate_quantile", o.gate_quantile),
+        ("accept_quantile", o.accept_quantile),
+    ] {
+        if !(v > 0.0 && v < 1.0) {
+            return bad(format!("{name}: {v}; must be in (0, 1)"));
+        }
+    }
+    if !(o.confounded_cos > 0.0 && o.confounded_cos <= 1.0) {
+        return bad(format!(
+            "confounded_cos: {}; must be in (0, 1]",
+            o.confounded_cos
+        ));
+    }
+    if !(o.margin >= 0.0 && o.margin.is_finite()) {
+        return bad(format!("margin: {}; must be >= 0", o.margin));
+    }
+    if !(o.response_factor > 0.0 && o.response_factor.is_finite()) {
+        return bad(format!(
+            "response_factor: {}; must be > 0",
+            o.response_factor
+        ));
+    }
+    if o.adequacy_z.is_nan() || o.adequacy_z <= 0.0 {
+        return bad(format!("adequacy_z: {}; must be > 0", o.adequacy_z));
+    }
+    if o.null_draws < 100 {
+        return bad(format!("null_draws: {}; at least 100", o.null_draws));
+    }
+    if o.max_fit_evaluations < 3 {
+        return bad(format!(
+            "max_fit_evaluations: {}; at least 3 (a minimum and its curvature)",
+            o.max_fit_evaluations
+        ));
+    }
+    Ok(())
+}
+
+/// The shallowest and deepest fitted rows (one row when they coincide).
+fn extreme_rows(data: &MeasuredData, fit_rows: &[usize]) -> Vec<usize> {
+    let depth = |r: &usize| data.rows[*r].condition.depth.representative_m();
+    let lo = fit_rows.iter().min_by(|a, b| depth(a).total_cmp(&depth(b)));
+    let hi = fit_rows.iter().max_by(|a, b| depth(a).total_cmp(&depth(b)));
+    let mut v: Vec<usize> = lo.into_iter().chain(hi).copied().collect();
+    v.dedup();
+    v
+}
+
+/// A candidate with its signature over the fitted points.
+struct Candidate {
+    effect: Effect,
+    probes: [f64; 2],
+    signature: Vec<f64>,
+    response_ratio: f64,
+    nonlinearity: f64,
+    /// chi^2 over the fitted points at each probe magnitude (for the fit's start).
+    known_chi2: Vec<(f64, f64)>,
+}
+
+struct Trace {
+    ranking: Vec<RankedEffect>,
+    null: Option<NullSummary>,
+    margin: Option<f64>,
+}
+
+struct State<'a> {
+    pts: &'a [Pt],
+    fit_idx: &'a [usize],
+    split: Split,
+    opts: &'a LoopOptions,
+    w_fit: &'a [f64],
+    /// Baseline means over all seeds at the fitted points.
+    base_mean_fit: &'a [f64],
+    /// Baseline means over the trace seeds at the fitted points.
+    base_trace_mean_fit: &'a [f64],
+    /// Seeds of the signature and fit runs.
+    trace_seeds: Vec<u64>,
+}
+
+impl State<'_> {
+    fn fit_rows(&self) -> Vec<usize> {
+        self.split.fitted.clone()
+    }
+
+    fn chi2_of(&self, stats: &HashMap<usize, RowStats>) -> (f64, Vec<f64>) {
+        // The all-seed baseline plus the effect's response on the trace seeds.
+        let means: Vec<f64> = self
+            .fit_idx
+            .iter()
+            .zip(self.base_mean_fit.iter().zip(self.base_trace_mean_fit))
+            .map(|(&i, (all, trace))| all + (mean_at(stats, &self.pts[i]) - trace))
+            .collect();
+        let c = self
+            .fit_idx
+            .iter()
+            .zip(&means)
+            .zip(self.w_fit)
+            .map(|((&i, m), w)| w * (self.pts[i].value - m).powi(2))
+            .sum();
+        (c, means)
+    }
+
+    /// Step 3a: each candidate at two probe magnitudes on the fitted rows (the baseline's
+    /// seeds), probes tripled while the response stays below `response_factor` sds.
+    fn signatures<S: Simulator + ?Sized>(
+        &self,
+        runner: &mut Runner<'_, S>,
+        applicable: &[Effect],
+        sd_model_fit: &[f64],
+        skipped: &mut Vec<SkippedEffect>,
+    ) -> Result<Vec<Candidate>, LoopError> {
+        let rows = self.fit_rows();
+        let mut probes: Vec<[f64; 2]> = applicable.iter().map(|e| e.probes).collect();
+        let mut pending: Vec<usize> = (0..applicable.len()).collect();
+        let mut out: Vec<(usize, Candidate)> = Vec::new();
+        for round in 0..=self.opts.probe_escalations {
+            if pending.is_empty() {
+                break;
+            }
+            let mut specs = Vec::new();
+            for &k in &pending {
+                for m in probes[k] {
+                    specs.push(Spec {
+                        rows: rows.clone(),
+                        effect: Some(EffectSetting {
+                            name: applicable[k].name,
+                            magnitude: m,
+                        }),
+                        numerics: None,
+                        seeds: self.trace_seeds.clone(),
+                    });
+                }
+            }
+            let mut res = runner
+                .ensembles(LoopStage::Signatures, &specs, "signatures")?
+                .into_iter();
+            let mut next = Vec::new();
+            for &k in &pending {
+                let e = &applicable[k];
+                let (r1, r2) = match (res.next(), res.next()) {
+                    (Some(a), Some(b)) => (collect_rows(&rows, a), collect_rows(&rows, b)),
+                    _ => {
+                        return Err(LoopError::Simulator(
+                            "internal: signature bookkeeping".into(),
+                        ));
+                    }
+                };
+                let (s1, s2) = match (r1, r2) {
+                    (Ok(a), Ok(b)) => (a, b),
+                    (Err(m), _) | (_, Err(m)) => {
+                        skipped.push(SkippedEffect {
+                            name: e.name,
+                            why: SkipReason::Failed { message: m },
+                        });
+                        continue;
+                    }
+                };
+                let [m1, m2] = probes[k];
+                let (c1, y1) = self.chi2_of(&s1);
+                let (c2, y2) = self.chi2_of(&s2);
+                let d1: Vec<f64> = y1
+                    .iter()
+                    .zip(self.base_mean_fit)
+                    .map(|(y, b)| y - b)
+                    .collect();
+                let d2: Vec<f64> = y2
+                    .iter()
+                    .zip(self.base_mean_fit)
+                    .map(|(y, b)| y - b)
+                    .collect();
+                let ratio = d2
+                    .iter()
+                    .zip(sd_model_fit)
+                    .map(|(d, s)| {
+                        if *s > 0.0 {
+                            d.abs() / s
+                        } else if *d != 0.0 {
+                            f64::INFINITY
+                        } else {
+                            0.0
+                        }
+                    })
+                    .fold(0.0, f64::max);
+                if ratio >= self.opts.response_factor {
+                    let den = m1 * m1 + m2 * m2;
+                    let sig: Vec<f64> = d1
+                        .iter()
+                        .zip(&d2)
+                        .map(|(a, b)| (m1 * a + m2 * b) / den)
+                        .collect();
+                    let u1: Vec<f64> = d1.iter().map(|d| d / m1).collect();
+                    let u2: Vec<f64> = d2.iter().map(|d| d / m2).collect();
+                    let diff: Vec<f64> = u1.iter().zip(&u2).map(|(a, b)| a - b).collect();
+                    let nl = (chi2(&diff, self.w_fit) / chi2(&u2, self.w_fit).max(1e-300)).sqrt();
+                    out.push((
+                        k,
+                        Candidate {
+                            effect: e.clone(),
+                            probes: [m1, m2],
+                            signature: sig,
+                            response_ratio: ratio,
+                            nonlinearity: nl,
+                            known_chi2: vec![(m1, c1), (m2, c2)],
+                        },
+                    ));
+                } else {
+                    let hi = e.valid_range.1;
+                    let can_grow = round < self.opts.probe_escalations && m2 < hi * (1.0 - 1e-9);
+                    if can_grow {
+                        let n2 = (3.0 * m2).min(hi);
+                        probes[k] = [n2 * m1 / m2, n2];
+                        next.push(k);
+                    } else {
+                        skipped.push(SkippedEffect {
+                            name: e.name,
+                            why: SkipReason::NoResponse {
+                                response_ratio: ratio,
+                                probes: [m1, m2],
+                            },
+                        });
+                    }
+                }
+            }
+            pending = next;
+        }
+        out.sort_by_key(|(k, _)| *k);
+        Ok(out.into_iter().map(|(_, c)| c).collect())
+    }
+
+    /// Step 3b: amplitudes, leave-one-out scores, the best-of-K null and the ranking.
+    fn rank(&self, cands: &[Candidate], r: &[f64]) -> Trace {
+        if cands.is_empty() {
+            return Trace {
+                ranking: Vec::new(),
+                null: None,
+                margin: None,
+            };
+        }
+        let sigma: Vec<f64> = self.w_fit.iter().map(|w| 1.0 / w.sqrt()).collect();
+        let sigs: Vec<(Vec<f64>, (f64, f64))> = cands
+            .iter()
+            .map(|c| (c.signature.clone(), c.effect.valid_range))
+            .collect();
+        let null =
+            NullDistribution::simulate(&sigs, &sigma, self.opts.null_draws, self.opts.null_seed);
+        let threshold = null.quantile(self.opts.null_quantile);
+        let mut ranked: Vec<(usize, RankedEffect)> = cands
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let score = loo_score(r, &c.signature, self.w_fit, c.effect.valid_range);
+                let amplitude =
+                    wls_amplitude(r, &c.signature, self.w_fit, c.effect.valid_range).unwrap_or(0.0);
+                (
+                    k,
+                    RankedEffect {
+                        name: c.effect.name,
+                        unit: c.effect.unit,
+                        score,
+                        amplitude,
+                        p_null: null.p_value(score),
+                        passes_null: score > threshold,
+                        probes: c.probes,
+                        response_ratio: c.response_ratio,
+                        nonlinearity: c.nonlinearity,
+                        cos_with_top: 0.0,
+                    },
+                )
+            })
+            .collect();
+        ranked.sort_by(|a, b| {
+            b.1.score
+                .total_cmp(&a.1.score)
+                .then(a.1.name.cmp(&b.1.name))
+        });
+        let top_sig = &cands[ranked[0].0].signature;
+        for (k, re) in &mut ranked {
+            re.cos_with_top = weighted_cosine(top_sig, &cands[*k].signature, self.w_fit);
+        }
+        let margin = (ranked.len() >= 2).then(|| ranked[0].1.score - ranked[1].1.score);
+        Trace {
+            ranking: ranked.into_iter().map(|(_, r)| r).collect(),
+            null: Some(NullSummary {
+                candidates: cands.len(),
+                draws: self.opts.null_draws,
+                seed: self.opts.null_seed,
+                quantile_p: self.opts.null_quantile,
+                threshold,
+            }),
+            margin,
+        }
+    }
+
+    /// Step 4: the magnitude minimising chi^2 over the fitted points, by re-simulation
+    /// (bracketing, successive parabolic interpolation with golden-section steps), its std
+    /// from the curvature (delta chi^2 = 1) measured at +-1 std, inflated by sqrt(chi^2/dof)
+    /// when above 1.
+    fn fit<S: Simulator + ?Sized>(
+        &self,
+        runner: &mut Runner<'_, S>,
+        effect: &Effect,
+        guess: f64,
+        known: Vec<(f64, f64)>,
+    ) -> Result<FitResult, String> {
+        let (lo, hi) = effect.valid_range;
+        let width = hi - lo;
+        let rows = self.fit_rows();
+        let mut evals: Vec<FitEvaluation> = known
+            .iter()
+            .map(|&(m, c)| FitEvaluation {
+                magnitude: m,
+                chi2: c,
+                fit_run: false,
+            })
+            .collect();
+        let budget = self.opts.max_fit_evaluations;
+        let mut used = 0usize;
+        let mut eval =
+            |m: f64, evals: &mut Vec<FitEvaluation>, used: &mut usize| -> Result<(), String> {
+                let spec = [Spec {
+                    rows: rows.clone(),
+                    effect: Some(EffectSetting {
+                        name: effect.name,
+                        magnitude: m,
+                    }),
+                    numerics: None,
+                    seeds: self.trace_seeds.clone(),
+                }];
+                let res = runner
+                    .ensembles(LoopStage::Fit, &spec, "fit")
+                    .map_err(|e| e.to_string())?
+                    .pop()
+                    .ok_or("internal: fit bookkeeping")?;
+                let stats = collect_rows(&rows, res)?;
+                let (c, _) = self.chi2_of(&stats);
+                *used += 1;
+                evals.push(FitEvaluation {
+                    magnitude: m,
+                    chi2: c,
+                    fit_run: true,
+                });
+                evals.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
+                Ok(())
+            };
+        let near = |evals: &[FitEvaluation], m: f64, tol: f64| {
+            evals.iter().any(|e| (e.magnitude - m).abs() <= tol)
+        };
+        evals.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
+        let search_budget = budget.saturating_sub(3).max(1);
+        let mut next = Some(guess.clamp(lo, hi));
+        let mut at_bound = false;
+        while let Some(m) = next.take() {
+            if used >= search_budget {
+                break;
+            }
+            if !near(&evals, m, 1e-9 * width) {
+                eval(m, &mut evals, &mut used)?;
+            }
+            let (b, sigma_est) = local_min(&evals);
+            let tol = sigma_est
+                .map(|s| 0.1 * s)
+                .unwrap_or(1e-3 * width)
+                .max(1e-9 * width);
+            let mb = evals[b].magnitude;
+            if b == 0 || b + 1 == evals.len() {
+                if (b == 0 && mb <= lo + tol) || (b + 1 == evals.len() && mb >= hi - tol) {
+                    at_bound = true;
+                    break;
+                }
+                let mn = evals[if b == 0 { 1 } else { evals.len() - 2 }].magnitude;
+                next = Some((mb + 2.0 * (mb - mn)).clamp(lo, hi));
+            } else {
+                let (a, c) = (evals[b - 1], evals[b + 1]);
+                let v = parabola_vertex(&[a, evals[b], c])
+                    .filter(|v| *v > a.magnitude && *v < c.magnitude)
+                    .unwrap_or({
+                        if c.magnitude - mb > mb - a.magnitude {
+                            mb + 0.381_966 * (c.magnitude - mb)
+                        } else {
+                            mb - 0.381_966 * (mb - a.magnitude)
+                        }
+                    });
+                if (v - mb).abs() < tol {
+                    break;
+                }
+                next = Some(v);
+            }
+        }
+        // Curvature: evaluate at the estimated minimum and +-1 estimated std.
+        let (b, sigma_est) = local_min(&evals);
+        let vertex = if b > 0 && b + 1 < evals.len() {
+            parabola_vertex(&evals[b - 1..=b + 1])
+                .filter(|v| *v >= evals[b - 1].magnitude && *v <= evals[b + 1].magnitude)
+        } else {
+            None
+        };
+        let m0 = vertex.unwrap_or(evals[b].magnitude).clamp(lo, hi);
+        let h = sigma_est
+            .unwrap_or(0.05 * width)
+            .clamp(1e-6 * width, 0.25 * width);
+        for m in [m0, m0 - h, m0 + h] {
+            let m = m.clamp(lo, hi);
+            if used < budget && !near(&evals, m, 0.2 * h) {
+                eval(m, &mut evals, &mut used)?;
+            }
+        }
+        let mut local: Vec<(f64, f64)> = evals
+            .iter()
+            .filter(|e| (e.magnitude - m0).abs() <= 3.0 * h)
+            .map(|e| (e.magnitude, e.chi2))
+            .collect();
+        if local.len() < 3 {
+            let mut by_dist: Vec<&FitEvaluation> = evals.iter().collect();
+            by_dist.sort_by(|a, b| {
+                (a.magnitude - m0)
+                    .abs()
+                    .total_cmp(&(b.magnitude - m0).abs())
+            });
+            local = by_dist
+                .iter()
+                .take(3)
+                .map(|e| (e.magnitude, e.chi2))
+                .collect();
+        }
+        let c =
+            fit_parabola(&local).ok_or("fewer than three distinct magnitudes near the minimum")?;
+        if c[2].is_nan() || c[2] <= 0.0 {
+            return Err(format!(
+                "chi^2 has no minimum near {m0:.4} [{}] within the valid range [{lo}, {hi}]",
+                effect.unit
+            ));
+        }
+        let m_hat = (-c[1] / (2.0 * c[2])).clamp(lo, hi);
+        let best = evals.iter().map(|e| e.chi2).fold(f64::INFINITY, f64::min);
+        let chi2_min = (c[0] + c[1] * m_hat + c[2] * m_hat * m_hat)
+            .max(0.0)
+            .min(best.max(0.0) + 1e-12)
+            .max(0.0);
+        let dof =
+            (self.fit_idx.len() as f64 - 1.0 - self.opts.calibrated_parameters as f64).max(1.0);
+        let inflation = (chi2_min / dof).sqrt().max(1.0);
+        let std = inflation / c[2].sqrt();
+        let at_bound = at_bound || m_hat <= lo + 1e-9 * width || m_hat >= hi - 1e-9 * width;
+        Ok(FitResult {
+            effect: FittedEffect {
+                name: effect.name,
+                magnitude: m_hat,
+                unit: effect.unit,
+                std,
+                confidence: 0.0,
+            },
+            evaluations: evals,
+            chi2_min,
+            dof,
+            curvature: c[2],
+            inflation,
+            at_bound,
+        })
+    }
+}
+
+/// Index of the smallest chi^2 and, when its neighbours make a convex parabola, the std
+/// 1/sqrt(curvature) that parabola implies.
+fn local_min(evals: &[FitEvaluation]) -> (usize, Option<f64>) {
+    let b = evals
+        .iter()
+        .enumerate()
+        .min_by(|x, y| x.1.chi2.total_cmp(&y.1.chi2))
+        .map(|(i, _)| i)
+        .unwrap_or(0);
+    let window = if evals.len() < 3 {
+        None
+    } else if b == 0 {
+        Some(0..3)
+    } else if b + 1 == evals.len() {
+        Some(evals.len() - 3..evals.len())
+    } else {
+        Some(b - 1..b + 2)
+    };
+    let sigma = window.and_then(|w| {
+        let pts: Vec<(f64, f64)> = evals[w].iter().map(|e| (e.magnitude, e.chi2)).collect();
+        fit_parabola(&pts)
+            .filter(|c| c[2] > 0.0)
+            .map(|c| 1.0 / c[2].sqrt())
+    });
+    (b, sigma)
+}
+
+fn parabola_vertex(three: &[FitEvaluation]) -> Option<f64> {
+    let pts: Vec<(f64, f64)> = three.iter().map(|e| (e.magnitude, e.chi2)).collect();
+    fit_parabola(&pts)
+        .filter(|c| c[2] > 0.0)
+        .map(|c| -c[1] / (2.0 * c[2]))
+}
+
+/// The winner's relative likelihood among the ranked candidates and the null: with scores S_k
+/// (leave-one-out chi^2 reductions, so S/2 is a log-likelihood ratio) and the null's bar T,
+/// exp(S_top/2) / (exp(T/2) + sum_k exp(S_k/2)).
+pub fn confidence(ranking: &[RankedEffect], null_threshold: Option<f64>) -> f64 {
+    let Some(top) = ranking.first() else {
+        return 0.0;
+    };
+    let logits: Vec<f64> = ranking
+        .iter()
+        .map(|r| 0.5 * r.score)
+        .chain(null_threshold.map(|t| 0.5 * t))
+        .collect();
+    let mx = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let sum: f64 = logits.iter().map(|l| (l - mx).exp()).sum();
+    (0.5 * top.score - mx).exp() / sum
+}

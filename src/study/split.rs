@@ -1,0 +1,182 @@
+//! Step 0 of the loop: the held-out split, made before anything else by a deterministic rule
+//! that the report states. Held-out rows take no part in the adequacy check, the baseline
+//! scatter, the signatures, the ranking or the fit; they are simulated only at the end.
+//!
+//! The split is by row (a measured condition), so all observables of a row go the same way.
+
+use super::measured::Condition;
+use serde::{Deserialize, Serialize};
+
+/// A rule that picks the held-out rows.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SplitRule {
+    /// Sort the rows by (depth, speed, offset, file order) and hold out every `k`-th, starting
+    /// at position `offset` (0-based): an interleaved check of interpolation.
+    EveryKth {
+        /// Period (>= 2).
+        k: usize,
+        /// First held-out position in the sorted order (< k).
+        offset: usize,
+    },
+    /// Hold out every row whose (representative) depth lies in `from_m..=to_m`: a contiguous
+    /// block, a check of extrapolation in depth.
+    DepthBlock {
+        /// Top of the block [m].
+        from_m: f64,
+        /// Bottom of the block [m].
+        to_m: f64,
+    },
+    /// Hold nothing out (then no effect can be accepted).
+    None,
+}
+
+impl Default for SplitRule {
+    /// Every third row in (depth, speed, offset) order from the second: a third held out.
+    fn default() -> Self {
+        SplitRule::EveryKth { k: 3, offset: 1 }
+    }
+}
+
+impl SplitRule {
+    /// The rule in words, as the report prints it.
+    pub fn describe(&self) -> String {
+        match self {
+            SplitRule::EveryKth { k, offset } => format!(
+                "rows sorted by depth, then speed, then offset angle, then file order; every {} row held out, starting at sorted position {offset} (0-based)",
+                ordinal(*k)
+            ),
+            SplitRule::DepthBlock { from_m, to_m } => {
+                format!(
+                    "rows with depth in [{from_m}, {to_m}] m held out (a contiguous depth block)"
+                )
+            }
+            SplitRule::None => "no rows held out".to_string(),
+        }
+    }
+}
+
+/// 2nd, 3rd, 4th, 11th, 21st, ...
+fn ordinal(k: usize) -> String {
+    let suffix = match (k % 10, k % 100) {
+        (_, 11..=13) => "th",
+        (1, _) => "st",
+        (2, _) => "nd",
+        (3, _) => "rd",
+        _ => "th",
+    };
+    format!("{k}{suffix}")
+}
+
+/// The rows on each side of the split (indices into the data set's rows, ascending).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Split {
+    /// The rule used.
+    pub rule: SplitRule,
+    /// Rows the loop fits and ranks on.
+    pub fitted: Vec<usize>,
+    /// Rows kept out until the acceptance test.
+    pub held_out: Vec<usize>,
+}
+
+impl Split {
+    /// Whether row `i` is held out.
+    pub fn is_held_out(&self, i: usize) -> bool {
+        self.held_out.binary_search(&i).is_ok()
+    }
+}
+
+/// Apply `rule` to the rows' conditions. Errors name the rule's bad field.
+pub fn split(conditions: &[Condition], rule: &SplitRule) -> Result<Split, String> {
+    let n = conditions.len();
+    let mut held = vec![false; n];
+    match *rule {
+        SplitRule::EveryKth { k, offset } => {
+            if k < 2 {
+                return Err(format!("split.k: {k}; must be >= 2"));
+            }
+            if offset >= k {
+                return Err(format!("split.offset: {offset}; must be < k ({k})"));
+            }
+            let key = |c: &Condition| {
+                (
+                    c.depth.representative_m(),
+                    c.speed_m_s.unwrap_or(0.0),
+                    c.offset_deg.unwrap_or(0.0),
+                )
+            };
+            let mut order: Vec<usize> = (0..n).collect();
+            order.sort_by(|&a, &b| {
+                let (ka, kb) = (key(&conditions[a]), key(&conditions[b]));
+                ka.0.total_cmp(&kb.0)
+                    .then(ka.1.total_cmp(&kb.1))
+                    .then(ka.2.total_cmp(&kb.2))
+                    .then(a.cmp(&b))
+            });
+            for (pos, &row) in order.iter().enumerate() {
+                if pos % k == offset {
+                    held[row] = true;
+                }
+            }
+        }
+        SplitRule::DepthBlock { from_m, to_m } => {
+            if !(from_m.is_finite() && to_m.is_finite() && from_m <= to_m) {
+                return Err(format!(
+                    "split.from_m, split.to_m: [{from_m}, {to_m}]; need finite from_m <= to_m"
+                ));
+            }
+            for (i, c) in conditions.iter().enumerate() {
+                let d = c.depth.representative_m();
+                held[i] = d >= from_m - 1e-12 && d <= to_m + 1e-12;
+            }
+        }
+        SplitRule::None => {}
+    }
+    Ok(Split {
+        rule: rule.clone(),
+        fitted: (0..n).filter(|&i| !held[i]).collect(),
+        held_out: (0..n).filter(|&i| held[i]).collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::study::measured::Depth;
+
+    fn at(d: f64, v: f64) -> Condition {
+        Condition {
+            depth: Depth::At { depth_m: d },
+            speed_m_s: Some(v),
+            offset_deg: None,
+        }
+    }
+
+    #[test]
+    fn every_kth_is_by_sorted_conditions_not_file_order() {
+        let c = vec![at(0.2, 1.0), at(0.1, 1.0), at(0.15, 1.0), at(0.05, 1.0)];
+        let s = split(&c, &SplitRule::EveryKth { k: 2, offset: 1 }).unwrap();
+        // Sorted: 0.05 (3), 0.1 (1), 0.15 (2), 0.2 (0): positions 1 and 3 held out.
+        assert_eq!(s.held_out, vec![0, 1]);
+        assert_eq!(s.fitted, vec![2, 3]);
+    }
+
+    #[test]
+    fn depth_block_and_bad_rules() {
+        let c = vec![at(0.1, 1.0), at(0.2, 1.0)];
+        let s = split(
+            &c,
+            &SplitRule::DepthBlock {
+                from_m: 0.15,
+                to_m: 0.3,
+            },
+        )
+        .unwrap();
+        assert_eq!(s.held_out, vec![1]);
+        assert!(
+            split(&c, &SplitRule::EveryKth { k: 1, offset: 0 })
+                .unwrap_err()
+                .contains("split.k")
+        );
+    }
+}

@@ -1,0 +1,788 @@
+//! The measured-data loop's data layer and statistical core, driven by a cheap analytic soil
+//! bin (no DEM): each catalogued effect has a known, distinct signature over (depth, speed),
+//! each packing seed its own scatter. Measured data are made with an effect switched on at a
+//! magnitude drawn from a stated range by a test RNG, on packing seeds the loop never sees,
+//! plus 3% noise.
+
+use soilbin::scenario::rng::Rng;
+use soilbin::study::effects::EffectName;
+use soilbin::study::loop_stats::{chi2_cdf, chi2_quantile, gaussian};
+use soilbin::study::measured::{self, Condition, MeasuredData, Observable};
+use soilbin::study::report;
+use soilbin::study::residual_loop::{
+    EffectSetting, LoopOptions, LoopOutcome, NumericalKnob, Observed, RunRequest, Simulator,
+    Verdict, run_loop,
+};
+use std::path::PathBuf;
+
+/// Depths [m] and speeds [m/s] of the synthetic tine data set: 6 x 2 = 12 rows.
+const DEPTHS: [f64; 6] = [0.075, 0.1, 0.125, 0.15, 0.175, 0.2];
+const SPEEDS: [f64; 2] = [0.2, 0.5];
+/// Relative scatter of one run between packing seeds [-].
+const SEED_SCATTER: f64 = 0.01;
+/// Relative measurement noise of the synthetic data [-].
+const NOISE: f64 = 0.03;
+/// Packing seeds of the synthetic measurements (the loop uses 1, 2, 3).
+const UNSEEN_SEED_BASE: u64 = 7000;
+
+/// The analytic soil bin, noise-free: (draft [N], vertical [N]) at a condition with one
+/// catalogued effect. Base: draft 2e4 d^2 (1 + 0.5 v), vertical 3e3 d (1 + 0.2 v).
+fn response(c: &Condition, effect: Option<EffectSetting>) -> (f64, f64) {
+    let d = c.depth.representative_m();
+    let v = c.speed_m_s.unwrap_or(0.3);
+    let mut dr = 2.0e4 * d * d * (1.0 + 0.5 * v);
+    let mut vt = 3.0e3 * d * (1.0 + 0.2 * v);
+    if let Some(e) = effect {
+        let m = e.magnitude;
+        match e.name {
+            EffectName::DepthGradient => {
+                dr *= 1.0 + m * d;
+                vt *= 1.0 + 0.6 * m * d;
+            }
+            EffectName::RollingResistance => {
+                dr *= 1.0 + 2.0 * m;
+                vt *= 1.0 - 0.5 * m;
+            }
+            EffectName::ToolAdhesion => {
+                dr += 0.05 * m * d;
+                vt -= 0.08 * m * d;
+            }
+            // On draft alone the same signature as adhesion; vertical tells them apart.
+            EffectName::Cohesion => {
+                dr += 0.05 * m * d;
+                vt += 0.02 * m * d;
+            }
+            EffectName::ContactDamping => {
+                dr *= 1.0 + 1.5 * m * v;
+                vt *= 1.0 + 0.5 * m * v;
+            }
+            EffectName::RollingSlip => {
+                dr *= 1.0 + 0.8 * m;
+                vt *= 1.0 + 1.2 * m;
+            }
+            EffectName::OffsetAngle => {
+                dr /= m.to_radians().cos();
+            }
+        }
+    }
+    (dr, vt)
+}
+
+/// A change outside the catalogue: a worn, blunter tine whose extra draft peaks at mid depth
+/// and whose vertical force swings with depth (no catalogued effect has these shapes).
+fn worn_tine(c: &Condition, (dr, vt): (f64, f64)) -> (f64, f64) {
+    let d = c.depth.representative_m();
+    let x = (d - 0.075) / 0.125;
+    (
+        dr * (1.0 + 0.3 * (std::f64::consts::PI * x).sin()),
+        vt * (1.0 - 0.2 * (2.0 * std::f64::consts::PI * x).cos()),
+    )
+}
+
+/// One run's multiplicative scatter for a packing seed at a condition [-].
+fn seed_factor(seed: u64, c: &Condition, obs: usize) -> f64 {
+    let h = seed
+        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        .wrapping_add(c.depth.representative_m().to_bits().rotate_left(17))
+        .wrapping_add(c.speed_m_s.unwrap_or(0.0).to_bits().rotate_left(31))
+        .wrapping_add(obs as u64 * 0x2545_f491_4f6c_dd1d);
+    1.0 + SEED_SCATTER * gaussian(&mut Rng::new(h))
+}
+
+/// The loop's simulator: the catalogue only, with seed scatter. `knob_bias` makes a
+/// numerical knob move the result (relative change per doubling).
+struct AnalyticBin {
+    knob_bias: Option<(NumericalKnob, f64)>,
+    batches: usize,
+}
+
+impl AnalyticBin {
+    fn new() -> Self {
+        AnalyticBin {
+            knob_bias: None,
+            batches: 0,
+        }
+    }
+}
+
+impl Simulator for AnalyticBin {
+    fn simulate(&mut self, runs: &[RunRequest]) -> Vec<Result<Observed, String>> {
+        self.batches += 1;
+        runs.iter()
+            .map(|r| {
+                let (dr, vt) = response(&r.condition, r.effect);
+                let k = match (r.numerics, self.knob_bias) {
+                    (Some(n), Some((knob, bias))) if n.knob == knob => 1.0 + bias * n.factor.log2(),
+                    _ => 1.0,
+                };
+                let mut o = Observed::default();
+                for obs in &r.observables {
+                    let v = match obs {
+                        Observable::Draft => dr * seed_factor(r.seed, &r.condition, 0),
+                        Observable::Vertical => vt * seed_factor(r.seed, &r.condition, 1),
+                        _ => return Err(format!("{} not simulated", obs.column())),
+                    };
+                    o = o.with(*obs, v * k);
+                }
+                Ok(o)
+            })
+            .collect()
+    }
+
+    fn numerical_knobs(&self) -> Vec<NumericalKnob> {
+        vec![NumericalKnob::ParticleSize, NumericalKnob::PassLength]
+    }
+}
+
+/// A synthetic data set and the noise-free truth behind each of its values (row order, then
+/// draft before vertical).
+struct Synthetic {
+    data: MeasuredData,
+    truth: Vec<f64>,
+}
+
+const SIDECAR_SYNTHETIC: &str = r#"{
+  "tool": "analytic rolling tine (test)",
+  "soil": "analytic soil bin (test)",
+  "units": {UNITS},
+  "source": "tests/loop_core.rs: the analytic bin on packing seeds 7000+, plus 3% noise",
+  "sd": {SD}
+}"#;
+
+fn sidecar_for(observables: &[Observable]) -> String {
+    let mut units = vec![
+        "\"depth_m\": \"m\"".to_string(),
+        "\"speed_m_s\": \"m/s\"".to_string(),
+    ];
+    let mut sd = Vec::new();
+    for o in observables {
+        units.push(format!("\"{}\": \"N\"", o.column()));
+        units.push(format!("\"{}\": \"N\"", o.sd_column()));
+        sd.push(format!(
+            "\"{}\": {{\"method\": \"synthetic\", \"text\": \"3% of the noise-free value: the generator's own noise sd\"}}",
+            o.sd_column()
+        ));
+    }
+    SIDECAR_SYNTHETIC
+        .replace("{UNITS}", &format!("{{{}}}", units.join(", ")))
+        .replace("{SD}", &format!("{{{}}}", sd.join(", ")))
+}
+
+/// Measured data: the truth (an optional effect, optionally the worn tine) on unseen packing
+/// seeds, times (1 + 3% noise) from `noise_seed`.
+fn synthetic(
+    effect: Option<EffectSetting>,
+    worn: bool,
+    observables: &[Observable],
+    depths: &[f64],
+    noise_seed: u64,
+) -> Synthetic {
+    let mut rng = Rng::new(noise_seed);
+    let mut header = vec!["depth_m".to_string(), "speed_m_s".to_string()];
+    for o in observables {
+        header.push(o.column().into());
+        header.push(o.sd_column().into());
+    }
+    let mut csv = header.join(",") + "\n";
+    let mut truth = Vec::new();
+    let mut row = 0u64;
+    for &d in depths {
+        for &v in &SPEEDS {
+            let c = Condition {
+                depth: measured::Depth::At { depth_m: d },
+                speed_m_s: Some(v),
+                offset_deg: None,
+            };
+            let mut t = response(&c, effect);
+            if worn {
+                t = worn_tine(&c, t);
+            }
+            let mut cells = vec![format!("{d}"), format!("{v}")];
+            for o in observables {
+                let (k, clean) = match o {
+                    Observable::Draft => (0, t.0),
+                    _ => (1, t.1),
+                };
+                let value = clean
+                    * seed_factor(UNSEEN_SEED_BASE + row, &c, k)
+                    * (1.0 + NOISE * gaussian(&mut rng));
+                cells.push(format!("{value}"));
+                cells.push(format!("{}", NOISE * clean));
+                truth.push(clean);
+            }
+            csv += &(cells.join(",") + "\n");
+            row += 1;
+        }
+    }
+    let data = measured::parse(
+        "synthetic.csv",
+        &csv,
+        "synthetic.json",
+        &sidecar_for(observables),
+    )
+    .unwrap_or_else(|e| panic!("synthetic data invalid: {e}"));
+    Synthetic { data, truth }
+}
+
+const BOTH: [Observable; 2] = [Observable::Draft, Observable::Vertical];
+
+fn run(data: &MeasuredData) -> LoopOutcome {
+    let mut sim = AnalyticBin::new();
+    run_loop(&mut sim, data, &LoopOptions::default()).unwrap_or_else(|e| panic!("loop failed: {e}"))
+}
+
+/// RMS over the held-out points of (simulated after - measured) and of (measured - truth).
+fn held_out_rms(o: &LoopOutcome, truth: &[f64]) -> (f64, f64) {
+    let (mut a, mut n, mut k) = (0.0, 0.0, 0usize);
+    for (p, t) in o.points.iter().zip(truth) {
+        if p.held_out {
+            let after = p.simulated_after.unwrap_or(p.simulated_before);
+            a += (p.measured - after).powi(2);
+            n += (p.measured - t).powi(2);
+            k += 1;
+        }
+    }
+    ((a / k as f64).sqrt(), (n / k as f64).sqrt())
+}
+
+/// (1) Undeclared effects with distinct signatures: named, magnitude within 2 stated sigmas,
+/// sigma <= 30% of the magnitude, held-out RMSE after within 1.3x the noise RMS.
+#[test]
+fn undeclared_effects_are_named_and_fitted() {
+    // Magnitudes drawn at test time from stated ranges, by a seeded test RNG.
+    let mut rng = Rng::new(20_240_601);
+    let cases = [
+        (EffectName::DepthGradient, 3.0, 8.0),
+        (EffectName::ToolAdhesion, 2000.0, 6000.0),
+        (EffectName::ContactDamping, 0.3, 0.8),
+        (EffectName::RollingSlip, 0.1, 0.3),
+    ];
+    for (k, (name, lo, hi)) in cases.into_iter().enumerate() {
+        let truth = rng.range(lo, hi);
+        let s = synthetic(
+            Some(EffectSetting {
+                name,
+                magnitude: truth,
+            }),
+            false,
+            &BOTH,
+            &DEPTHS,
+            100 + k as u64,
+        );
+        let o = run(&s.data);
+        let (rmse_after, noise_rms) = held_out_rms(&o, &s.truth);
+        println!(
+            "{name}: truth {truth:.4}, verdict {}, effect {:?}, runs {}, held-out RMSE after {rmse_after:.3} N vs noise RMS {noise_rms:.3} N (ratio {:.3}); reason: {}",
+            o.verdict.as_str(),
+            o.effect,
+            o.runs,
+            rmse_after / noise_rms,
+            o.reason
+        );
+        assert_eq!(o.verdict, Verdict::Effect, "{name}: {}", o.reason);
+        let e = o.effect.as_ref().expect("an effect");
+        assert_eq!(e.name, name);
+        assert!(
+            (e.magnitude - truth).abs() <= 2.0 * e.std,
+            "{name}: fitted {} +- {} vs truth {truth}",
+            e.magnitude,
+            e.std
+        );
+        assert!(
+            e.std <= 0.3 * truth,
+            "{name}: std {} > 30% of {truth}",
+            e.std
+        );
+        assert!(
+            rmse_after <= 1.3 * noise_rms,
+            "{name}: held-out RMSE after {rmse_after} > 1.3 x noise RMS {noise_rms}"
+        );
+        assert!(o.confounded_with.is_empty());
+        let before = o.error_before.held_out.rmse.unwrap();
+        assert!(rmse_after < before, "the fit must reduce the held-out RMSE");
+    }
+}
+
+/// (2) Null data (noise only): nothing_to_explain on 5 of 5 noise draws.
+#[test]
+fn null_data_have_nothing_to_explain() {
+    for noise_seed in 1..=5 {
+        let s = synthetic(None, false, &BOTH, &DEPTHS, noise_seed);
+        let o = run(&s.data);
+        println!(
+            "null draw {noise_seed}: {} (chi2 {:.2} / q95 {:.2}; top {:?} score {:.2} vs null bar {:.2})",
+            o.verdict.as_str(),
+            o.chi2_before.value,
+            o.chi2_before.quantile,
+            o.ranking.first().map(|r| r.name),
+            o.ranking.first().map(|r| r.score).unwrap_or(0.0),
+            o.null.as_ref().map(|n| n.threshold).unwrap_or(0.0)
+        );
+        assert_eq!(
+            o.verdict,
+            Verdict::NothingToExplain,
+            "draw {noise_seed}: {}",
+            o.reason
+        );
+        assert!(o.effect.is_none() && o.fit.is_none());
+    }
+}
+
+/// (3) A change outside the catalogue (a worn, blunter tine): unexplained, or confidence
+/// below 0.5.
+#[test]
+fn a_change_outside_the_catalogue_is_not_forced_onto_an_effect() {
+    let s = synthetic(None, true, &BOTH, &DEPTHS, 42);
+    let o = run(&s.data);
+    println!(
+        "worn tine: {} ({}), effect {:?}, ranking top {:?}",
+        o.verdict.as_str(),
+        o.reason,
+        o.effect,
+        o.ranking.first().map(|r| (r.name, r.score))
+    );
+    let ok =
+        o.verdict == Verdict::Unexplained || o.effect.as_ref().is_some_and(|e| e.confidence < 0.5);
+    assert!(
+        ok,
+        "worn tine came out {}: {}",
+        o.verdict.as_str(),
+        o.reason
+    );
+
+    // With one candidate there is no tie to hide behind: rolling resistance is fitted, and the
+    // acceptance tests (held-out and fitted chi^2 after the fit) must turn it down.
+    let opts = LoopOptions {
+        effects: Some(vec![EffectName::RollingResistance]),
+        ..LoopOptions::default()
+    };
+    let o = run_loop(&mut AnalyticBin::new(), &s.data, &opts).unwrap();
+    println!(
+        "worn tine, rolling_resistance only: {} ({})",
+        o.verdict.as_str(),
+        o.reason
+    );
+    assert!(
+        o.fit.is_some(),
+        "rolling_resistance should have been fitted: {}",
+        o.reason
+    );
+    assert_eq!(o.verdict, Verdict::Unexplained, "{}", o.reason);
+    assert!(o.effect.is_none() && o.candidate_error.is_some());
+    let after = o.chi2_after_fitted.unwrap();
+    let held = o.chi2_held_out_after.unwrap();
+    assert!(!after.passes || !held.passes);
+    // The base model's errors stand: error_after is error_before.
+    assert_eq!(o.error_after.held_out.rmse, o.error_before.held_out.rmse);
+}
+
+/// (4) Fewer points than parameters + 2: insufficient_data, and no effect is traced.
+#[test]
+fn too_few_points_are_insufficient_data() {
+    let s = synthetic(
+        Some(EffectSetting {
+            name: EffectName::ToolAdhesion,
+            magnitude: 4000.0,
+        }),
+        false,
+        &[Observable::Draft],
+        &[0.1],
+        7,
+    );
+    // 2 rows, one held out: 1 fitted point for 1 parameter.
+    let o = run(&s.data);
+    assert_eq!(o.verdict, Verdict::InsufficientData, "{}", o.reason);
+    assert!(o.ranking.is_empty() && o.effect.is_none());
+    assert!(
+        !o.runs_by_stage
+            .contains_key(&soilbin::study::residual_loop::LoopStage::Signatures)
+    );
+    // The same data with nothing held out: 2 points, still fewer than 1 + 2.
+    let mut sim = AnalyticBin::new();
+    let opts = LoopOptions {
+        split: soilbin::study::split::SplitRule::None,
+        ..LoopOptions::default()
+    };
+    let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+    assert_eq!(o.verdict, Verdict::InsufficientData);
+    // Calibrated parameters count: 6 fitted rows x 1 observable with 5 calibrated: 6 < 8.
+    let s = synthetic(None, false, &[Observable::Draft], &DEPTHS[..3], 8);
+    let opts = LoopOptions {
+        split: soilbin::study::split::SplitRule::None,
+        calibrated_parameters: 5,
+        ..LoopOptions::default()
+    };
+    let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+    assert_eq!(o.verdict, Verdict::InsufficientData, "{}", o.reason);
+}
+
+/// (5) Two effects with near-identical signatures on draft alone are reported as confounded;
+/// a second observable (vertical force) breaks the tie.
+#[test]
+fn confounded_effects_are_reported_and_a_second_observable_breaks_the_tie() {
+    let adhesion = Some(EffectSetting {
+        name: EffectName::ToolAdhesion,
+        magnitude: 4000.0,
+    });
+    let s = synthetic(adhesion, false, &[Observable::Draft], &DEPTHS, 11);
+    let o = run(&s.data);
+    let cos = o
+        .ranking
+        .iter()
+        .find(|r| r.name == EffectName::Cohesion)
+        .map(|r| r.cos_with_top);
+    println!(
+        "draft only: {} ({}), confounded {:?}, cos(cohesion, top) {:?}",
+        o.verdict.as_str(),
+        o.reason,
+        o.confounded_with,
+        cos
+    );
+    assert_ne!(o.verdict, Verdict::Effect);
+    assert!(o.confounded_with.contains(&EffectName::ToolAdhesion));
+    assert!(o.confounded_with.contains(&EffectName::Cohesion));
+    assert!(cos.is_some_and(|c| c > 0.95));
+
+    let s = synthetic(adhesion, false, &BOTH, &DEPTHS, 11);
+    let o = run(&s.data);
+    println!("draft and vertical: {} ({})", o.verdict.as_str(), o.reason);
+    assert_eq!(o.verdict, Verdict::Effect, "{}", o.reason);
+    assert_eq!(
+        o.effect.as_ref().map(|e| e.name),
+        Some(EffectName::ToolAdhesion)
+    );
+    assert!(o.confounded_with.is_empty());
+}
+
+/// (6) chi^2 quantiles and CDF against tables.
+#[test]
+fn chi2_quantiles_match_tables() {
+    for (p, k, q) in [
+        (0.95, 10.0, 18.307),
+        (0.99, 10.0, 23.209),
+        (0.95, 1.0, 3.841),
+        (0.99, 4.0, 13.277),
+        (0.95, 16.0, 26.296),
+        (0.99, 24.0, 42.980),
+        (0.05, 10.0, 3.940),
+    ] {
+        let got = chi2_quantile(p, k);
+        assert!((got - q).abs() < 1e-3, "chi2_{p}({k}) = {got}, table {q}");
+    }
+    assert!((chi2_cdf(18.307, 10.0) - 0.95).abs() < 1e-4);
+    assert!((chi2_cdf(2.0, 2.0) - (1.0 - (-1.0f64).exp())).abs() < 1e-12);
+}
+
+const GOOD_SIDECAR: &str = r#"{
+  "tool": "tine", "soil": "clay", "source": "test",
+  "units": {"depth_m": "m", "draft_n": "N", "draft_n_sd": "N"},
+  "sd": {"draft_n_sd": {"method": "repeat_readings", "text": "sd of 3 passes"}}
+}"#;
+
+fn parse_err(csv: &str, sidecar: &str) -> measured::MeasuredError {
+    match measured::parse("d.csv", csv, "d.json", sidecar) {
+        Ok(_) => panic!("accepted invalid data:\n{csv}\n{sidecar}"),
+        Err(e) => {
+            println!("{e}");
+            e
+        }
+    }
+}
+
+/// (7) Validation errors name the file, line and field; the repository's field cone-index
+/// summary loads.
+#[test]
+fn measured_data_are_validated_and_the_field_summary_loads() {
+    let ok = "depth_m,draft_n,draft_n_sd\n0.1,200,5\n";
+    assert!(measured::parse("d.csv", ok, "d.json", GOOD_SIDECAR).is_ok());
+
+    let e = parse_err("depth_m,draft_newtons\n0.1,200\n", GOOD_SIDECAR);
+    assert_eq!(
+        (e.line, e.field.as_deref()),
+        (Some(1), Some("draft_newtons"))
+    );
+    assert!(e.message.contains("draft_n") && e.message.contains("cone_index_kpa"));
+
+    let no_sd = GOOD_SIDECAR.replace(
+        r#""sd": {"draft_n_sd": {"method": "repeat_readings", "text": "sd of 3 passes"}}"#,
+        r#""sd": {}"#,
+    );
+    let e = parse_err(ok, &no_sd);
+    assert_eq!(e.field.as_deref(), Some("sd.draft_n_sd"));
+    assert_eq!(e.file, "d.json");
+
+    let range = GOOD_SIDECAR.replace("repeat_readings", "range");
+    let e = parse_err(ok, &range);
+    assert_eq!(e.field.as_deref(), Some("sd.draft_n_sd.method"));
+    assert!(e.message.contains("not an sd"));
+
+    let e = parse_err(
+        "depth_m,draft_n,draft_n_sd\n0.1,200,5\n-0.05,180,5\n",
+        GOOD_SIDECAR,
+    );
+    assert_eq!((e.line, e.field.as_deref()), (Some(3), Some("depth_m")));
+
+    let e = parse_err(
+        "depth_m,draft_n,draft_n_sd\n0.1,about 200,5\n",
+        GOOD_SIDECAR,
+    );
+    assert_eq!((e.line, e.field.as_deref()), (Some(2), Some("draft_n")));
+    assert!(e.message.contains("about 200"));
+
+    let e = parse_err(
+        ok,
+        &GOOD_SIDECAR.replace(r#""draft_n": "N""#, r#""draft_n": "kN""#),
+    );
+    assert_eq!(e.field.as_deref(), Some("units.draft_n"));
+
+    let e = parse_err(ok, &GOOD_SIDECAR.replace(r#""tool": "tine", "#, ""));
+    assert!(e.message.contains("tool"), "{e}");
+
+    let e = parse_err("depth_from_m,draft_n\n0.1,200\n", GOOD_SIDECAR);
+    assert_eq!(e.field.as_deref(), Some("depth_to_m"));
+
+    // A quoted note with commas and quotes.
+    let with_note = "depth_m,draft_n,draft_n_sd,note\n0.1,200,5,\"wet, \"\"sticky\"\" clay\"\n";
+    let d = measured::parse("d.csv", with_note, "d.json", GOOD_SIDECAR).unwrap();
+    assert_eq!(d.rows[0].note.as_deref(), Some("wet, \"sticky\" clay"));
+
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data");
+    let field = measured::load(&dir.join("field-cone-index-summary.csv"), None)
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(field.rows.len(), 1);
+    let r = &field.rows[0];
+    assert_eq!(
+        r.condition.depth,
+        measured::Depth::Band {
+            from_m: 0.0,
+            to_m: 0.15
+        }
+    );
+    assert_eq!(r.values.len(), 1);
+    assert_eq!(r.values[0].observable, Observable::ConeIndex);
+    assert_eq!(r.values[0].value, 490.0);
+    assert_eq!(r.values[0].sd, None, "a range is not an sd");
+    let range = &field.sidecar.ranges[0];
+    assert_eq!((range.min, range.max), (450.0, 600.0));
+    assert_eq!(field.sidecar.sd["cone_index_kpa_sd"].method, "none");
+}
+
+/// A cone "simulator": 490 kPa times the seed scatter, for the calibrated field summary.
+struct AnalyticCone;
+
+impl Simulator for AnalyticCone {
+    fn simulate(&mut self, runs: &[RunRequest]) -> Vec<Result<Observed, String>> {
+        runs.iter()
+            .map(|r| {
+                Ok(Observed::default().with(
+                    Observable::ConeIndex,
+                    490.0 * seed_factor(r.seed, &r.condition, 3),
+                ))
+            })
+            .collect()
+    }
+}
+
+/// Calibrated on the field summary (2 parameters), the loop on the same data honestly says
+/// insufficient_data, and still reports the error before.
+#[test]
+fn the_field_summary_after_calibration_is_insufficient_data() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data");
+    let field = measured::load(&dir.join("field-cone-index-summary.csv"), None).unwrap();
+    let opts = LoopOptions {
+        calibrated_parameters: 2,
+        ..LoopOptions::default()
+    };
+    let o = run_loop(&mut AnalyticCone, &field, &opts).unwrap();
+    assert_eq!(o.verdict, Verdict::InsufficientData, "{}", o.reason);
+    assert!(o.error_before.fitted.mape_pct.is_some_and(|m| m < 5.0));
+    let skipped_or_ranked = o.ranking.len() + o.skipped.len();
+    assert_eq!(
+        skipped_or_ranked, 0,
+        "nothing is traced on insufficient data"
+    );
+}
+
+/// A numerical knob that moves the result more than the noise is reported first, and no
+/// effect is fitted as physics.
+#[test]
+fn a_numerical_problem_comes_before_physics() {
+    let s = synthetic(
+        Some(EffectSetting {
+            name: EffectName::DepthGradient,
+            magnitude: 5.0,
+        }),
+        false,
+        &BOTH,
+        &DEPTHS,
+        5,
+    );
+    let mut sim = AnalyticBin::new();
+    sim.knob_bias = Some((NumericalKnob::ParticleSize, 0.1));
+    let o = run_loop(&mut sim, &s.data, &LoopOptions::default()).unwrap();
+    println!("knob bias: {} ({})", o.verdict.as_str(), o.reason);
+    assert!(o.adequacy.checked && o.adequacy.problem);
+    assert!(
+        o.adequacy
+            .checks
+            .iter()
+            .any(|c| c.knob == NumericalKnob::ParticleSize && c.moved)
+    );
+    assert!(
+        o.adequacy
+            .checks
+            .iter()
+            .all(|c| c.knob != NumericalKnob::PassLength || !c.moved)
+    );
+    assert_eq!(o.verdict, Verdict::Unexplained);
+    assert!(o.fit.is_none() && o.reason.contains("numerical"));
+}
+
+/// report.json carries the contract's keys with the contract's names, and its schema lists
+/// them; the Markdown report and the SVG plots are written.
+#[test]
+fn the_report_follows_the_contract() {
+    let s = synthetic(
+        Some(EffectSetting {
+            name: EffectName::ContactDamping,
+            magnitude: 0.5,
+        }),
+        false,
+        &BOTH,
+        &DEPTHS,
+        9,
+    );
+    let o = run(&s.data);
+    let dir = std::env::temp_dir().join(format!("soilbin-loop-report-{}", std::process::id()));
+    let doc = report::write_report(&dir, &o, &s.data).unwrap();
+    let text = std::fs::read_to_string(dir.join("report.json")).unwrap();
+    let back: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(back["verdict"], doc["verdict"]);
+    assert_eq!(
+        back["ranking"].as_array().map(Vec::len),
+        doc["ranking"].as_array().map(Vec::len)
+    );
+    for key in [
+        "schema_version",
+        "verdict",
+        "effect",
+        "ranking",
+        "confounded_with",
+        "split",
+        "error_before",
+        "error_after",
+        "runs",
+        "wall_time_s",
+    ] {
+        assert!(doc.get(key).is_some(), "report.json lacks `{key}`");
+    }
+    assert_eq!(doc["verdict"], "effect", "{}", doc["reason"]);
+    for key in ["name", "magnitude", "unit", "std", "confidence"] {
+        assert!(doc["effect"].get(key).is_some(), "effect lacks `{key}`");
+    }
+    assert_eq!(doc["effect"]["name"], "contact_damping");
+    for r in doc["ranking"].as_array().unwrap() {
+        for key in ["name", "score", "amplitude", "p_null"] {
+            assert!(r.get(key).is_some(), "ranking entry lacks `{key}`");
+        }
+        assert!(EffectName::parse(r["name"].as_str().unwrap()).is_some());
+    }
+    for side in ["error_before", "error_after"] {
+        for set in ["fitted", "held_out"] {
+            for key in ["mape_pct", "rmse"] {
+                assert!(doc[side][set][key].is_number(), "{side}.{set}.{key}");
+            }
+        }
+    }
+    assert!(
+        doc["split"]["held_out"]
+            .as_array()
+            .is_some_and(|h| !h.is_empty())
+    );
+    assert!(doc["split"]["rule"]["kind"].is_string());
+    assert_eq!(doc["runs"].as_u64(), Some(o.runs as u64));
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("contact_damping") && md.contains("plots/residual_vs_depth_m.svg"));
+    for f in [
+        "measured_vs_simulated_draft_n.svg",
+        "measured_vs_simulated_vertical_n.svg",
+        "residual_vs_depth_m.svg",
+        "residual_vs_speed_m_s.svg",
+        "fit_chi2.svg",
+    ] {
+        let svg = std::fs::read_to_string(dir.join("plots").join(f)).unwrap();
+        let marks = if f == "fit_chi2.svg" {
+            "<polyline"
+        } else {
+            "<circle"
+        };
+        assert!(svg.starts_with("<svg") && svg.contains(marks), "{f}");
+    }
+    // KEEPTMP
+
+    let schema: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("api/report.schema.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let required: Vec<&str> = schema["required"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|v| v.as_str())
+        .collect();
+    for key in required {
+        assert!(
+            doc.get(key).is_some(),
+            "schema requires `{key}`, report lacks it"
+        );
+    }
+    let names: Vec<&str> = schema["$defs"]["effect_name"]["enum"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|v| v.as_str())
+        .collect();
+    let ours: Vec<&str> = EffectName::ALL.iter().map(|e| e.as_str()).collect();
+    assert_eq!(names, ours);
+}
+
+/// Signatures and the fit on one of the three seeds (common random numbers: differences from
+/// the baseline on that same seed): about a third of the runs, the same answer.
+#[test]
+fn signatures_on_one_seed_find_the_same_effect() {
+    let truth = 3000.0;
+    let s = synthetic(
+        Some(EffectSetting {
+            name: EffectName::ToolAdhesion,
+            magnitude: truth,
+        }),
+        false,
+        &BOTH,
+        &DEPTHS,
+        77,
+    );
+    let full = run(&s.data);
+    let opts = LoopOptions {
+        trace_seeds: Some(1),
+        ..LoopOptions::default()
+    };
+    let o = run_loop(&mut AnalyticBin::new(), &s.data, &opts).unwrap();
+    println!(
+        "all seeds: {:?} in {} runs; one trace seed: {:?} in {} runs {:?}",
+        full.effect, full.runs, o.effect, o.runs, o.runs_by_stage
+    );
+    assert_eq!(o.verdict, Verdict::Effect, "{}", o.reason);
+    let e = o.effect.as_ref().unwrap();
+    assert_eq!(e.name, EffectName::ToolAdhesion);
+    assert!((e.magnitude - truth).abs() <= 2.0 * e.std);
+    assert!(2 * o.runs < full.runs);
+    let opts = LoopOptions {
+        trace_seeds: Some(4),
+        ..LoopOptions::default()
+    };
+    let err = run_loop(&mut AnalyticBin::new(), &s.data, &opts).unwrap_err();
+    assert!(err.to_string().contains("trace_seeds"));
+}
