@@ -104,6 +104,16 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
         summary["per_part"] = Value::Object(per);
         if !meta.facts.is_null() {
             summary["placement"] = meta.facts.clone();
+            let gamma = out
+                .bed
+                .as_ref()
+                .map(|b| b.bulk_density_kg_m3)
+                .unwrap_or(1500.0)
+                * w.params.gravity.length();
+            if let Some((an, extra)) = analytic_envelope(&meta.facts, gamma, mean_radius(w)) {
+                summary["analytical"] = an;
+                warnings.extend(extra);
+            }
         }
     }
     if let Some((k, cone)) = out
@@ -157,6 +167,22 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
         }
     }
     let mut san = sanity(w, out.series.primary.is_some());
+    if let Some(b) = &out.bed {
+        let g = w.params.gravity.length();
+        san["bed_unit_weight_n_m3"] = json!(b.bulk_density_kg_m3 * g);
+        if let Some(f) = prov.scenario.soil.field_bulk_density_kg_m3 {
+            let ratio = b.bulk_density_kg_m3 / f;
+            san["bed_over_field_unit_weight"] = json!(ratio);
+            if !(0.8..=1.25).contains(&ratio) {
+                warnings.push(format!(
+                    "the bed's unit weight ({:.0} N/m^3) is {ratio:.2} times the field's ({:.0} \
+                     N/m^3): overburden-driven forces scale with it",
+                    b.bulk_density_kg_m3 * g,
+                    f * g
+                ));
+            }
+        }
+    }
     if let Some(arr) = san["warnings"].as_array_mut() {
         for wmsg in warnings {
             arr.push(json!(wmsg));
@@ -178,6 +204,96 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
             "scenario": prov.scenario,
         },
     })
+}
+
+/// The analytical draft beside the DEM result (Reece's wedge with the Godwin-Spoor width and
+/// the speed term), for the study's soil and for the same soil without cohesion, with the
+/// bed's own unit weight; and warnings on the bin's width against the failure zone and on
+/// the tool's size against the particles'.
+fn analytic_envelope(facts: &Value, gamma_n_m3: f64, mean_r: f64) -> Option<(Value, Vec<String>)> {
+    use crate::analytics::godwin_spoor::{NarrowTineInput, narrow_tine};
+    use crate::analytics::reece::ReeceInput;
+    let kind = facts["kind"].as_str()?;
+    let (width, rake) = match kind {
+        "blade" => (facts["width_m"].as_f64()?, facts["rake_deg"].as_f64()?),
+        "rolling_tine" => (facts["blade_width_m"].as_f64()?, 90.0),
+        _ => return None,
+    };
+    let depth = facts["depth_m"].as_f64()?;
+    let speed = facts["speed_m_s"].as_f64()?;
+    let mut out = serde_json::Map::new();
+    let mut warnings = Vec::new();
+    let mut rupture = f64::NAN;
+    for (label, c) in [
+        ("study_soil_c2000_phi28", 2000.0),
+        ("cohesionless_phi28", 0.0),
+    ] {
+        let input = NarrowTineInput {
+            wedge: ReeceInput {
+                rake_deg: rake,
+                phi_deg: 28.0,
+                delta_deg: 0.42f64.atan().to_degrees(),
+                gamma_n_m3,
+                cohesion_pa: c,
+                adhesion_pa: 0.0,
+                surcharge_pa: 0.0,
+                depth_m: depth,
+                width_m: width,
+                speed_m_s: speed,
+            },
+            ..NarrowTineInput::default()
+        };
+        if let Ok(r) = narrow_tine(&input) {
+            rupture = r.rupture_distance_m;
+            out.insert(
+                label.into(),
+                json!({
+                    "draft_n": r.draft_n,
+                    "vertical_n": -r.vertical_n,
+                    "speed_term_n": r.speed_term_n,
+                    "effective_width_m": r.effective_width_m,
+                    "critical_depth_m": r.critical_depth_m,
+                    "rupture_distance_m": r.rupture_distance_m,
+                }),
+            );
+        }
+    }
+    out.insert(
+        "note".into(),
+        json!(format!(
+            "Reece wedge with the Godwin-Spoor effective width and the speed term (physics.md), \
+             width {width} m, rake {rake} deg, depth {depth} m, {speed} m/s, tan(delta) 0.42, \
+             the bed's unit weight {gamma_n_m3:.0} N/m^3; vertical positive up; for a rolling \
+             tine an envelope of one blade held upright, not a prediction"
+        )),
+    );
+    // The failure zone against the bin: half the tool width plus the rupture distance.
+    if let (Some(y), Some(lo), Some(hi)) = (
+        facts["lateral_position_m"].as_f64(),
+        facts["bin_lo_m"][1].as_f64(),
+        facts["bin_hi_m"][1].as_f64(),
+    ) {
+        let half_bin = (y - lo).min(hi - y);
+        let zone = 0.5 * width + rupture;
+        out.insert("failure_zone_half_width_m".into(), json!(zone));
+        out.insert("bin_half_width_m".into(), json!(half_bin));
+        if zone.is_finite() && zone > half_bin {
+            warnings.push(format!(
+                "the analytical failure zone reaches {zone:.3} m to the side of the tool, beyond \
+                 the bin's half-width {half_bin:.3} m: the side walls confine the soil (widen the \
+                 bin or use periodic sides)"
+            ));
+        }
+    }
+    let ratio = width / (2.0 * mean_r);
+    out.insert("tool_width_over_particle_diameter".into(), json!(ratio));
+    if ratio < 3.0 {
+        warnings.push(format!(
+            "the tool is {ratio:.1} mean particle diameters wide: the forces are particle-scale \
+             (want >= 3)"
+        ));
+    }
+    Some((Value::Object(out), warnings))
 }
 
 fn mean_radius(w: &crate::engine::World) -> f64 {

@@ -119,6 +119,10 @@ pub struct Soil {
     pub ks_n_m: Field,
     /// Ball friction coefficient [-].
     pub mu: Field,
+    /// Bulk density of the field soil this bed stands for [kg/m^3], if known: the sanity
+    /// report sets the bed's unit weight against it.
+    #[serde(default)]
+    pub field_bulk_density_kg_m3: Option<f64>,
 }
 
 /// Radius range [m], uniform in radius.

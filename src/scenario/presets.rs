@@ -429,6 +429,12 @@ fn place_tine(t: &RollingTineTool, at: &Placement, cell: f64) -> PlacedTool {
             "offset_deg": t.offset_deg,
             "slip": t.slip,
             "tine_spacing_m": t.tine_spacing_m,
+            "blade_width_m": g.blade_width_m,
+            "lateral_position_m": y,
+            "bin_lo_m": at.bin_lo,
+            "bin_hi_m": at.bin_hi,
+            "surface_z_m": at.surface_z,
+            "speed_m_s": v,
         }),
     }
 }
@@ -477,6 +483,11 @@ fn place_blade(b: &BladeTool, at: &Placement, cell: f64) -> PlacedTool {
             "width_m": b.blade.width_m,
             "rake_deg": b.blade.rake_deg,
             "pass_start_s": t_in,
+            "lateral_position_m": y,
+            "bin_lo_m": at.bin_lo,
+            "bin_hi_m": at.bin_hi,
+            "surface_z_m": at.surface_z,
+            "speed_m_s": v,
         }),
     }
 }

@@ -133,6 +133,9 @@ fn validate_soil(s: &Soil) -> Result<(), FieldError> {
     validate_field("soil.kn_n_m", &s.kn_n_m, 0.0, 1e12, true, "N/m")?;
     validate_field("soil.ks_n_m", &s.ks_n_m, 0.0, 1e12, false, "N/m")?;
     validate_field("soil.mu", &s.mu, 0.0, 10.0, false, "")?;
+    if let Some(r) = s.field_bulk_density_kg_m3 {
+        in_range_open_low("soil.field_bulk_density_kg_m3", r, 0.0, 1e5, "kg/m^3")?;
+    }
     match &s.packing {
         Packing::LammpsData { path } => {
             if path.is_empty() {
