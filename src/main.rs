@@ -83,6 +83,63 @@ enum Cmd {
         #[arg(long)]
         cache_dir: Option<PathBuf>,
     },
+    /// The measured-data loop: residual, the missing effect, the error before and after.
+    Loop {
+        /// Measured CSV (contracts.md columns).
+        #[arg(long)]
+        measured: PathBuf,
+        /// Sidecar JSON (default: beside the CSV).
+        #[arg(long)]
+        sidecar: Option<PathBuf>,
+        /// Base scenario JSON (first tool a preset).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Output folder (report.json, report.md, plots/).
+        #[arg(long)]
+        out: PathBuf,
+        /// First packing seed (seeds S, S+1, S+2).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// `default` (the base as given), `coarse` (balls x1.5) or `test`.
+        #[arg(long, value_enum, default_value_t = soilbin::study::loop_cli::LoopFidelity::Default)]
+        fidelity: soilbin::study::loop_cli::LoopFidelity,
+        /// Runs at once, one thread each (default: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Bed cache folder.
+        #[arg(long)]
+        cache_dir: Option<PathBuf>,
+    },
+    /// Calibrate ball and bond stiffness on a log grid against a measured cone index.
+    Calibrate {
+        /// Measured CSV with a cone_index_kpa row (and its sidecar beside it).
+        #[arg(long)]
+        measured: PathBuf,
+        /// Base cone scenario JSON.
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Ball stiffnesses kn = ks [N/m], comma separated (default 5 from 5e3 to 5e4).
+        #[arg(long, value_delimiter = ',')]
+        kn: Vec<f64>,
+        /// Bond stiffnesses kn_bar = ks_bar [Pa/m], comma separated (default 8 from 1e2 to 1e9).
+        #[arg(long, value_delimiter = ',')]
+        kn_bar: Vec<f64>,
+        /// Packing seeds per grid point.
+        #[arg(long, default_value_t = 2)]
+        seeds: u64,
+        /// Runs at once, one thread each (default: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// `study` (as given) or `coarse` (balls x1.5).
+        #[arg(long, value_enum, default_value_t = soilbin::study::loop_cli::LoopFidelity::Study)]
+        fidelity: soilbin::study::loop_cli::LoopFidelity,
+        /// Bed cache folder.
+        #[arg(long)]
+        cache_dir: Option<PathBuf>,
+    },
     /// The canonical speed benchmark (see benches/data/README.md).
     Bench {
         /// LAMMPS granular data file of the bed.
@@ -142,6 +199,48 @@ fn main() -> ExitCode {
             action,
             &cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir),
         ),
+        Cmd::Loop {
+            measured,
+            sidecar,
+            scenario,
+            out,
+            seed,
+            fidelity,
+            threads,
+            cache_dir,
+        } => soilbin::study::loop_cli::loop_command(&soilbin::study::loop_cli::LoopArgs {
+            measured,
+            sidecar,
+            scenario,
+            out,
+            seed,
+            fidelity,
+            threads,
+            cache_dir: cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir),
+        }),
+        Cmd::Calibrate {
+            measured,
+            scenario,
+            out,
+            kn,
+            kn_bar,
+            seeds,
+            threads,
+            fidelity,
+            cache_dir,
+        } => {
+            soilbin::study::loop_cli::calibrate_command(&soilbin::study::loop_cli::CalibrateArgs {
+                measured,
+                scenario,
+                out,
+                kn,
+                kn_bar,
+                seeds,
+                threads,
+                fidelity,
+                cache_dir: cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir),
+            })
+        }
         Cmd::Bench {
             data,
             steps,

@@ -1,15 +1,19 @@
 //! Runs of scenarios as a user submits them: one scenario written to an output folder
-//! (the path the CLI and the service share), and later sweeps and studies of many runs.
+//! (the path the CLI and the service share), sweeps, the bed cache, the reproduction of the
+//! study, measured data, calibration and the residual loop.
 
 pub mod bed_cache;
-pub mod execute;
-pub mod reproduction;
-pub mod sweep;
-
-pub use execute::{ExecOptions, Executed, execute_scenario};
+pub mod calibration;
+pub mod dem_simulator;
 pub mod effects;
+pub mod execute;
+pub mod loop_cli;
 pub mod loop_stats;
 pub mod measured;
 pub mod report;
+pub mod reproduction;
 pub mod residual_loop;
 pub mod split;
+pub mod sweep;
+
+pub use execute::{ExecOptions, Executed, execute_scenario};

@@ -103,6 +103,8 @@ pub fn reproduce(
         let dir = runs_dir.join(label.replace([' ', '/', '=', ','], "_"));
         eprintln!("reproduce: {label}");
         let ex = execute_scenario(&sc, &o.examples, &dir, pool, obs, &exec)?;
+        // The time series are large; rerun the scenario in result.json to get them back.
+        let _ = std::fs::remove_file(dir.join("timeseries.csv"));
         if let Status::Unstable(r) = &ex.status {
             eprintln!("reproduce: {label} went unstable: {r}");
         }
@@ -499,12 +501,31 @@ fn write_report(
                 .unwrap_or(f64::NAN)
         );
     }
+    let find = |d: &str, b: &str| {
+        amb.iter()
+            .find(|(dl, bl, _)| dl == d && bl.starts_with(b))
+            .map(|(_, _, r)| (stat(&r.doc, "draft_n"), stat(&r.doc, "vertical_n")))
+            .unwrap_or((f64::NAN, f64::NAN))
+    };
+    let d0 = "contact dashpots beta = 1, no tension";
+    let (pa, pb) = (find(d0, "kn_bar per area"), find(d0, "per bond"));
+    let la = find("local damping alpha = 0.7", "kn_bar per area");
     let _ = writeln!(
         md,
-        "\nRead per bond (1e3 N/m per bond, a tenth of a ball's spring) the bonds hold the bed \
-         together and break at sub-millimetre stretch: the soil becomes cohesive and the tine \
-         forces change accordingly. Local damping (PFC's customary 0.7) biases the dynamic \
-         forces of a moving tool. The table shows how far each reading moves the answer.\n"
+        "\nRead per bond (1e3 N/m per bond, a tenth of a ball's spring) the bonds are stiff \
+         enough to matter and break at sub-millimetre stretch: the table counts the bonds the \
+         tine broke. With dashpots beta = 1 (no tension) that reading moves the draft from \
+         {:.1} N to {:.1} N ({:+.0}%) and the vertical force from {:.1} N to {:.1} N. Local \
+         damping alpha = 0.7 instead of the dashpots gives a draft of {:.1} N ({:+.0}%); it \
+         biases the dynamic forces of a moving tool. Differences smaller than the between-seed \
+         std of the depth table are not resolved by these single-seed runs.\n",
+        pa.0,
+        pb.0,
+        100.0 * (pb.0 - pa.0) / pa.0,
+        pa.1,
+        pb.1,
+        la.0,
+        100.0 * (la.0 - pa.0) / pa.0
     );
     let _ = writeln!(
         md,

@@ -1,0 +1,882 @@
+//! A [`Simulator`] that answers the loop's [`RunRequest`]s by running real DEM scenarios.
+//!
+//! Each request becomes a scenario: the base scenario (a JSON document whose first tool is
+//! a preset: `rolling_tine`, `blade` or `cone_penetrometer`) at the request's condition
+//! (depth, speed, offset angle set on `tools.0.preset.*`), the request's seed as packing
+//! seed, the numerical knob scaled, and the effect's knob turned (see [`apply_effect`] and
+//! [`crate::study::effects`]). Observables come from the run's `result.json` summary: the
+//! mean draft, vertical and lateral force [N], and for a cone the mean of the cone-index
+//! readings [kPa] inside the requested depth band.
+//!
+//! Beds: every run goes through the settled-bed cache. By default ([`BedReuse::Base`]) a run
+//! with an effect switched on runs on the bed of the same scenario *without* the effect
+//! (the baseline's own bed for that seed: common random numbers), so that a signature is the
+//! effect's response and not a new packing. The knobs that enter the bed's hash are the soil
+//! (`soil.*`: stiffness fields of `depth_gradient`, the radius range of `particle_size`),
+//! the contact law (`contact.*`: `rolling_resistance`, `contact_damping`) and the bin
+//! (`bin_width`); tool knobs (`tool_adhesion`, `rolling_slip`, `offset_angle`, the
+//! condition, `pass_length`) and bond knobs (`cohesion`) do not. With [`BedReuse::Own`] each
+//! run settles its own bed with its own contact law (a new packing per effect).
+//!
+//! A batch runs `threads` requests at once, each on a one-thread pool; identical scenarios
+//! (within a batch and across calls) are run once: a memo keyed by the canonical JSON of
+//! the final scenario and its bed holds every summary for the life of the simulator.
+
+use super::bed_cache::BedCache;
+use super::effects::EffectName;
+use super::measured::{Condition, Depth, Observable};
+use super::residual_loop::{
+    EffectSetting, LoopProgress, NumericalKnob, NumericsChange, Observed, RunRequest, Simulator,
+};
+use super::sweep::set_path;
+use crate::output::{Provenance, result_json};
+use crate::runner::bed::{BedOutcome, generate_bed};
+use crate::runner::{self, Quiet, Status};
+use crate::scenario::Scenario;
+use crate::scenario::bed::{bed_definition, bed_hash};
+use serde_json::{Value, json};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+/// The friction angle phi of the cohesion effect's bond strengths, sigma_bar = c cot(phi)
+/// [deg] (the study's soil, physics.md).
+pub const COHESION_PHI_DEG: f64 = 28.0;
+
+/// The adhesion rupture gap s_a of the `tool_adhesion` effect, as a fraction of the smallest
+/// ball radius [-].
+pub const ADHESION_GAP_OF_MIN_RADIUS: f64 = 0.2;
+
+/// Which bed a run with an effect switched on stands on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum BedReuse {
+    /// The bed of the same scenario without the effect (common random numbers).
+    #[default]
+    Base,
+    /// Its own bed, settled with its own soil and contact law.
+    Own,
+}
+
+/// Settings of a [`DemSimulator`].
+#[derive(Clone, Debug)]
+pub struct DemOptions {
+    /// Requests run at once, each on one thread (0: all cores).
+    pub threads: usize,
+    /// The settled-bed cache folder.
+    pub cache_dir: PathBuf,
+    /// Which bed an effect runs on.
+    pub bed_reuse: BedReuse,
+    /// The numerical knobs offered to the adequacy check (None: every knob the tool has).
+    pub knobs: Option<Vec<NumericalKnob>>,
+    /// Progress lines on stderr.
+    pub verbose: bool,
+}
+
+impl DemOptions {
+    /// Defaults: all cores, bed reuse, every knob, quiet.
+    pub fn new(cache_dir: impl Into<PathBuf>) -> Self {
+        DemOptions {
+            threads: 0,
+            cache_dir: cache_dir.into(),
+            bed_reuse: BedReuse::Base,
+            knobs: None,
+            verbose: false,
+        }
+    }
+}
+
+/// The kind of the base scenario's first tool.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ToolKind {
+    /// `rolling_tine`.
+    RollingTine,
+    /// `blade`.
+    Blade,
+    /// `cone_penetrometer`.
+    Cone,
+}
+
+/// What one scenario run left: its summary, or why it failed.
+type Memo = HashMap<String, Result<Value, String>>;
+
+/// The DEM-backed simulator.
+pub struct DemSimulator {
+    base: Value,
+    base_dir: PathBuf,
+    tool: ToolKind,
+    opts: DemOptions,
+    memo: Memo,
+    runs_executed: usize,
+    run_seconds: f64,
+}
+
+impl DemSimulator {
+    /// A simulator on `base` (a scenario document; relative paths resolve against
+    /// `base_dir`). Err when the base is not a valid scenario with a preset tool first and a
+    /// generated bed.
+    pub fn new(base: Value, base_dir: &Path, opts: DemOptions) -> Result<Self, String> {
+        let sc: Scenario =
+            serde_json::from_value(base.clone()).map_err(|e| format!("base scenario: {e}"))?;
+        crate::scenario::validate::validate(&sc).map_err(|e| format!("base scenario: {e}"))?;
+        let kind = base
+            .pointer("/tools/0/preset/kind")
+            .and_then(Value::as_str)
+            .ok_or("base scenario: the first tool must be a preset (tools.0.preset.kind)")?;
+        let tool = match kind {
+            "rolling_tine" => ToolKind::RollingTine,
+            "blade" => ToolKind::Blade,
+            "cone_penetrometer" => ToolKind::Cone,
+            k => {
+                return Err(format!(
+                    "base scenario: tools.0.preset.kind `{k}` is not supported"
+                ));
+            }
+        };
+        if base.pointer("/soil/packing/kind").and_then(Value::as_str) != Some("bed") {
+            return Err("base scenario: soil.packing must be a generated `bed`".into());
+        }
+        Ok(DemSimulator {
+            base,
+            base_dir: base_dir.to_path_buf(),
+            tool,
+            opts,
+            memo: HashMap::new(),
+            runs_executed: 0,
+            run_seconds: 0.0,
+        })
+    }
+
+    /// The base scenario document.
+    pub fn base(&self) -> &Value {
+        &self.base
+    }
+
+    /// The base's tool kind.
+    pub fn tool(&self) -> ToolKind {
+        self.tool
+    }
+
+    /// Scenarios actually executed (memo hits excluded).
+    pub fn runs_executed(&self) -> usize {
+        self.runs_executed
+    }
+
+    /// Wall time spent in [`Simulator::simulate`] [s].
+    pub fn run_seconds(&self) -> f64 {
+        self.run_seconds
+    }
+
+    /// The scenario a request runs, and the scenario whose bed it stands on.
+    pub fn scenarios_for(&self, r: &RunRequest) -> Result<(Value, Value), String> {
+        let mut doc = self.base.clone();
+        set_path(&mut doc, "seed", json!(r.seed))?;
+        apply_condition(&mut doc, self.tool, &r.condition)?;
+        if let Some(n) = r.numerics {
+            apply_numerics(&mut doc, self.tool, n)?;
+        }
+        let bed_doc = doc.clone();
+        if let Some(e) = r.effect {
+            apply_effect(&mut doc, self.tool, e)?;
+        }
+        let bed_doc = match self.opts.bed_reuse {
+            BedReuse::Base => bed_doc,
+            BedReuse::Own => doc.clone(),
+        };
+        Ok((doc, bed_doc))
+    }
+
+    /// Run a list of (run scenario, bed scenario) pairs, memoised; summaries in order.
+    pub fn run_scenarios(&mut self, jobs: &[(Value, Value)]) -> Vec<Result<Value, String>> {
+        let start = Instant::now();
+        let mut keys = Vec::with_capacity(jobs.len());
+        let mut todo: Vec<(String, Scenario, Scenario)> = Vec::new();
+        let mut out: Vec<Option<Result<Value, String>>> = vec![None; jobs.len()];
+        for (i, (run, bed)) in jobs.iter().enumerate() {
+            match parse_pair(run, bed) {
+                Ok((key, rs, bs)) => {
+                    if !self.memo.contains_key(&key) && !todo.iter().any(|t| t.0 == key) {
+                        todo.push((key.clone(), rs, bs));
+                    }
+                    keys.push(Some(key));
+                }
+                Err(e) => {
+                    out[i] = Some(Err(e));
+                    keys.push(None);
+                }
+            }
+        }
+        let results = self.execute_all(&todo);
+        for ((key, _, _), res) in todo.into_iter().zip(results) {
+            self.memo.insert(key, res);
+        }
+        self.run_seconds += start.elapsed().as_secs_f64();
+        out.into_iter()
+            .zip(keys)
+            .map(|(o, k)| match (o, k) {
+                (Some(r), _) => r,
+                (None, Some(k)) => self
+                    .memo
+                    .get(&k)
+                    .cloned()
+                    .unwrap_or_else(|| Err("internal: run not memoised".into())),
+                (None, None) => Err("internal: no key".into()),
+            })
+            .collect()
+    }
+
+    fn execute_all(&mut self, todo: &[(String, Scenario, Scenario)]) -> Vec<Result<Value, String>> {
+        if todo.is_empty() {
+            return Vec::new();
+        }
+        let workers = if self.opts.threads == 0 {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        } else {
+            self.opts.threads
+        }
+        .clamp(1, todo.len());
+        let next = AtomicUsize::new(0);
+        let slots: Vec<Mutex<Option<Result<Value, String>>>> =
+            todo.iter().map(|_| Mutex::new(None)).collect();
+        let done = AtomicUsize::new(0);
+        let verbose = self.opts.verbose;
+        let cache = self.opts.cache_dir.clone();
+        let base_dir = self.base_dir.clone();
+        let t0 = Instant::now();
+        std::thread::scope(|s| {
+            for _ in 0..workers {
+                s.spawn(|| {
+                    let pool = match crate::cli::thread_pool(Some(1)) {
+                        Ok(p) => p,
+                        Err(e) => {
+                            // No pool: every remaining job fails with the reason.
+                            loop {
+                                let i = next.fetch_add(1, Ordering::SeqCst);
+                                let Some(slot) = slots.get(i) else { break };
+                                if let Ok(mut g) = slot.lock() {
+                                    *g = Some(Err(e.clone()));
+                                }
+                            }
+                            return;
+                        }
+                    };
+                    loop {
+                        let i = next.fetch_add(1, Ordering::SeqCst);
+                        let Some((_, run, bed)) = todo.get(i) else {
+                            break;
+                        };
+                        let res = run_on_bed(run, bed, &base_dir, &cache, &pool);
+                        if let Ok(mut g) = slots[i].lock() {
+                            *g = Some(res);
+                        }
+                        let d = done.fetch_add(1, Ordering::SeqCst) + 1;
+                        if verbose {
+                            eprintln!(
+                                "  dem run {d}/{} done ({:.1} s)",
+                                todo.len(),
+                                t0.elapsed().as_secs_f64()
+                            );
+                        }
+                    }
+                });
+            }
+        });
+        self.runs_executed += todo.len();
+        slots
+            .into_iter()
+            .map(|m| {
+                m.into_inner()
+                    .ok()
+                    .flatten()
+                    .unwrap_or_else(|| Err("run did not finish".into()))
+            })
+            .collect()
+    }
+}
+
+/// Parse both scenarios and form the memo key (canonical: the typed scenario's serialisation,
+/// so field order and defaults never make two equal runs look different).
+fn parse_pair(run: &Value, bed: &Value) -> Result<(String, Scenario, Scenario), String> {
+    let rs: Scenario = serde_json::from_value(run.clone()).map_err(|e| format!("scenario: {e}"))?;
+    let bs: Scenario = serde_json::from_value(bed.clone()).map_err(|e| format!("scenario: {e}"))?;
+    crate::scenario::validate::validate(&rs).map_err(|e| format!("scenario: {e}"))?;
+    let a = serde_json::to_string(&rs).map_err(|e| e.to_string())?;
+    let b = bed_hash(&bs).unwrap_or_default();
+    Ok((format!("{a}|bed:{b}"), rs, bs))
+}
+
+/// Run `run` on the settled bed of `bed` (from the cache or built now) inside `pool`; the
+/// result's `summary`, or why it failed.
+pub fn run_on_bed(
+    run: &Scenario,
+    bed: &Scenario,
+    base_dir: &Path,
+    cache_dir: &Path,
+    pool: &rayon::ThreadPool,
+) -> Result<Value, String> {
+    let (Some(hash), Some(def)) = (bed_hash(bed), bed_definition(bed)) else {
+        return Err("the scenario has no generated bed".into());
+    };
+    let mut stopped: Option<Status> = None;
+    let mut build = || -> Result<Option<crate::scenario::bed::BedSnapshot>, String> {
+        match pool
+            .install(|| generate_bed(bed, &mut Quiet, 0.3))
+            .map_err(|e| e.to_string())?
+        {
+            BedOutcome::Ready(b) => Ok(Some(*b)),
+            BedOutcome::Stopped(s) => {
+                stopped = Some(s);
+                Ok(None)
+            }
+        }
+    };
+    let got = BedCache::new(cache_dir).get_or_build(&hash, &def, &bed.name, &mut build)??;
+    let Some((snapshot, _cached)) = got else {
+        return Err(match stopped {
+            Some(Status::Unstable(r)) => format!("bed unstable: {r}"),
+            _ => "bed settling stopped".into(),
+        });
+    };
+    let built = crate::scenario::build::build_world_on_bed(run, base_dir, Some(&snapshot))
+        .map_err(|e| e.to_string())?;
+    let res = pool.install(|| runner::run(built, &mut Quiet));
+    if let Status::Unstable(r) = &res.status {
+        return Err(format!("unstable: {r}"));
+    }
+    let doc = result_json(
+        &res,
+        &Provenance {
+            threads: 1,
+            scenario: run.clone(),
+        },
+    );
+    Ok(doc.get("summary").cloned().unwrap_or(Value::Null))
+}
+
+/// Set the condition on the base: depth (tool depth, or the cone's push depth deep enough for
+/// the band), speed, offset angle.
+pub fn apply_condition(doc: &mut Value, tool: ToolKind, c: &Condition) -> Result<(), String> {
+    match tool {
+        ToolKind::RollingTine | ToolKind::Blade => {
+            let d = match c.depth {
+                Depth::At { depth_m } => depth_m,
+                Depth::Band { .. } => {
+                    return Err("a travelling tool's data need a depth_m, not a band".into());
+                }
+            };
+            set_path(doc, "tools.0.preset.depth_m", json!(d))?;
+            if let Some(v) = c.speed_m_s {
+                set_path(doc, "tools.0.preset.speed_m_s", json!(v))?;
+            }
+            if let Some(a) = c.offset_deg {
+                if tool == ToolKind::RollingTine {
+                    set_path(doc, "tools.0.preset.offset_deg", json!(a))?;
+                } else if a != 0.0 {
+                    return Err("a blade preset has no offset angle".into());
+                }
+            }
+        }
+        ToolKind::Cone => {
+            let bottom = match c.depth {
+                Depth::At { depth_m } => depth_m,
+                Depth::Band { to_m, .. } => to_m,
+            };
+            let cur = doc
+                .pointer("/tools/0/preset/cone/depth_m")
+                .and_then(Value::as_f64)
+                .unwrap_or(0.0);
+            if bottom > cur + 1e-12 {
+                set_path(doc, "tools.0.preset.cone.depth_m", json!(bottom))?;
+            }
+            if let Some(v) = c.speed_m_s {
+                set_path(doc, "tools.0.preset.cone.push_speed_m_s", json!(v))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn f64_at(doc: &Value, ptr: &str) -> Result<f64, String> {
+    doc.pointer(ptr)
+        .and_then(Value::as_f64)
+        .ok_or_else(|| format!("the scenario has no number at {ptr}"))
+}
+
+/// Scale a numerical knob: the bin's width across travel (and periodic sides), the radius
+/// range, or the travel over which forces are averaged.
+pub fn apply_numerics(doc: &mut Value, tool: ToolKind, n: NumericsChange) -> Result<(), String> {
+    if !(n.factor.is_finite() && n.factor > 0.0) {
+        return Err(format!("numerics factor {} must be > 0", n.factor));
+    }
+    match n.knob {
+        NumericalKnob::BinWidth => {
+            // Across travel (y); the cone's square bin in x and y.
+            let axes: &[usize] = if tool == ToolKind::Cone {
+                &[0, 1]
+            } else {
+                &[1]
+            };
+            for &k in axes {
+                for sect in ["container", "periodic"] {
+                    if doc.get(sect).is_some_and(|v| !v.is_null()) {
+                        let lo = f64_at(doc, &format!("/{sect}/lo_m/{k}"))?;
+                        let hi = f64_at(doc, &format!("/{sect}/hi_m/{k}"))?;
+                        set_path(
+                            doc,
+                            &format!("{sect}.hi_m.{k}"),
+                            json!(lo + n.factor * (hi - lo)),
+                        )?;
+                    }
+                }
+            }
+        }
+        NumericalKnob::ParticleSize => {
+            let a = f64_at(doc, "/soil/packing/radius_m/min")?;
+            let b = f64_at(doc, "/soil/packing/radius_m/max")?;
+            set_path(doc, "soil.packing.radius_m.min", json!(a * n.factor))?;
+            set_path(doc, "soil.packing.radius_m.max", json!(b * n.factor))?;
+        }
+        NumericalKnob::PassLength => {
+            if tool == ToolKind::Cone {
+                return Err("a cone has no pass length".into());
+            }
+            let t = f64_at(doc, "/tools/0/preset/travel_m")?;
+            set_path(doc, "tools.0.preset.travel_m", json!(t * n.factor))?;
+        }
+    }
+    Ok(())
+}
+
+/// The height of the bed's levelled top: the floor (container or periodic lo z) plus
+/// `soil.packing.depth_m` [m].
+pub fn bed_top_z(doc: &Value) -> Result<f64, String> {
+    let floor = doc
+        .pointer("/container/lo_m/2")
+        .or_else(|| doc.pointer("/periodic/lo_m/2"))
+        .and_then(Value::as_f64)
+        .unwrap_or(0.0);
+    Ok(floor + f64_at(doc, "/soil/packing/depth_m")?)
+}
+
+/// A number, or the error naming the field that is not a plain number.
+fn plain(doc: &Value, ptr: &str) -> Result<f64, String> {
+    doc.pointer(ptr).and_then(Value::as_f64).ok_or_else(|| {
+        format!("{ptr} must be a plain number for this effect (a property field cannot be scaled)")
+    })
+}
+
+/// Turn the effect's knob (effects.rs) on `doc` at the setting's magnitude. Magnitude 0 leaves
+/// the scenario unchanged (the catalogue's "0 = absent").
+///
+/// - `depth_gradient` g [1/m]: soil kn, ks (and a parallel bond's kn_bar, ks_bar, sigma_bar,
+///   tau_bar) become `linear_depth` fields with `per_m = g * value`, `surface_z` the bed's
+///   levelled top.
+/// - `rolling_resistance` mu_r: `contact.rolling_mu`.
+/// - `tool_adhesion` c_a [Pa]: `tools.0.preset.material.adhesion_pa`, with the rupture gap
+///   [`ADHESION_GAP_OF_MIN_RADIUS`] times the smallest radius.
+/// - `cohesion` c [Pa]: parallel bonds sigma_bar = c cot(28 deg), tau_bar = c, per-bond
+///   stiffness kn = ks = K^n (each bond's spring equals the ball stiffness, r_k = 1), the
+///   base's radius multiplier (0.5 without bonds).
+/// - `contact_damping` beta: critical dashpots with the base's ratios plus beta on both the
+///   normal and the shear part (the catalogue's dashpot where the base has none).
+/// - `rolling_slip` s: `tools.0.preset.slip` plus s (rolling tine only).
+/// - `offset_angle` theta [deg]: `tools.0.preset.offset_deg` plus theta (rolling tine only).
+pub fn apply_effect(doc: &mut Value, tool: ToolKind, e: EffectSetting) -> Result<(), String> {
+    let m = e.magnitude;
+    if !m.is_finite() {
+        return Err(format!("{} magnitude {m} is not finite", e.name));
+    }
+    if m == 0.0 {
+        return Ok(());
+    }
+    match e.name {
+        EffectName::DepthGradient => {
+            let top = bed_top_z(doc)?;
+            let field = |x: f64| json!({"kind": "linear_depth", "at_surface": x, "per_m": m * x, "surface_z": top});
+            for key in ["kn_n_m", "ks_n_m"] {
+                let x = plain(doc, &format!("/soil/{key}"))?;
+                set_path(doc, &format!("soil.{key}"), field(x))?;
+            }
+            if doc.pointer("/bonds/kind").and_then(Value::as_str) == Some("parallel") {
+                for key in ["kn_pa_m", "ks_pa_m", "tensile_pa", "shear_pa"] {
+                    let x = plain(doc, &format!("/bonds/{key}"))?;
+                    set_path(doc, &format!("bonds.{key}"), field(x))?;
+                }
+            }
+        }
+        EffectName::RollingResistance => {
+            if m < 0.0 {
+                return Err("rolling_resistance must be >= 0".into());
+            }
+            let base = doc
+                .pointer("/contact/rolling_mu")
+                .and_then(Value::as_f64)
+                .unwrap_or(0.0);
+            ensure_object(doc, "contact");
+            set_path(doc, "contact.rolling_mu", json!(base + m))?;
+        }
+        EffectName::ToolAdhesion => {
+            if m < 0.0 {
+                return Err("tool_adhesion must be >= 0".into());
+            }
+            if doc.pointer("/tools/0/preset/material").is_none() {
+                set_path(
+                    doc,
+                    "tools.0.preset.material",
+                    json!({"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.42}),
+                )?;
+            }
+            let rmin = f64_at(doc, "/soil/packing/radius_m/min")?;
+            set_path(doc, "tools.0.preset.material.adhesion_pa", json!(m))?;
+            set_path(
+                doc,
+                "tools.0.preset.material.adhesion_gap_m",
+                json!(ADHESION_GAP_OF_MIN_RADIUS * rmin),
+            )?;
+        }
+        EffectName::Cohesion => {
+            if m < 0.0 {
+                return Err("cohesion must be >= 0".into());
+            }
+            let kn = plain(doc, "/soil/kn_n_m")?;
+            let lambda = doc
+                .pointer("/bonds/radius_mult")
+                .and_then(Value::as_f64)
+                .unwrap_or(0.5);
+            let cot = 1.0 / COHESION_PHI_DEG.to_radians().tan();
+            set_path(
+                doc,
+                "bonds",
+                json!({"kind": "parallel", "kn_pa_m": kn, "ks_pa_m": kn,
+                       "tensile_pa": m * cot, "shear_pa": m, "radius_mult": lambda,
+                       "stiffness_basis": "per_bond"}),
+            )?;
+        }
+        EffectName::ContactDamping => {
+            if m < 0.0 {
+                return Err("contact_damping must be >= 0".into());
+            }
+            let (bn, bs) = match doc.pointer("/contact/dashpot/kind").and_then(Value::as_str) {
+                Some("critical") => (
+                    doc.pointer("/contact/dashpot/beta_n")
+                        .and_then(Value::as_f64)
+                        .unwrap_or(0.0),
+                    doc.pointer("/contact/dashpot/beta_s")
+                        .and_then(Value::as_f64)
+                        .unwrap_or(0.0),
+                ),
+                None | Some("none") => (0.0, 0.0),
+                Some(k) => {
+                    return Err(format!(
+                        "contact_damping needs critical (or no) dashpots, not `{k}`"
+                    ));
+                }
+            };
+            ensure_object(doc, "contact");
+            set_path(
+                doc,
+                "contact.dashpot",
+                json!({"kind": "critical", "beta_n": bn + m, "beta_s": bs + m}),
+            )?;
+        }
+        EffectName::RollingSlip | EffectName::OffsetAngle => {
+            if tool != ToolKind::RollingTine {
+                return Err(format!("{} needs a rolling tine", e.name));
+            }
+            let key = if e.name == EffectName::RollingSlip {
+                "slip"
+            } else {
+                "offset_deg"
+            };
+            let base = doc
+                .pointer(&format!("/tools/0/preset/{key}"))
+                .and_then(Value::as_f64)
+                .unwrap_or(0.0);
+            set_path(doc, &format!("tools.0.preset.{key}"), json!(base + m))?;
+        }
+    }
+    Ok(())
+}
+
+fn ensure_object(doc: &mut Value, key: &str) {
+    if let Some(o) = doc.as_object_mut() {
+        let slot = o.entry(key.to_string()).or_insert_with(|| json!({}));
+        if !slot.is_object() {
+            *slot = json!({});
+        }
+    }
+}
+
+/// The observables of a request from a run's summary. A cone index of a band is the mean of
+/// the readings whose depth lies in the band (inclusive, 1 mm tolerance); of one depth, the
+/// reading nearest it.
+pub fn observed_from_summary(
+    summary: &Value,
+    c: &Condition,
+    observables: &[Observable],
+) -> Result<Observed, String> {
+    let mut o = Observed::default();
+    for &ob in observables {
+        let v = match ob {
+            Observable::Draft | Observable::Vertical | Observable::Lateral => {
+                let key = ob.column();
+                summary
+                    .pointer(&format!("/{key}/mean"))
+                    .and_then(Value::as_f64)
+                    .ok_or_else(|| format!("the run gives no {key}"))?
+            }
+            Observable::ConeIndex => cone_in(summary, &c.depth)?,
+        };
+        o = o.with(ob, v);
+    }
+    Ok(o)
+}
+
+/// The cone index [kPa] of a depth or band from `summary.cone_index`.
+pub fn cone_in(summary: &Value, depth: &Depth) -> Result<f64, String> {
+    let list: Vec<(f64, f64)> = summary
+        .get("cone_index")
+        .and_then(Value::as_array)
+        .ok_or("the run gives no cone_index")?
+        .iter()
+        .filter_map(|r| Some((r.get("depth_m")?.as_f64()?, r.get("kpa")?.as_f64()?)))
+        .collect();
+    if list.is_empty() {
+        return Err("the run's cone_index is empty".into());
+    }
+    const TOL: f64 = 1e-3;
+    match *depth {
+        Depth::Band { from_m, to_m } => {
+            let v: Vec<f64> = list
+                .iter()
+                .filter(|(d, _)| *d >= from_m - TOL && *d <= to_m + TOL)
+                .map(|x| x.1)
+                .collect();
+            if v.is_empty() {
+                return Err(format!("no cone-index reading in {from_m}-{to_m} m"));
+            }
+            Ok(v.iter().sum::<f64>() / v.len() as f64)
+        }
+        Depth::At { depth_m } => list
+            .iter()
+            .min_by(|a, b| (a.0 - depth_m).abs().total_cmp(&(b.0 - depth_m).abs()))
+            .filter(|(d, _)| (d - depth_m).abs() <= 0.0125 + TOL)
+            .map(|x| x.1)
+            .ok_or_else(|| format!("no cone-index reading near {depth_m} m")),
+    }
+}
+
+impl Simulator for DemSimulator {
+    fn simulate(&mut self, runs: &[RunRequest]) -> Vec<Result<Observed, String>> {
+        let mut jobs = Vec::with_capacity(runs.len());
+        let mut pre: Vec<Option<String>> = Vec::with_capacity(runs.len());
+        for r in runs {
+            match self.scenarios_for(r) {
+                Ok(p) => {
+                    jobs.push(p);
+                    pre.push(None);
+                }
+                Err(e) => {
+                    jobs.push((Value::Null, Value::Null));
+                    pre.push(Some(e));
+                }
+            }
+        }
+        let valid: Vec<usize> = (0..runs.len()).filter(|&i| pre[i].is_none()).collect();
+        let sub: Vec<(Value, Value)> = valid.iter().map(|&i| jobs[i].clone()).collect();
+        let mut res = self.run_scenarios(&sub).into_iter();
+        let mut summaries: Vec<Option<Result<Value, String>>> = vec![None; runs.len()];
+        for &i in &valid {
+            summaries[i] = res.next();
+        }
+        runs.iter()
+            .zip(summaries)
+            .zip(pre)
+            .map(|((r, s), p)| match (p, s) {
+                (Some(e), _) => Err(e),
+                (None, Some(Ok(summary))) => {
+                    observed_from_summary(&summary, &r.condition, &r.observables)
+                }
+                (None, Some(Err(e))) => Err(e),
+                (None, None) => Err("internal: no result".into()),
+            })
+            .collect()
+    }
+
+    fn supports(&self, effect: EffectName) -> bool {
+        match effect {
+            EffectName::RollingSlip | EffectName::OffsetAngle => self.tool == ToolKind::RollingTine,
+            EffectName::DepthGradient => {
+                self.base
+                    .pointer("/soil/kn_n_m")
+                    .is_some_and(Value::is_number)
+                    && self
+                        .base
+                        .pointer("/soil/ks_n_m")
+                        .is_some_and(Value::is_number)
+            }
+            EffectName::Cohesion => self
+                .base
+                .pointer("/soil/kn_n_m")
+                .is_some_and(Value::is_number),
+            _ => true,
+        }
+    }
+
+    fn numerical_knobs(&self) -> Vec<NumericalKnob> {
+        let all = match self.tool {
+            ToolKind::Cone => vec![NumericalKnob::BinWidth, NumericalKnob::ParticleSize],
+            _ => {
+                let mut v = vec![NumericalKnob::BinWidth, NumericalKnob::ParticleSize];
+                if self
+                    .base
+                    .pointer("/tools/0/preset/travel_m")
+                    .is_some_and(Value::is_number)
+                {
+                    v.push(NumericalKnob::PassLength);
+                }
+                v
+            }
+        };
+        match &self.opts.knobs {
+            Some(k) => all.into_iter().filter(|x| k.contains(x)).collect(),
+            None => all,
+        }
+    }
+
+    fn progress(&mut self, p: &LoopProgress) {
+        if self.opts.verbose {
+            eprintln!(
+                "[loop] {}: {} runs ({} done so far): {}",
+                p.stage.as_str(),
+                p.batch,
+                p.runs_done,
+                p.message
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn base() -> Value {
+        json!({"name": "t", "seed": 1,
+            "soil": {"packing": {"kind": "bed", "radius_m": {"min": 0.005, "max": 0.008}, "depth_m": 0.06},
+                     "kn_n_m": 1e4, "ks_n_m": 1e4, "mu": 0.5},
+            "bonds": {"kind": "parallel", "kn_pa_m": 1e3, "ks_pa_m": 1e3, "tensile_pa": 3761, "shear_pa": 2000},
+            "contact": {"dashpot": {"kind": "critical", "beta_n": 0.3}},
+            "container": {"lo_m": [0, 0, 0.01], "hi_m": [0.25, 0.1, 0.3],
+                          "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.42}},
+            "tools": [{"name": "b", "preset": {"kind": "blade", "depth_m": 0.03, "speed_m_s": 0.5, "travel_m": 0.08}}],
+            "run": {}})
+    }
+
+    #[test]
+    fn knobs_set_the_documented_fields() {
+        let mut d = base();
+        apply_effect(
+            &mut d,
+            ToolKind::Blade,
+            EffectSetting {
+                name: EffectName::DepthGradient,
+                magnitude: 4.0,
+            },
+        )
+        .unwrap();
+        assert_eq!(d["soil"]["kn_n_m"]["per_m"], json!(4e4));
+        assert!((d["soil"]["kn_n_m"]["surface_z"].as_f64().unwrap() - 0.07).abs() < 1e-12);
+        assert_eq!(d["bonds"]["tensile_pa"]["kind"], json!("linear_depth"));
+        let s: Scenario = serde_json::from_value(d).unwrap();
+        assert!(crate::scenario::validate::validate(&s).is_ok());
+
+        let mut d = base();
+        apply_effect(
+            &mut d,
+            ToolKind::Blade,
+            EffectSetting {
+                name: EffectName::ContactDamping,
+                magnitude: 0.2,
+            },
+        )
+        .unwrap();
+        assert!((d["contact"]["dashpot"]["beta_n"].as_f64().unwrap() - 0.5).abs() < 1e-12);
+        assert!((d["contact"]["dashpot"]["beta_s"].as_f64().unwrap() - 0.2).abs() < 1e-12);
+
+        let mut d = base();
+        apply_effect(
+            &mut d,
+            ToolKind::Blade,
+            EffectSetting {
+                name: EffectName::Cohesion,
+                magnitude: 2000.0,
+            },
+        )
+        .unwrap();
+        assert!((d["bonds"]["tensile_pa"].as_f64().unwrap() - 3761.4).abs() < 1.0);
+        assert_eq!(d["bonds"]["stiffness_basis"], json!("per_bond"));
+
+        let mut d = base();
+        apply_effect(
+            &mut d,
+            ToolKind::Blade,
+            EffectSetting {
+                name: EffectName::ToolAdhesion,
+                magnitude: 3000.0,
+            },
+        )
+        .unwrap();
+        assert_eq!(
+            d["tools"][0]["preset"]["material"]["adhesion_pa"],
+            json!(3000.0)
+        );
+        let s: Scenario = serde_json::from_value(d).unwrap();
+        assert!(crate::scenario::validate::validate(&s).is_ok());
+
+        let mut d = base();
+        assert!(
+            apply_effect(
+                &mut d,
+                ToolKind::Blade,
+                EffectSetting {
+                    name: EffectName::RollingSlip,
+                    magnitude: 0.1
+                }
+            )
+            .is_err()
+        );
+        let mut d = base();
+        apply_numerics(
+            &mut d,
+            ToolKind::Blade,
+            NumericsChange {
+                knob: NumericalKnob::BinWidth,
+                factor: 2.0,
+            },
+        )
+        .unwrap();
+        assert!((d["container"]["hi_m"][1].as_f64().unwrap() - 0.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn cone_bands_average_the_readings_inside() {
+        let s = json!({"cone_index": [{"depth_m": 0.0, "kpa": 10.0}, {"depth_m": 0.025, "kpa": 20.0},
+                                      {"depth_m": 0.05, "kpa": 40.0}, {"depth_m": 0.075, "kpa": 80.0}]});
+        let b = cone_in(
+            &s,
+            &Depth::Band {
+                from_m: 0.025,
+                to_m: 0.05,
+            },
+        )
+        .unwrap();
+        assert!((b - 30.0).abs() < 1e-12);
+        assert_eq!(cone_in(&s, &Depth::At { depth_m: 0.05 }).unwrap(), 40.0);
+        assert!(cone_in(&s, &Depth::At { depth_m: 0.3 }).is_err());
+        assert!(cone_in(&json!({}), &Depth::At { depth_m: 0.0 }).is_err());
+    }
+}
