@@ -13,6 +13,7 @@ pub mod measured;
 pub mod report;
 pub mod reproduction;
 pub mod residual_loop;
+pub mod soil_tests;
 pub mod split;
 pub mod sweep;
 
