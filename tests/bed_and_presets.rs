@@ -335,3 +335,62 @@ fn rolling_tine_is_placed_at_depth_and_rolls_at_v_over_r_star() {
     );
     assert_eq!(placed.parts.len(), 5);
 }
+
+#[test]
+fn stl_tool_in_millimetres_is_read_scaled_and_its_bounding_box_echoed() {
+    let dir = tmp("stl");
+    let (v, t) = soilbin::scenario::build::box_mesh(
+        DVec3::new(50.0, 0.0, 20.0),
+        DVec3::new(10.0, 40.0, 40.0),
+        glam::DQuat::IDENTITY,
+    );
+    let bytes = soilbin::scenario::tools::stl::write_binary_stl(&v, &t);
+    std::fs::write(dir.join("blade.stl"), bytes).unwrap();
+    let sc = json!({
+        "name": "stl tool",
+        "soil": {"packing": {"kind": "list", "balls": [
+            {"pos_m": [0.0, 0.0, 0.01], "radius_m": 0.005}]},
+            "kn_n_m": 1e4, "ks_n_m": 1e4, "mu": 0.5},
+        "tools": [{"name": "probe", "parts": [{"name": "stl_blade",
+            "shape": {"kind": "stl", "path": "blade.stl", "units": "mm", "offset_m": [0.0, 0.0, 0.1]},
+            "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.42}}],
+            "motion": {"velocity_m_s": [-0.1, 0.0, 0.0]}}],
+        "run": {"steps": 20}
+    });
+    let doc = run_cli(&sc, &dir, "stl", &["--no-cache"]);
+    let m = &doc["summary"]["stl_meshes"][0];
+    assert_eq!(m["triangles"], json!(12));
+    // mm -> m, then the offset: x 45..55 mm, y -20..20 mm, z 0..40 mm + 0.1 m (1e-9 m: f32 file).
+    let lo: Vec<f64> = m["bbox_min_m"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let hi: Vec<f64> = m["bbox_max_m"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    for (a, b) in lo.iter().zip([0.045, -0.02, 0.1]) {
+        assert!((a - b).abs() < 1e-6, "{lo:?}");
+    }
+    for (a, b) in hi.iter().zip([0.055, 0.02, 0.14]) {
+        assert!((a - b).abs() < 1e-6, "{hi:?}");
+    }
+    // A missing file is an error naming the field.
+    let mut bad = sc.clone();
+    bad["tools"][0]["parts"][0]["shape"]["path"] = json!("nothere.stl");
+    let f = dir.join("bad.json");
+    std::fs::write(&f, bad.to_string()).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .arg("run")
+        .arg(&f)
+        .arg("--out")
+        .arg(dir.join("bad"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("shape.path"));
+}

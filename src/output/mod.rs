@@ -160,6 +160,15 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
             warnings.push("settling stopped at settle.max_s before its criterion held".into());
         }
     }
+    let stl: Vec<Value> = out
+        .tools
+        .iter()
+        .filter(|m| m.facts["kind"] == "stl")
+        .flat_map(|m| m.facts["meshes"].as_array().cloned().unwrap_or_default())
+        .collect();
+    if !stl.is_empty() {
+        summary["stl_meshes"] = json!(stl);
+    }
     if let Some(b) = &out.bed {
         summary["bed"] = serde_json::to_value(b).unwrap_or(Value::Null);
         for wmsg in &b.warnings {

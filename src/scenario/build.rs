@@ -302,7 +302,7 @@ pub fn build_world_on_bed(
                 }
                 preset_tool(t, p, placed)
             }
-            _ => make_tool(t, 2.0 * mean_r).map_err(|e| FieldError {
+            _ => make_tool(t, 2.0 * mean_r, base).map_err(|e| FieldError {
                 field: e.field.replace("tools[]", &format!("tools[{k}]")),
                 message: e.message,
             })?,
@@ -634,8 +634,25 @@ pub fn box_mesh(center: DVec3, size: DVec3, rot: DQuat) -> (Vec<DVec3>, Vec<[u32
     (v, t)
 }
 
-fn make_tool(t: &ToolSpec, cell: f64) -> Result<(Tool, ToolMeta), FieldError> {
+fn json_bbox(
+    part: &str,
+    path: &str,
+    m: &super::tools::stl::StlMesh,
+    off: DVec3,
+) -> serde_json::Value {
+    serde_json::json!({
+        "part": part,
+        "path": path,
+        "triangles": m.triangles.len(),
+        "degenerate_dropped": m.degenerate_dropped,
+        "bbox_min_m": (m.bbox_min + off).to_array(),
+        "bbox_max_m": (m.bbox_max + off).to_array(),
+    })
+}
+
+fn make_tool(t: &ToolSpec, cell: f64, base: &Path) -> Result<(Tool, ToolMeta), FieldError> {
     let mut parts = Vec::new();
+    let mut meshes_read = Vec::new();
     for p in &t.parts {
         let shape = match &p.shape {
             ShapeSpec::Plane { point_m, normal } => {
@@ -684,6 +701,25 @@ fn make_tool(t: &ToolSpec, cell: f64) -> Result<(Tool, ToolMeta), FieldError> {
                 triangles.clone(),
                 cell,
             )),
+            ShapeSpec::Stl {
+                path,
+                units,
+                offset_m,
+            } => {
+                let m = super::tools::stl::read_stl_file(base.join(path), *units).map_err(|e| {
+                    field_err(
+                        format!("tools[].parts[{}].shape.path", parts.len()),
+                        format!("`{path}`: {e:?}"),
+                    )
+                })?;
+                let off = v3(*offset_m);
+                meshes_read.push(json_bbox(&p.name, path, &m, off));
+                Shape::Mesh(TriMesh::new(
+                    m.vertices.iter().map(|v| *v + off).collect(),
+                    m.triangles,
+                    cell,
+                ))
+            }
         };
         parts.push(ToolPart {
             name: p.name.clone(),
@@ -721,7 +757,11 @@ fn make_tool(t: &ToolSpec, cell: f64) -> Result<(Tool, ToolMeta), FieldError> {
                 .then(|| motion.angular_velocity.normalize()),
             spacing_m: None,
             cone: None,
-            facts: serde_json::Value::Null,
+            facts: if meshes_read.is_empty() {
+                serde_json::Value::Null
+            } else {
+                serde_json::json!({"kind": "stl", "meshes": meshes_read})
+            },
         },
     ))
 }

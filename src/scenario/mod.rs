@@ -430,6 +430,18 @@ pub enum ShapeSpec {
         #[serde(default)]
         shaft_length_m: f64,
     },
+    /// A triangle mesh read from an STL file (binary or ASCII), given in the world frame at
+    /// the start of the run after scaling by `units` and shifting by `offset_m`.
+    Stl {
+        /// Path, relative to the scenario file.
+        path: String,
+        /// Units of the file's coordinates: `m` (default) or `mm`.
+        #[serde(default)]
+        units: tools::stl::StlUnits,
+        /// Shift added to every vertex after scaling [m].
+        #[serde(default)]
+        offset_m: [f64; 3],
+    },
     /// Triangle mesh.
     Mesh {
         /// Vertices [m].

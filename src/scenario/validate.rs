@@ -449,6 +449,12 @@ fn validate_shape(name: &str, s: &ShapeSpec) -> Result<(), FieldError> {
                 "m",
             )
         }
+        ShapeSpec::Stl { path, offset_m, .. } => {
+            if path.is_empty() {
+                return Err(field_err(format!("{name}.path"), "must name an STL file"));
+            }
+            finite_vec(&format!("{name}.offset_m"), *offset_m, 1e4, "m")
+        }
         ShapeSpec::Mesh {
             vertices_m,
             triangles,
