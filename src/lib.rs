@@ -7,4 +7,5 @@ pub mod engine;
 pub mod output;
 pub mod runner;
 pub mod scenario;
+pub mod service;
 pub mod study;

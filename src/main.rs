@@ -83,6 +83,43 @@ enum Cmd {
         #[arg(long)]
         cache_dir: Option<PathBuf>,
     },
+    /// The team service: a REST API for jobs, live progress and a page to submit them.
+    Serve {
+        /// Address to listen on (port 0: any free port).
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        addr: String,
+        /// Data directory: the job store and results (default: $XDG_DATA_HOME/soilbin or
+        /// ~/.local/share/soilbin).
+        #[arg(long)]
+        data_dir: Option<PathBuf>,
+        /// Jobs run at once (each gets the cores divided among the workers).
+        #[arg(long, default_value_t = 1)]
+        workers: usize,
+        /// API tokens file, lines TOKEN=OWNER (or set SOILBIN_TOKENS="TOKEN=OWNER,...").
+        #[arg(long)]
+        tokens: Option<PathBuf>,
+        /// Serve a non-loopback address without tokens.
+        #[arg(long)]
+        allow_anonymous: bool,
+        /// Queued jobs one owner may have (429 past it).
+        #[arg(long, default_value_t = 50)]
+        max_queued_per_owner: usize,
+        /// Balls in one run.
+        #[arg(long, default_value_t = 200_000)]
+        max_balls: usize,
+        /// Steps in one run, settling included.
+        #[arg(long, default_value_t = 5_000_000)]
+        max_steps: u64,
+        /// Megabytes of results one owner may keep.
+        #[arg(long, default_value_t = 2048.0)]
+        max_disk_per_owner_mb: f64,
+        /// Days finished jobs and their results are kept (0: for ever).
+        #[arg(long, default_value_t = 30.0)]
+        retention_days: f64,
+        /// Largest request body in kilobytes.
+        #[arg(long, default_value_t = 4096)]
+        max_body_kb: usize,
+    },
     /// The measured-data loop: residual, the missing effect, the error before and after.
     Loop {
         /// Measured CSV (contracts.md columns).
@@ -199,6 +236,33 @@ fn main() -> ExitCode {
             action,
             &cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir),
         ),
+        Cmd::Serve {
+            addr,
+            data_dir,
+            workers,
+            tokens,
+            allow_anonymous,
+            max_queued_per_owner,
+            max_balls,
+            max_steps,
+            max_disk_per_owner_mb,
+            retention_days,
+            max_body_kb,
+        } => soilbin::service::serve_command(soilbin::service::ServeOptions {
+            addr,
+            data_dir,
+            workers,
+            tokens,
+            allow_anonymous,
+            limits: soilbin::service::limits::Limits {
+                max_queued_per_owner,
+                max_balls,
+                max_steps,
+                max_disk_per_owner_bytes: (max_disk_per_owner_mb.max(0.0) * 1048576.0) as u64,
+                retention_days: retention_days.max(0.0),
+                max_body_bytes: max_body_kb.saturating_mul(1024),
+            },
+        }),
         Cmd::Loop {
             measured,
             sidecar,

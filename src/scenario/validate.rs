@@ -169,6 +169,19 @@ fn validate_soil(s: &Soil) -> Result<(), FieldError> {
                     ));
                 }
             }
+            if count.is_none() {
+                let n = box_lattice_count(*lo_m, *hi_m, radius_m.max);
+                if n > MAX_BALLS {
+                    return Err(field_err(
+                        "soil.packing",
+                        format!(
+                            "the box holds about {n} balls of radius {} m; at most {MAX_BALLS} \
+                             are allowed (set count, use larger radii or a smaller box)",
+                            radius_m.max
+                        ),
+                    ));
+                }
+            }
             if let Some(n) = count
                 && (*n == 0 || *n > MAX_BALLS)
             {
@@ -595,12 +608,7 @@ pub fn estimated_ball_count(s: &Scenario) -> Option<usize> {
             hi_m,
             radius_m,
             count,
-        } => Some(count.unwrap_or_else(|| {
-            let spacing = 2.0 * radius_m.max * 1.02;
-            (0..3)
-                .map(|k| ((hi_m[k] - lo_m[k]) / spacing).floor().max(0.0) as usize)
-                .product()
-        })),
+        } => Some(count.unwrap_or_else(|| box_lattice_count(*lo_m, *hi_m, radius_m.max))),
         Packing::LammpsData { .. } => None,
     }
 }
@@ -695,4 +703,18 @@ fn validate_bed(s: &Scenario, b: &BedSpec) -> Result<(), FieldError> {
         ));
     }
     Ok(())
+}
+
+/// How many balls of largest radius `r_max` the jittered lattice of a `box` packing holds
+/// (computed in floating point; saturates at `usize::MAX`).
+pub fn box_lattice_count(lo: [f64; 3], hi: [f64; 3], r_max: f64) -> usize {
+    let spacing = 2.0 * r_max * 1.02;
+    let n: f64 = (0..3)
+        .map(|k| ((hi[k] - lo[k]) / spacing).floor().max(0.0))
+        .product();
+    if n.is_finite() && n < usize::MAX as f64 {
+        n as usize
+    } else {
+        usize::MAX
+    }
 }

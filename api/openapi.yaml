@@ -1,0 +1,413 @@
+openapi: 3.0.3
+info:
+  title: soilbin service
+  version: "1"
+  description: |
+    Jobs that run soilbin scenarios on a shared worker pool (`soilbin serve`).
+    Job states: queued, running, done, failed (with `reason`), cancelled.
+    Every error is JSON `{error, field, allowed}` with a 4xx or 5xx status.
+    With tokens (`--tokens FILE` or `SOILBIN_TOKENS`), every `/api/jobs` route needs
+    `Authorization: Bearer TOKEN` (401 without a valid one); `/api/health`, `/api/examples`
+    and the page are open. Without tokens (loopback only, unless `--allow-anonymous`), all
+    jobs belong to the owner named in the body, or `local`.
+servers:
+  - url: http://127.0.0.1:8080
+security:
+  - bearer: []
+  - {}
+paths:
+  /api/jobs:
+    post:
+      summary: Submit a job
+      description: |
+        Checked before it is queued: the JSON, the scenario's fields and ranges, the files it
+        names (relative paths inside the data directory's `inputs/`, no `..`), the operator's
+        ball and step limits (for each run of a sweep) and the owner's queue and disk limits.
+        Nothing is stored for a rejected job. Kinds `calibration` and `loop` are refused (422,
+        `allowed: ["run", "sweep"]`) in this version.
+      operationId: submitJob
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: {$ref: "#/components/schemas/JobRequest"}
+      responses:
+        "201":
+          description: Queued
+          headers:
+            Location:
+              description: The job's URL
+              schema: {type: string}
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Submitted"}
+        "400": {$ref: "#/components/responses/Error"}
+        "401": {$ref: "#/components/responses/Error"}
+        "403": {$ref: "#/components/responses/Error"}
+        "413": {$ref: "#/components/responses/Error"}
+        "422": {$ref: "#/components/responses/Error"}
+        "429": {$ref: "#/components/responses/Error"}
+        "507": {$ref: "#/components/responses/Error"}
+    get:
+      summary: List jobs
+      operationId: listJobs
+      parameters:
+        - {name: owner, in: query, schema: {type: string}, description: Only this owner's jobs}
+        - name: state
+          in: query
+          schema: {$ref: "#/components/schemas/JobState"}
+          description: Only jobs in this state
+        - {name: limit, in: query, schema: {type: integer, minimum: 0}, description: "At most this many, newest first (default: all, oldest first)"}
+      responses:
+        "200":
+          description: The jobs
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [jobs, count]
+                properties:
+                  jobs: {type: array, items: {$ref: "#/components/schemas/Job"}}
+                  count: {type: integer}
+        "400": {$ref: "#/components/responses/Error"}
+        "401": {$ref: "#/components/responses/Error"}
+  /api/jobs/{id}:
+    parameters:
+      - $ref: "#/components/parameters/id"
+    get:
+      summary: One job
+      operationId: getJob
+      responses:
+        "200":
+          description: The job
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Job"}
+        "400": {$ref: "#/components/responses/Error"}
+        "401": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+    delete:
+      summary: Cancel a queued or running job
+      description: The run stops within a second; with tokens, only the job's owner may cancel it.
+      operationId: cancelJob
+      responses:
+        "200":
+          description: The cancelled job
+          content:
+            application/json:
+              schema: {$ref: "#/components/schemas/Job"}
+        "400": {$ref: "#/components/responses/Error"}
+        "401": {$ref: "#/components/responses/Error"}
+        "403": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+        "409": {$ref: "#/components/responses/Error"}
+  /api/jobs/{id}/events:
+    parameters:
+      - $ref: "#/components/parameters/id"
+      - {name: access_token, in: query, schema: {type: string}, description: "The API token, for clients that cannot send headers (EventSource)"}
+    get:
+      summary: Live events (server-sent events)
+      description: |
+        Events: `state` (the Job, first on connecting and on every change), `progress`
+        (`{id, stage, step, time_s, percent, eta_s, draft_n, vertical_n, bonds_broken, ke_j}`),
+        `forces` (`{id, time_s, draft_n, vertical_n, bonds_broken}`, once per recorded row of
+        the run), then `done` (`{id, state, summary, result, timeseries, files}`) or `failed`
+        (`{id, state, reason, summary}`); a cancelled job ends with its `state`. A client that
+        connects late gets the current state (and a running job's last progress) first; the
+        stream ends after the last event.
+      operationId: jobEvents
+      responses:
+        "200":
+          description: An event stream
+          content:
+            text/event-stream:
+              schema: {type: string}
+        "400": {$ref: "#/components/responses/Error"}
+        "401": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+  /api/jobs/{id}/result:
+    parameters:
+      - $ref: "#/components/parameters/id"
+    get:
+      summary: result.json of the job (api/result.schema.json)
+      operationId: getResult
+      responses:
+        "200":
+          description: result.json
+          content:
+            application/json:
+              schema: {type: object}
+        "400": {$ref: "#/components/responses/Error"}
+        "401": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+  /api/jobs/{id}/timeseries.csv:
+    parameters:
+      - $ref: "#/components/parameters/id"
+    get:
+      summary: The time series
+      operationId: getTimeseries
+      responses:
+        "200":
+          description: timeseries.csv (a header with units, one row per recorded step)
+          content:
+            text/csv:
+              schema: {type: string}
+        "400": {$ref: "#/components/responses/Error"}
+        "401": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+  /api/jobs/{id}/files:
+    parameters:
+      - $ref: "#/components/parameters/id"
+    get:
+      summary: The files of the job's result folder
+      operationId: listFiles
+      responses:
+        "200":
+          description: The listing
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [id, state, files]
+                properties:
+                  id: {type: string, format: uuid}
+                  state: {$ref: "#/components/schemas/JobState"}
+                  files:
+                    type: array
+                    items:
+                      type: object
+                      required: [name, bytes, content_type, url]
+                      properties:
+                        name: {type: string, example: plots/forces.svg}
+                        bytes: {type: integer}
+                        content_type: {type: string}
+                        url: {type: string}
+        "400": {$ref: "#/components/responses/Error"}
+        "401": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+  /api/jobs/{id}/files/{name}:
+    parameters:
+      - $ref: "#/components/parameters/id"
+      - name: name
+        in: path
+        required: true
+        description: A name from the listing (it may contain `/`, e.g. `vtk/balls.pvd`); any other name is 404
+        schema: {type: string}
+    get:
+      summary: One file of the result folder (SVG plots, VTK frames, CSV, JSON)
+      operationId: getFile
+      responses:
+        "200":
+          description: The file, with its content type
+          content:
+            image/svg+xml: {schema: {type: string}}
+            application/xml: {schema: {type: string}}
+            text/csv: {schema: {type: string}}
+            application/json: {schema: {type: object}}
+        "400": {$ref: "#/components/responses/Error"}
+        "401": {$ref: "#/components/responses/Error"}
+        "404": {$ref: "#/components/responses/Error"}
+  /api/health:
+    get:
+      summary: Liveness, queue and limits
+      operationId: health
+      security: [{}]
+      responses:
+        "200":
+          description: The service is up
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [status, version, workers, queued, running, auth, limits, kinds]
+                properties:
+                  status: {type: string, enum: [ok]}
+                  version: {type: string}
+                  workers: {type: integer}
+                  threads_per_worker: {type: integer}
+                  queued: {type: integer}
+                  running: {type: integer}
+                  auth: {type: string, enum: [tokens, anonymous]}
+                  uptime_s: {type: number}
+                  limits: {type: object}
+                  kinds: {type: array, items: {type: string}}
+  /api/examples:
+    get:
+      summary: The example scenarios, ready to submit
+      operationId: examples
+      security: [{}]
+      responses:
+        "200":
+          description: The examples
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [examples]
+                properties:
+                  examples:
+                    type: array
+                    items:
+                      type: object
+                      required: [name, kind, description, scenario]
+                      properties:
+                        name: {type: string, example: settle-box}
+                        kind: {type: string, enum: [run, sweep]}
+                        description: {type: string}
+                        scenario: {type: object, description: "A run's scenario, or a sweep document with its base inline"}
+  /:
+    get:
+      summary: The page (submit, queue, live progress, results)
+      operationId: page
+      security: [{}]
+      responses:
+        "200":
+          description: index.html
+          content:
+            text/html: {schema: {type: string}}
+  /app.js:
+    get:
+      summary: The page's script
+      operationId: pageScript
+      security: [{}]
+      responses:
+        "200":
+          description: app.js
+          content:
+            text/javascript: {schema: {type: string}}
+  /style.css:
+    get:
+      summary: The page's style sheet
+      operationId: pageStyle
+      security: [{}]
+      responses:
+        "200":
+          description: style.css
+          content:
+            text/css: {schema: {type: string}}
+components:
+  securitySchemes:
+    bearer:
+      type: http
+      scheme: bearer
+  parameters:
+    id:
+      name: id
+      in: path
+      required: true
+      description: The job id (a UUID; anything else is 400)
+      schema: {type: string, format: uuid}
+  responses:
+    Error:
+      description: An error
+      content:
+        application/json:
+          schema: {$ref: "#/components/schemas/Error"}
+  schemas:
+    Error:
+      type: object
+      required: [error, field, allowed]
+      properties:
+        error: {type: string, description: What went wrong}
+        field:
+          type: string
+          nullable: true
+          description: "The offending field as a dotted path (`kind`, `scenario.soil.packing.radius_m.min`, `body`, `id`)"
+        allowed:
+          nullable: true
+          description: What is allowed instead (a range as text, or a list of values)
+    JobKind:
+      type: string
+      enum: [run, sweep, calibration, loop]
+    JobState:
+      type: string
+      enum: [queued, running, done, failed, cancelled]
+    JobRequest:
+      oneOf:
+        - $ref: "#/components/schemas/RunRequest"
+        - $ref: "#/components/schemas/SweepRequest"
+      discriminator:
+        propertyName: kind
+    RunRequest:
+      type: object
+      additionalProperties: false
+      required: [kind, scenario]
+      properties:
+        kind: {type: string, enum: [run]}
+        owner: {$ref: "#/components/schemas/Owner"}
+        scenario:
+          type: object
+          description: A scenario, as a scenario file holds it (unknown fields are rejected)
+        seed:
+          type: integer
+          minimum: 0
+          description: Overrides the scenario's packing seed
+    SweepRequest:
+      type: object
+      additionalProperties: false
+      required: [kind, vary]
+      description: |
+        A sweep file's content (as `soilbin run` takes it) plus `owner` and `seed`: one job for
+        limits and fairness. Its sub-runs are dispatched one at a time through the fair queue,
+        interleaved with other owners' jobs; sub-runs finished before a restart are kept. The
+        combined result.json has `points[i] = {params, status, summary, runs}`.
+      properties:
+        kind: {type: string, enum: [sweep]}
+        owner: {$ref: "#/components/schemas/Owner"}
+        seed: {type: integer, minimum: 0, description: "The base seed (replicate r uses seed + r)"}
+        name: {type: string}
+        base: {type: object, description: The base scenario, inline}
+        base_path: {type: string, description: "Or a file in the data directory's inputs/ (relative, no `..`)"}
+        vary:
+          type: object
+          description: "Parameter path (`tools.0.preset.depth_m`) -> list of values"
+          additionalProperties: {type: array}
+        combine: {type: string, enum: [grid, zip]}
+        replicates: {type: integer, minimum: 1, maximum: 100}
+    Owner:
+      type: string
+      description: "Without tokens: the owner to queue under (default `local`). With tokens: the token's owner or absent (403 otherwise)."
+    Submitted:
+      type: object
+      required: [id, location]
+      properties:
+        id: {type: string, format: uuid}
+        location: {type: string, example: /api/jobs/67e55044-10b1-426f-9247-bb680e5fe0c8}
+        state: {$ref: "#/components/schemas/JobState"}
+        position: {type: integer, nullable: true}
+    Progress:
+      type: object
+      properties:
+        stage: {type: string, enum: [settle, run]}
+        step: {type: integer}
+        time_s: {type: number, nullable: true}
+        percent: {type: number, nullable: true}
+        eta_s: {type: number, nullable: true}
+        draft_n: {type: number, nullable: true}
+        vertical_n: {type: number, nullable: true}
+        bonds_broken: {type: integer}
+        ke_j: {type: number, nullable: true}
+    Job:
+      type: object
+      required: [id, owner, kind, state, created, requeued, location]
+      properties:
+        id: {type: string, format: uuid}
+        owner: {type: string}
+        kind: {$ref: "#/components/schemas/JobKind"}
+        state: {$ref: "#/components/schemas/JobState"}
+        position: {type: integer, nullable: true, description: 1-based place in the queue (queued jobs)}
+        progress:
+          allOf: [{$ref: "#/components/schemas/Progress"}]
+          nullable: true
+          description: Live progress (running jobs)
+        created: {type: string, format: date-time}
+        started: {type: string, format: date-time, nullable: true}
+        finished: {type: string, format: date-time, nullable: true}
+        run_time_s: {type: number}
+        summary: {type: object, nullable: true, description: "result.json's summary (done, and unstable runs)"}
+        reason: {type: string, nullable: true, description: Why it failed or was cancelled}
+        requeued: {type: integer, description: Times it was queued again because the server stopped while it ran}
+        note: {type: string, nullable: true}
+        seed: {type: integer, nullable: true}
+        disk_bytes: {type: integer}
+        location: {type: string}
