@@ -1,6 +1,7 @@
 //! What a run writes: `result.json` and `timeseries.csv` (names fixed in the contracts), and
 //! VTK frames for ParaView.
 
+pub mod disturbance;
 pub mod svg;
 pub mod sweep_plots;
 pub mod vtk;
@@ -110,6 +111,12 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
                 .map(|b| b.bulk_density_kg_m3)
                 .unwrap_or(1500.0)
                 * w.params.gravity.length();
+            if let Some(b) = &out.bed
+                && let Some(dist) =
+                    disturbance::disturbance(w, k, &meta.facts, 1.0 - b.interior_porosity)
+            {
+                summary["disturbance"] = dist;
+            }
             if let Some((an, extra)) = analytic_envelope(&meta.facts, gamma, mean_radius(w)) {
                 summary["analytical"] = an;
                 warnings.extend(extra);
