@@ -222,11 +222,12 @@ fn malformed_and_hostile_submissions_are_rejected_and_nothing_is_stored() {
         None,
         "must be",
     );
-    // A bed too large: a metre cube of 1 mm balls, and a count beyond the limit.
+    // A bed too large for the operator's limit (50,000 balls here) though within the
+    // format's own: a metre cube of 4 mm balls (about 1.8 million), and a count beyond it.
     let mut big = tiny_box(0.01);
     big["soil"]["packing"]["hi_m"] = json!([1.0, 1.0, 1.0]);
     big["container"]["hi_m"] = json!([1.0, 1.0, 1.5]);
-    big["soil"]["packing"]["radius_m"] = json!({"min": 0.001, "max": 0.001});
+    big["soil"]["packing"]["radius_m"] = json!({"min": 0.004, "max": 0.004});
     let e = assert_error(
         &c.post("/api/jobs", &json!({"kind": "run", "scenario": big})),
         422,
