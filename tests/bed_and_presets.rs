@@ -394,3 +394,18 @@ fn stl_tool_in_millimetres_is_read_scaled_and_its_bounding_box_echoed() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("shape.path"));
 }
+
+#[test]
+fn field_bulk_density_label_does_not_change_the_bed_hash() {
+    let a: soilbin::scenario::Scenario = serde_json::from_value(small_bed(3)).unwrap();
+    let mut v = small_bed(3);
+    v["soil"]["field_bulk_density_kg_m3"] = json!(900.0);
+    let b: soilbin::scenario::Scenario = serde_json::from_value(v).unwrap();
+    let ha = soilbin::scenario::bed::bed_hash(&a).unwrap();
+    assert_eq!(ha, soilbin::scenario::bed::bed_hash(&b).unwrap());
+    // What shapes settling still does.
+    let mut c = small_bed(3);
+    c["soil"]["mu"] = json!(0.3);
+    let c: soilbin::scenario::Scenario = serde_json::from_value(c).unwrap();
+    assert_ne!(ha, soilbin::scenario::bed::bed_hash(&c).unwrap());
+}

@@ -97,7 +97,11 @@ pub fn bed_definition(s: &Scenario) -> Option<serde_json::Value> {
         "bed_format": BED_FORMAT_VERSION,
         "seed": s.seed,
         "gravity_m_s2": s.gravity_m_s2,
-        "soil": s.soil,
+        // The field's bulk density only labels the soil for the sanity report.
+        "soil": super::Soil {
+            field_bulk_density_kg_m3: None,
+            ..s.soil.clone()
+        },
         "contact": s.contact,
         "container": s.container,
         "periodic": s.periodic,

@@ -112,25 +112,6 @@ fn finished_sub_run(dir: &Path, run: &SweepRun) -> Option<serde_json::Value> {
     (ended && same).then_some(doc)
 }
 
-/// Scales a sub-run's progress to the whole sweep.
-struct SubRun<'a> {
-    inner: &'a mut (dyn Observer + Send),
-    k: usize,
-    n: usize,
-}
-
-impl Observer for SubRun<'_> {
-    fn progress(&mut self, p: &Progress) -> Control {
-        let mut q = *p;
-        q.fraction = (self.k as f64 + p.fraction) / self.n as f64;
-        self.inner.progress(&q)
-    }
-
-    fn cancelled(&self) -> bool {
-        self.inner.cancelled()
-    }
-}
-
 fn sweep_step(
     job: &Job,
     env: &ExecEnv<'_>,
@@ -144,7 +125,7 @@ fn sweep_step(
         .collect();
     let next = (0..n).find(|&k| finished_sub_run(&dirs[k], &runs[k]).is_none());
     if let Some(k) = next {
-        let mut sub = SubRun { inner: obs, k, n };
+        let mut sub = crate::study::sweep::SubRunProgress { inner: obs, k, n };
         let ex = execute_scenario(
             &runs[k].scenario,
             &env.inputs,

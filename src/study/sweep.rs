@@ -374,13 +374,17 @@ pub fn combine(spec: &SweepSpec, runs: &[SweepRun], docs: &[Value], wall_s: f64)
     })
 }
 
-struct Share<'a> {
-    inner: &'a mut (dyn Observer + Send),
-    k: usize,
-    n: usize,
+/// Progress of run `k` of `n` scaled to the whole sweep; cancellation passes through.
+pub struct SubRunProgress<'a> {
+    /// The sweep's observer.
+    pub inner: &'a mut (dyn Observer + Send),
+    /// Index of this run.
+    pub k: usize,
+    /// Runs in the sweep.
+    pub n: usize,
 }
 
-impl Observer for Share<'_> {
+impl Observer for SubRunProgress<'_> {
     fn progress(&mut self, p: &Progress) -> Control {
         let mut q = *p;
         q.fraction = (self.k as f64 + p.fraction) / self.n as f64;
@@ -408,7 +412,7 @@ pub fn execute_sweep(
     let mut docs = Vec::new();
     let mut status = Status::Done;
     for (k, r) in runs.iter().enumerate() {
-        let mut share = Share {
+        let mut share = SubRunProgress {
             inner: obs,
             k,
             n: runs.len(),
