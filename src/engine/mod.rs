@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod lanes;
 pub mod math;
 pub mod neighbor;
+pub mod ordering;
 pub mod pair_kernel;
 pub mod parallel_bond;
 pub mod params;

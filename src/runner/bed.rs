@@ -114,7 +114,10 @@ pub fn generate_bed(
         ));
     }
     let b = &world.balls;
-    let balls: Vec<BedBall> = (0..b.len())
+    // Settling moved the balls a little: store them in slab order again.
+    let order = crate::scenario::build::ball_order(s, &b.pos, spec.radius_m.max);
+    let balls: Vec<BedBall> = order
+        .into_iter()
         .filter(|&k| b.pos[k].z <= level)
         .map(|k| BedBall {
             pos: b.pos[k].to_array(),

@@ -112,7 +112,7 @@ pub fn bed_definition(s: &Scenario) -> Option<serde_json::Value> {
 }
 
 /// Version of the bed generation procedure; a change to it invalidates cached beds.
-pub const BED_FORMAT_VERSION: u32 = 1;
+pub const BED_FORMAT_VERSION: u32 = 2;
 
 /// FNV-1a, 64 bit, of a byte string: a stable hash for cache keys.
 pub fn fnv1a64(bytes: &[u8]) -> u64 {

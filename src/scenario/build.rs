@@ -227,7 +227,10 @@ pub fn bed_world(s: &Scenario) -> Result<World, FieldError> {
         lo[1] + ny as f64 * spacing,
         floor + layers as f64 * spacing,
     );
-    let raw = lattice_balls(s.seed, lo3, hi3, b.radius_m, want, s.soil.density_kg_m3)?;
+    let raw = in_ball_order(
+        s,
+        lattice_balls(s.seed, lo3, hi3, b.radius_m, want, s.soil.density_kg_m3)?,
+    );
     let specs = ball_specs(s, &raw, b.settle_mu)?;
     let mean_r = 0.5 * (b.radius_m.min + b.radius_m.max);
     let params = sim_params(s, mean_r, b.local_damping);
@@ -238,6 +241,25 @@ pub fn bed_world(s: &Scenario) -> Result<World, FieldError> {
     let periodic = periodic_box(s);
     let tools = vec![container_tool(c, periodic.as_ref())];
     World::new(params, &specs, tools, periodic).map_err(|e| field_err("scenario", e.0))
+}
+
+/// The order balls are stored in: slabs along the longest open axis of the packing (see
+/// [`crate::engine::ordering`]), so the pair pass splits into many short blocks.
+pub fn ball_order(s: &Scenario, pos: &[DVec3], rmax: f64) -> Vec<usize> {
+    let periodic = s.periodic.map(|p| [p.x, p.y]).unwrap_or([false, false]);
+    crate::engine::ordering::slab_permutation(pos, rmax, periodic)
+}
+
+/// `raw` in [`ball_order`].
+fn in_ball_order(s: &Scenario, raw: Vec<RawBall>) -> Vec<RawBall> {
+    let pos: Vec<DVec3> = raw.iter().map(|r| r.pos).collect();
+    let rmax = raw.iter().map(|r| r.radius).fold(0.0, f64::max);
+    let order = ball_order(s, &pos, rmax);
+    let mut slots: Vec<Option<RawBall>> = raw.into_iter().map(Some).collect();
+    order
+        .iter()
+        .map(|&k| slots[k].take().expect("a permutation"))
+        .collect()
 }
 
 /// Validate and build, with the settled balls of a generated bed when the scenario has one.
@@ -442,7 +464,7 @@ fn make_balls(s: &Scenario, base: &Path) -> Result<Vec<RawBall>, FieldError> {
                     format!("more than {MAX_BALLS} balls"),
                 ));
             }
-            Ok(atoms
+            let raw = atoms
                 .into_iter()
                 .map(|a| RawBall {
                     pos: a.pos,
@@ -455,7 +477,8 @@ fn make_balls(s: &Scenario, base: &Path) -> Result<Vec<RawBall>, FieldError> {
                         a.density
                     },
                 })
-                .collect())
+                .collect();
+            Ok(in_ball_order(s, raw))
         }
         Packing::List { balls } => Ok(balls
             .iter()
@@ -478,7 +501,8 @@ fn make_balls(s: &Scenario, base: &Path) -> Result<Vec<RawBall>, FieldError> {
                 .map(|k| ((hi_m[k] - lo_m[k]) / spacing).floor().max(0.0) as usize)
                 .product();
             let want = count.unwrap_or(cap);
-            lattice_balls(s.seed, v3(*lo_m), v3(*hi_m), *radius_m, want, rho)
+            let raw = lattice_balls(s.seed, v3(*lo_m), v3(*hi_m), *radius_m, want, rho)?;
+            Ok(in_ball_order(s, raw))
         }
         Packing::Bed(_) => Err(field_err(
             "soil.packing",
