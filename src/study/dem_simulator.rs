@@ -862,6 +862,39 @@ mod tests {
         assert!((d["container"]["hi_m"][1].as_f64().unwrap() - 0.2).abs() < 1e-12);
     }
 
+    /// The catalogue once stated omega = (1 + s) V / r* while the preset turns the hub at
+    /// (1 - slip) V / r*: the text must state the sign the runs apply.
+    #[test]
+    fn rolling_slip_catalogue_states_the_sign_the_preset_applies() {
+        use crate::scenario::presets::{Placement, ToolPreset};
+        let doc = json!({"tools": [{"name": "aerway", "preset": {"kind": "rolling_tine",
+            "depth_m": 0.1, "speed_m_s": 0.4}}]});
+        let omega = |d: &Value| {
+            let p: ToolPreset = serde_json::from_value(d["tools"][0]["preset"].clone()).unwrap();
+            let at = Placement {
+                surface_z: 0.4,
+                bin_lo: [0.0, 0.0],
+                bin_hi: [2.0, 0.4],
+                periodic_x: false,
+            };
+            p.place(&at, 0.05).motion.angular_velocity.length()
+        };
+        let mut slipped = doc.clone();
+        apply_effect(
+            &mut slipped,
+            ToolKind::RollingTine,
+            EffectSetting {
+                name: EffectName::RollingSlip,
+                magnitude: 0.1,
+            },
+        )
+        .unwrap();
+        let ratio = omega(&slipped) / omega(&doc);
+        assert!((ratio - 0.9).abs() < 1e-12, "omega ratio {ratio}");
+        let e = EffectName::RollingSlip.effect();
+        assert!(e.model.contains("(1 - s)"), "{}", e.model);
+    }
+
     #[test]
     fn cone_bands_average_the_readings_inside() {
         let s = json!({"cone_index": [{"depth_m": 0.0, "kpa": 10.0}, {"depth_m": 0.025, "kpa": 20.0},

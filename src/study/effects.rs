@@ -162,8 +162,8 @@ pub fn catalogue() -> Vec<Effect> {
             unit: "-",
             probes: [0.05, 0.15],
             valid_range: (-0.5, 0.5),
-            model: "Rolling slip of the tine hub: omega = (1 + s) V / r*, r* the effective rolling radius; s > 0 turns the lowest tine backward faster relative to the soil.",
-            scenario_knobs: "tools[tine].motion.angular_velocity_rad_s scaled by (1 + s) at the same travel velocity",
+            model: "Rolling slip (skid) of the ground-driven tine hub: omega = (1 - s) V / r*, r* the effective rolling radius; s > 0 turns the hub slower than pure rolling, so the lowest tine sweeps backward through the soil more slowly (s < 0: faster).",
+            scenario_knobs: "tools.0.preset.slip plus s: the hub's angular velocity scaled by (1 - s) at the same travel velocity",
         },
         Effect {
             name: EffectName::OffsetAngle,
