@@ -8,7 +8,14 @@
 //! stiffness of a calibration.
 
 use super::Scenario;
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
+
+/// A number JSON holds as null, read back as NaN: serde_json writes NaN and the infinities
+/// as null, so a report with an undefined measure (no interior ball to count contacts on)
+/// must read null as NaN to come back from the bed cache.
+fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
 
 /// One ball of a settled bed.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -35,18 +42,24 @@ pub struct BedReport {
     /// Balls deleted by levelling (centres above the levelling height).
     pub deleted: usize,
     /// Height of the floor [m].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub floor_z_m: f64,
     /// Height of the bed surface [m]: where the horizontal-slice solid fraction falls to half
     /// its interior value.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub surface_z_m: f64,
     /// Depth of the bed, surface minus floor [m].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub depth_m: f64,
     /// Porosity inside the interior region (two largest diameters from walls, floor and
     /// surface) [-].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub interior_porosity: f64,
     /// Bulk density of the interior, (1 - porosity) times the particle density [kg/m^3].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub bulk_density_kg_m3: f64,
     /// Mean number of ball-ball contacts per interior ball [-].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub coordination_number: f64,
     /// The interior region: lower and upper corner [m].
     pub interior_lo_m: [f64; 3],
@@ -57,6 +70,7 @@ pub struct BedReport {
     /// Whether the achieved porosity is within the tolerance of the target (None: no target).
     pub target_met: Option<bool>,
     /// Simulated settling time [s].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub settle_time_s: f64,
     /// Settling steps.
     pub settle_steps: u64,
@@ -64,10 +78,13 @@ pub struct BedReport {
     /// `max_settle_s`).
     pub converged: bool,
     /// Mean kinetic energy per ball at the end of settling [J].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub ke_per_ball_j: f64,
     /// Sum of unbalanced force magnitudes over the total weight at the end [-].
+    #[serde(deserialize_with = "f64_or_nan")]
     pub unbalanced_ratio: f64,
     /// Wall-clock seconds the bed took to build (0 when it came from the cache).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub build_wall_s: f64,
     /// What did not go as asked (a missed porosity target, a bed shallower than asked, a
     /// criterion not met).

@@ -353,3 +353,60 @@ fn decode(bytes: &[u8]) -> Option<Vec<BedBall>> {
             .collect(),
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bed too small to have an interior has a NaN coordination number, which JSON holds
+    /// as null: the cache must read it back, not call the bed damaged.
+    #[test]
+    fn a_cached_bed_with_a_nan_coordination_number_loads_again() {
+        let dir = std::env::temp_dir().join(format!("soilbin-bed-nan-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let cache = BedCache::new(&dir);
+        let hash = "0123456789abcdef0123456789abcdef";
+        let bed = BedSnapshot {
+            hash: hash.to_string(),
+            balls: vec![BedBall {
+                pos: [0.0, 0.0, 0.01],
+                vel: [0.0; 3],
+                omega: [0.0; 3],
+                radius: 0.01,
+                density: 2650.0,
+            }],
+            report: BedReport {
+                balls: 1,
+                poured: 1,
+                deleted: 0,
+                floor_z_m: 0.0,
+                surface_z_m: 0.02,
+                depth_m: 0.02,
+                interior_porosity: f64::NAN,
+                bulk_density_kg_m3: f64::NAN,
+                coordination_number: f64::NAN,
+                interior_lo_m: [0.0; 3],
+                interior_hi_m: [0.0; 3],
+                target_porosity: None,
+                target_met: None,
+                settle_time_s: 0.1,
+                settle_steps: 10,
+                converged: true,
+                ke_per_ball_j: 0.0,
+                unbalanced_ratio: 0.0,
+                build_wall_s: 0.5,
+                warnings: Vec::new(),
+                solid_fraction_profile: Vec::new(),
+            },
+        };
+        cache
+            .store(&bed, &serde_json::json!({"test": true}), "nan bed")
+            .expect("store");
+        let back = cache.load(hash).expect("loads").expect("present");
+        assert_eq!(back.balls, bed.balls);
+        assert!(back.report.coordination_number.is_nan());
+        assert!(back.report.interior_porosity.is_nan());
+        assert_eq!(back.report.surface_z_m, 0.02);
+        let _ = fs::remove_dir_all(&dir);
+    }
+}
