@@ -149,7 +149,7 @@ pub struct Calibration {
     pub valley_tolerance: f64,
     /// What the data can identify, in words.
     pub identifiability: String,
-    /// Runs executed.
+    /// Runs the grid took (executed now, or earlier and recalled from an on-disk memo).
     pub runs: usize,
     /// Wall time [s].
     pub wall_time_s: f64,
@@ -214,7 +214,8 @@ pub fn calibrate(
         return Err("calibration: every kn and kn_bar must be a positive number".into());
     }
     let start = std::time::Instant::now();
-    let before = sim.runs_executed();
+    // Runs recalled from an on-disk memo were executed for this calibration before.
+    let before = sim.runs_executed() + sim.runs_recalled();
     let base = sim.base().clone();
     let mut jobs = Vec::new();
     for &kn in &spec.kn {
@@ -225,6 +226,16 @@ pub fn calibrate(
             }
         }
     }
+    sim.announce(
+        "calibration",
+        &format!(
+            "{} x {} grid points x {} seeds: {} cone runs",
+            spec.kn.len(),
+            spec.kn_bar.len(),
+            spec.seeds.len(),
+            jobs.len()
+        ),
+    );
     let res = sim.run_scenarios(&jobs);
     let mut it = res.into_iter();
     let mut grid = Vec::new();
@@ -323,7 +334,7 @@ pub fn calibrate(
         valley,
         valley_tolerance: tol,
         identifiability,
-        runs: sim.runs_executed() - before,
+        runs: sim.runs_executed() + sim.runs_recalled() - before,
         wall_time_s: start.elapsed().as_secs_f64(),
     })
 }

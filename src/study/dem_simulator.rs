@@ -21,6 +21,16 @@
 //! A batch runs `threads` requests at once, each on a one-thread pool; identical scenarios
 //! (within a batch and across calls) are run once: a memo keyed by the canonical JSON of
 //! the final scenario and its bed holds every summary for the life of the simulator.
+//!
+//! For a caller that runs a study in slices (the service: one slice per dispatch of a job),
+//! the memo can also live on disk ([`DemOptions::memo_dir`]: each executed run's summary or
+//! error as `<hash of the memo key>.json`, written atomically, holding the key), and the
+//! simulator can be given a budget of new runs ([`DemOptions::max_new_runs`]). A batch that
+//! needs more new runs than the budget runs as many as the budget allows, fails the rest with
+//! [`YIELDED_ERROR`] and marks itself [`DemSimulator::yielded`]: the caller discards what the
+//! study concluded and runs it again from the top later, when memo hits make the replay
+//! cheap and the same. A cancel flag ([`DemOptions::cancel`]) stops the runs under way at
+//! their next poll; cancelled runs are never memoised.
 
 use super::bed_cache::BedCache;
 use super::effects::EffectName;
@@ -31,14 +41,17 @@ use super::residual_loop::{
 use super::sweep::set_path;
 use crate::output::{Provenance, result_json};
 use crate::runner::bed::{BedOutcome, generate_bed};
-use crate::runner::{self, Quiet, Status};
+use crate::runner::{self, CANCEL_POLL_STEPS, Control, Observer, Progress, Status};
 use crate::scenario::Scenario;
-use crate::scenario::bed::{bed_definition, bed_hash};
+use crate::scenario::bed::{bed_definition, bed_hash, fnv1a64};
 use serde_json::{Value, json};
+use std::cell::Cell;
 use std::collections::HashMap;
+use std::fmt;
+use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// The friction angle phi of the cohesion effect's bond strengths, sigma_bar = c cot(phi)
@@ -59,6 +72,41 @@ pub enum BedReuse {
     Own,
 }
 
+/// The error of a run left out because the simulator's budget of new runs
+/// ([`DemOptions::max_new_runs`]) is spent: the simulator has yielded, and the study is to be
+/// run again later (the memo keeps what was done).
+pub const YIELDED_ERROR: &str =
+    "left for a later slice: this slice's budget of new DEM runs is spent";
+
+/// The error of a run stopped, or never started, because the cancel flag was set.
+pub const CANCELLED_ERROR: &str = "cancelled";
+
+/// Where a [`DemSimulator`] stands, for a caller that shows progress (a service job).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemProgress {
+    /// Distinct runs whose result is known: executed, or recalled from the memo.
+    pub runs_known: usize,
+    /// Runs this simulator executed (memo hits excluded).
+    pub runs_executed: usize,
+    /// Runs under way now.
+    pub runs_running: usize,
+    /// What the study is at: a loop stage (`baseline`, `signatures`, ...) or `calibration`.
+    pub stage: String,
+    /// What is happening, in words.
+    pub message: String,
+}
+
+/// A callback for [`DemProgress`], called from the thread that ran a run (so it must be
+/// `Send + Sync`) and at each stage of the study.
+#[derive(Clone)]
+pub struct ProgressHook(pub Arc<dyn Fn(&DemProgress) + Send + Sync>);
+
+impl fmt::Debug for ProgressHook {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("ProgressHook")
+    }
+}
+
 /// Settings of a [`DemSimulator`].
 #[derive(Clone, Debug)]
 pub struct DemOptions {
@@ -72,10 +120,29 @@ pub struct DemOptions {
     pub knobs: Option<Vec<NumericalKnob>>,
     /// Progress lines on stderr.
     pub verbose: bool,
+    /// A folder for the memo on disk (None: in memory only): each executed run's summary or
+    /// error is written there atomically as `<hash of the memo key>.json` (with the key, so
+    /// a hash collision is a miss, not a wrong answer), and `executed.log` gets one line per
+    /// executed run; lookups read the folder, so a study run again does not rerun what it did.
+    pub memo_dir: Option<PathBuf>,
+    /// The most new runs (memo misses) this simulator executes in its life (None: no limit).
+    /// A batch that needs more runs than remain runs as many as remain, fails the rest with
+    /// [`YIELDED_ERROR`] and marks the simulator [`DemSimulator::yielded`].
+    pub max_new_runs: Option<usize>,
+    /// A cancel flag: once set, the runs under way stop at their next poll (every
+    /// [`CANCEL_POLL_STEPS`] steps) and no new run starts; such runs fail with
+    /// [`CANCELLED_ERROR`] and are not memoised.
+    pub cancel: Option<Arc<AtomicBool>>,
+    /// Steps one run may take, bed settling included (None: no limit); a run stopped there
+    /// fails with a message that names the limit.
+    pub max_steps: Option<u64>,
+    /// Called after each executed run and at each stage of the study.
+    pub on_progress: Option<ProgressHook>,
 }
 
 impl DemOptions {
-    /// Defaults: all cores, bed reuse, every knob, quiet.
+    /// Defaults: all cores, bed reuse, every knob, quiet, the memo in memory, no budget, no
+    /// cancel flag, no step limit.
     pub fn new(cache_dir: impl Into<PathBuf>) -> Self {
         DemOptions {
             threads: 0,
@@ -83,6 +150,11 @@ impl DemOptions {
             bed_reuse: BedReuse::Base,
             knobs: None,
             verbose: false,
+            memo_dir: None,
+            max_new_runs: None,
+            cancel: None,
+            max_steps: None,
+            on_progress: None,
         }
     }
 }
@@ -109,6 +181,16 @@ pub struct DemSimulator {
     opts: DemOptions,
     memo: Memo,
     runs_executed: usize,
+    /// Runs found in the on-disk memo (executed by an earlier simulator).
+    runs_recalled: usize,
+    /// Runs started (executed or cancelled), against [`DemOptions::max_new_runs`].
+    runs_started: usize,
+    yielded: bool,
+    cancelled: bool,
+    /// The first failure to write the on-disk memo.
+    memo_error: Option<String>,
+    stage: String,
+    message: String,
     run_seconds: f64,
 }
 
@@ -137,6 +219,10 @@ impl DemSimulator {
         if base.pointer("/soil/packing/kind").and_then(Value::as_str) != Some("bed") {
             return Err("base scenario: soil.packing must be a generated `bed`".into());
         }
+        if let Some(d) = &opts.memo_dir {
+            std::fs::create_dir_all(d)
+                .map_err(|e| format!("cannot create the memo folder {}: {e}", d.display()))?;
+        }
         Ok(DemSimulator {
             base,
             base_dir: base_dir.to_path_buf(),
@@ -144,6 +230,13 @@ impl DemSimulator {
             opts,
             memo: HashMap::new(),
             runs_executed: 0,
+            runs_recalled: 0,
+            runs_started: 0,
+            yielded: false,
+            cancelled: false,
+            memo_error: None,
+            stage: String::new(),
+            message: String::new(),
             run_seconds: 0.0,
         })
     }
@@ -158,9 +251,64 @@ impl DemSimulator {
         self.tool
     }
 
-    /// Scenarios actually executed (memo hits excluded).
+    /// Scenarios actually executed by this simulator (memo hits excluded).
     pub fn runs_executed(&self) -> usize {
         self.runs_executed
+    }
+
+    /// Scenarios found in the on-disk memo ([`DemOptions::memo_dir`]): executed before, by
+    /// an earlier simulator on the same folder.
+    pub fn runs_recalled(&self) -> usize {
+        self.runs_recalled
+    }
+
+    /// Distinct scenarios whose result this simulator knows (executed or recalled).
+    pub fn runs_known(&self) -> usize {
+        self.memo.len()
+    }
+
+    /// True once a batch needed more new runs than [`DemOptions::max_new_runs`] left: some
+    /// results were [`YIELDED_ERROR`], and what the caller concluded from them is void.
+    pub fn yielded(&self) -> bool {
+        self.yielded
+    }
+
+    /// True once a run was stopped (or not started) by the cancel flag.
+    pub fn cancelled(&self) -> bool {
+        self.cancelled
+    }
+
+    /// The first failure to write the on-disk memo, if any (a study that cannot keep its
+    /// results cannot be run in slices).
+    pub fn memo_error(&self) -> Option<&str> {
+        self.memo_error.as_deref()
+    }
+
+    /// Say what the study is at (a stage name and a message), for [`DemOptions::on_progress`]:
+    /// reported when the next batch starts runs (a batch answered from the memo alone, as
+    /// in a replay, reports nothing).
+    pub fn announce(&mut self, stage: &str, message: &str) {
+        self.stage = stage.to_string();
+        self.message = message.to_string();
+    }
+
+    fn report(&self, executed_now: usize, running: usize) {
+        if let Some(h) = &self.opts.on_progress {
+            (h.0)(&DemProgress {
+                runs_known: self.memo.len() + executed_now,
+                runs_executed: self.runs_executed + executed_now,
+                runs_running: running,
+                stage: self.stage.clone(),
+                message: self.message.clone(),
+            });
+        }
+    }
+
+    fn cancel_set(&self) -> bool {
+        self.opts
+            .cancel
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
     }
 
     /// Wall time spent in [`Simulator::simulate`] [s].
@@ -188,6 +336,8 @@ impl DemSimulator {
     }
 
     /// Run a list of (run scenario, bed scenario) pairs, memoised; summaries in order.
+    /// With a budget ([`DemOptions::max_new_runs`]) the runs past it fail with
+    /// [`YIELDED_ERROR`]; with the cancel flag set, with [`CANCELLED_ERROR`].
     pub fn run_scenarios(&mut self, jobs: &[(Value, Value)]) -> Vec<Result<Value, String>> {
         let start = Instant::now();
         let mut keys = Vec::with_capacity(jobs.len());
@@ -197,7 +347,13 @@ impl DemSimulator {
             match parse_pair(run, bed) {
                 Ok((key, rs, bs)) => {
                     if !self.memo.contains_key(&key) && !todo.iter().any(|t| t.0 == key) {
-                        todo.push((key.clone(), rs, bs));
+                        match self.recall(&key) {
+                            Some(r) => {
+                                self.memo.insert(key.clone(), r);
+                                self.runs_recalled += 1;
+                            }
+                            None => todo.push((key.clone(), rs, bs)),
+                        }
                     }
                     keys.push(Some(key));
                 }
@@ -207,26 +363,71 @@ impl DemSimulator {
                 }
             }
         }
+        // Runs that end without a result to keep: past the budget, or cancelled.
+        let mut transient: HashMap<String, &'static str> = HashMap::new();
+        let room = self
+            .opts
+            .max_new_runs
+            .map_or(usize::MAX, |b| b.saturating_sub(self.runs_started));
+        if todo.len() > room {
+            self.yielded = true;
+            for (key, _, _) in todo.split_off(room) {
+                transient.insert(key, YIELDED_ERROR);
+            }
+        }
+        if !todo.is_empty() && self.cancel_set() {
+            self.cancelled = true;
+            for (key, _, _) in todo.drain(..) {
+                transient.insert(key, CANCELLED_ERROR);
+            }
+        }
+        self.runs_started += todo.len();
+        if !todo.is_empty() {
+            self.report(0, 0);
+        }
         let results = self.execute_all(&todo);
         for ((key, _, _), res) in todo.into_iter().zip(results) {
-            self.memo.insert(key, res);
+            match res {
+                RunEnd::Ended(r) => {
+                    self.memo.insert(key, r);
+                }
+                RunEnd::Cancelled => {
+                    self.cancelled = true;
+                    transient.insert(key, CANCELLED_ERROR);
+                }
+            }
         }
         self.run_seconds += start.elapsed().as_secs_f64();
         out.into_iter()
             .zip(keys)
             .map(|(o, k)| match (o, k) {
                 (Some(r), _) => r,
-                (None, Some(k)) => self
-                    .memo
-                    .get(&k)
-                    .cloned()
-                    .unwrap_or_else(|| Err("internal: run not memoised".into())),
+                (None, Some(k)) => match (self.memo.get(&k), transient.get(&k)) {
+                    (Some(r), _) => r.clone(),
+                    (None, Some(e)) => Err((*e).to_string()),
+                    (None, None) => Err("internal: run not memoised".into()),
+                },
                 (None, None) => Err("internal: no key".into()),
             })
             .collect()
     }
 
-    fn execute_all(&mut self, todo: &[(String, Scenario, Scenario)]) -> Vec<Result<Value, String>> {
+    /// A result from the on-disk memo, if it holds this key.
+    fn recall(&self, key: &str) -> Option<Result<Value, String>> {
+        let dir = self.opts.memo_dir.as_ref()?;
+        let text = std::fs::read_to_string(dir.join(memo_file_name(key))).ok()?;
+        let doc: Value = serde_json::from_str(&text).ok()?;
+        if doc.get("key").and_then(Value::as_str) != Some(key) {
+            return None;
+        }
+        match (doc.get("summary"), doc.get("error").and_then(Value::as_str)) {
+            (Some(s), None) => Some(Ok(s.clone())),
+            (None, Some(e)) => Some(Err(e.to_string())),
+            _ => None,
+        }
+    }
+
+    fn execute_all(&mut self, todo: &[(String, Scenario, Scenario)]) -> Vec<RunEnd> {
         if todo.is_empty() {
             return Vec::new();
         }
@@ -239,12 +440,17 @@ impl DemSimulator {
         }
         .clamp(1, todo.len());
         let next = AtomicUsize::new(0);
-        let slots: Vec<Mutex<Option<Result<Value, String>>>> =
-            todo.iter().map(|_| Mutex::new(None)).collect();
+        let slots: Vec<Mutex<Option<RunEnd>>> = todo.iter().map(|_| Mutex::new(None)).collect();
         let done = AtomicUsize::new(0);
+        let running = AtomicUsize::new(0);
+        let memo_error: Mutex<Option<String>> = Mutex::new(None);
         let verbose = self.opts.verbose;
         let cache = self.opts.cache_dir.clone();
         let base_dir = self.base_dir.clone();
+        let memo_dir = self.opts.memo_dir.clone();
+        let cancel = self.opts.cancel.clone();
+        let max_steps = self.opts.max_steps;
+        let me = &*self;
         let t0 = Instant::now();
         std::thread::scope(|s| {
             for _ in 0..workers {
@@ -257,7 +463,7 @@ impl DemSimulator {
                                 let i = next.fetch_add(1, Ordering::SeqCst);
                                 let Some(slot) = slots.get(i) else { break };
                                 if let Ok(mut g) = slot.lock() {
-                                    *g = Some(Err(e.clone()));
+                                    *g = Some(RunEnd::Ended(Err(e.clone())));
                                 }
                             }
                             return;
@@ -265,35 +471,166 @@ impl DemSimulator {
                     };
                     loop {
                         let i = next.fetch_add(1, Ordering::SeqCst);
-                        let Some((_, run, bed)) = todo.get(i) else {
+                        let Some((key, run, bed)) = todo.get(i) else {
                             break;
                         };
-                        let res = run_on_bed(run, bed, &base_dir, &cache, &pool);
-                        if let Ok(mut g) = slots[i].lock() {
-                            *g = Some(res);
+                        let mut watch = RunWatch {
+                            cancel: cancel.as_deref(),
+                            max_steps,
+                            polls: Cell::new(0),
+                            over: Cell::new(false),
+                        };
+                        let end = if watch.stop() {
+                            RunEnd::Cancelled
+                        } else {
+                            running.fetch_add(1, Ordering::SeqCst);
+                            let res = run_watched(run, bed, &base_dir, &cache, &pool, &mut watch);
+                            running.fetch_sub(1, Ordering::SeqCst);
+                            match res {
+                                Err(_) if watch.cancel_seen() => RunEnd::Cancelled,
+                                r => RunEnd::Ended(r),
+                            }
+                        };
+                        if let (RunEnd::Ended(r), Some(dir)) = (&end, &memo_dir)
+                            && let Err(e) = persist(dir, key, r)
+                            && let Ok(mut g) = memo_error.lock()
+                        {
+                            g.get_or_insert(e);
                         }
-                        let d = done.fetch_add(1, Ordering::SeqCst) + 1;
-                        if verbose {
-                            eprintln!(
-                                "  dem run {d}/{} done ({:.1} s)",
-                                todo.len(),
-                                t0.elapsed().as_secs_f64()
-                            );
+                        let ended = matches!(end, RunEnd::Ended(_));
+                        if let Ok(mut g) = slots[i].lock() {
+                            *g = Some(end);
+                        }
+                        if ended {
+                            let d = done.fetch_add(1, Ordering::SeqCst) + 1;
+                            me.report(d, running.load(Ordering::SeqCst));
+                            if verbose {
+                                eprintln!(
+                                    "  dem run {d}/{} done ({:.1} s)",
+                                    todo.len(),
+                                    t0.elapsed().as_secs_f64()
+                                );
+                            }
                         }
                     }
                 });
             }
         });
-        self.runs_executed += todo.len();
+        self.runs_executed += done.into_inner();
+        if let Some(e) = memo_error.into_inner().ok().flatten() {
+            self.memo_error.get_or_insert(e);
+        }
         slots
             .into_iter()
             .map(|m| {
                 m.into_inner()
                     .ok()
                     .flatten()
-                    .unwrap_or_else(|| Err("run did not finish".into()))
+                    .unwrap_or_else(|| RunEnd::Ended(Err("run did not finish".into())))
             })
             .collect()
+    }
+}
+
+/// How one executed run ended.
+enum RunEnd {
+    /// With a result to keep: its summary, or why it failed.
+    Ended(Result<Value, String>),
+    /// Stopped or never started by the cancel flag.
+    Cancelled,
+}
+
+/// The file of a memo key in the memo folder: two FNV-1a 64 hashes (plain and salted).
+fn memo_file_name(key: &str) -> String {
+    let a = fnv1a64(key.as_bytes());
+    let mut salted = b"soilbin-memo:".to_vec();
+    salted.extend_from_slice(key.as_bytes());
+    format!("{a:016x}{:016x}.json", fnv1a64(&salted))
+}
+
+/// Write one run's result into the memo folder (a temporary file renamed into place, so a
+/// reader never sees half a file), then note it in `executed.log`.
+fn persist(dir: &Path, key: &str, res: &Result<Value, String>) -> Result<(), String> {
+    let name = memo_file_name(key);
+    let doc = match res {
+        Ok(summary) => json!({"schema_version": 1, "key": key, "summary": summary}),
+        Err(e) => json!({"schema_version": 1, "key": key, "error": e}),
+    };
+    let text = serde_json::to_string(&doc).map_err(|e| e.to_string())?;
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let path = dir.join(&name);
+    let io = |p: &Path, e: std::io::Error| format!("cannot write {}: {e}", p.display());
+    std::fs::write(&tmp, text).map_err(|e| io(&tmp, e))?;
+    std::fs::rename(&tmp, &path).map_err(|e| io(&path, e))?;
+    let log = dir.join("executed.log");
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log)
+        .map_err(|e| io(&log, e))?;
+    writeln!(f, "{name}").map_err(|e| io(&log, e))
+}
+
+/// What the on-disk memo folder holds: (results kept, runs executed into it), from its
+/// files and `executed.log`. A run executed twice (its result was not found the second
+/// time) shows as more executions than results.
+pub fn memo_counts(dir: &Path) -> (usize, usize) {
+    let kept = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.flatten()
+                .filter(|e| {
+                    let n = e.file_name();
+                    let n = n.to_string_lossy();
+                    n.ends_with(".json") && !n.starts_with('.')
+                })
+                .count()
+        })
+        .unwrap_or(0);
+    let executed = std::fs::read_to_string(dir.join("executed.log"))
+        .map(|t| t.lines().filter(|l| !l.trim().is_empty()).count())
+        .unwrap_or(0);
+    (kept, executed)
+}
+
+/// The observer of one run of the simulator: the cancel flag and the step limit.
+struct RunWatch<'a> {
+    cancel: Option<&'a AtomicBool>,
+    max_steps: Option<u64>,
+    /// Cancellation polls seen (one every [`CANCEL_POLL_STEPS`] steps).
+    polls: Cell<u64>,
+    /// The step limit was passed.
+    over: Cell<bool>,
+}
+
+impl RunWatch<'_> {
+    fn cancel_seen(&self) -> bool {
+        !self.over.get() && self.cancel.is_some_and(|c| c.load(Ordering::Relaxed))
+    }
+
+    fn stop(&self) -> bool {
+        self.over.get() || self.cancel.is_some_and(|c| c.load(Ordering::Relaxed))
+    }
+
+    fn steps_taken(&self) -> u64 {
+        self.polls.get() * CANCEL_POLL_STEPS
+    }
+}
+
+impl Observer for RunWatch<'_> {
+    fn progress(&mut self, _: &Progress) -> Control {
+        if self.stop() {
+            Control::Cancel
+        } else {
+            Control::Continue
+        }
+    }
+
+    fn cancelled(&self) -> bool {
+        self.polls.set(self.polls.get() + 1);
+        if self.max_steps.is_some_and(|m| self.steps_taken() > m) {
+            self.over.set(true);
+        }
+        self.stop()
     }
 }
 
@@ -317,13 +654,38 @@ pub fn run_on_bed(
     cache_dir: &Path,
     pool: &rayon::ThreadPool,
 ) -> Result<Value, String> {
+    let mut watch = RunWatch {
+        cancel: None,
+        max_steps: None,
+        polls: Cell::new(0),
+        over: Cell::new(false),
+    };
+    run_watched(run, bed, base_dir, cache_dir, pool, &mut watch)
+}
+
+/// [`run_on_bed`] under a watch (cancel flag, step limit) that sees the settling and the run.
+fn run_watched(
+    run: &Scenario,
+    bed: &Scenario,
+    base_dir: &Path,
+    cache_dir: &Path,
+    pool: &rayon::ThreadPool,
+    watch: &mut RunWatch<'_>,
+) -> Result<Value, String> {
     let (Some(hash), Some(def)) = (bed_hash(bed), bed_definition(bed)) else {
         return Err("the scenario has no generated bed".into());
+    };
+    let limit_error = |w: &RunWatch<'_>| {
+        format!(
+            "stopped after {} steps: a run may take at most {} steps, settling included",
+            w.steps_taken(),
+            w.max_steps.unwrap_or(0)
+        )
     };
     let mut stopped: Option<Status> = None;
     let mut build = || -> Result<Option<crate::scenario::bed::BedSnapshot>, String> {
         match pool
-            .install(|| generate_bed(bed, &mut Quiet, 0.3))
+            .install(|| generate_bed(bed, &mut *watch, 0.3))
             .map_err(|e| e.to_string())?
         {
             BedOutcome::Ready(b) => Ok(Some(*b)),
@@ -337,14 +699,19 @@ pub fn run_on_bed(
     let Some((snapshot, _cached)) = got else {
         return Err(match stopped {
             Some(Status::Unstable(r)) => format!("bed unstable: {r}"),
+            _ if watch.over.get() => limit_error(watch),
+            Some(Status::Cancelled) if watch.stop() => CANCELLED_ERROR.into(),
             _ => "bed settling stopped".into(),
         });
     };
     let built = crate::scenario::build::build_world_on_bed(run, base_dir, Some(&snapshot))
         .map_err(|e| e.to_string())?;
-    let res = pool.install(|| runner::run(built, &mut Quiet));
-    if let Status::Unstable(r) = &res.status {
-        return Err(format!("unstable: {r}"));
+    let res = pool.install(|| runner::run(built, &mut *watch));
+    match &res.status {
+        Status::Unstable(r) => return Err(format!("unstable: {r}")),
+        Status::Cancelled if watch.over.get() => return Err(limit_error(watch)),
+        Status::Cancelled => return Err(CANCELLED_ERROR.into()),
+        Status::Done => {}
     }
     let doc = result_json(
         &res,
@@ -748,6 +1115,7 @@ impl Simulator for DemSimulator {
     }
 
     fn progress(&mut self, p: &LoopProgress) {
+        self.announce(p.stage.as_str(), p.message);
         if self.opts.verbose {
             eprintln!(
                 "[loop] {}: {} runs ({} done so far): {}",
