@@ -1,9 +1,10 @@
-//! The command-line faces of the measured-data loop and the calibration:
-//! `soilbin loop` (contracts.md) and `soilbin calibrate`.
+//! The measured-data loop and the calibration as studies that write their files: one
+//! function each ([`run_loop_study`], [`run_calibration_study`]) shared by the command line
+//! (`soilbin loop` (contracts.md) and `soilbin calibrate`) and the service's jobs.
 
 use super::calibration::{self, CalibrationSpec, ConeTarget};
 use super::dem_simulator::{DemOptions, DemSimulator};
-use super::measured;
+use super::measured::{self, MeasuredData};
 use super::residual_loop::{LoopOptions, run_loop};
 use super::sweep::set_path;
 use serde_json::{Value, json};
@@ -26,6 +27,19 @@ pub enum LoopFidelity {
 }
 
 impl LoopFidelity {
+    /// Every fidelity, as `--fidelity` and the service name them.
+    pub const ALL: [LoopFidelity; 4] = [
+        LoopFidelity::Default,
+        LoopFidelity::Study,
+        LoopFidelity::Coarse,
+        LoopFidelity::Test,
+    ];
+
+    /// The fidelity of a name (`default`, `study`, `coarse`, `test`).
+    pub fn parse(name: &str) -> Option<LoopFidelity> {
+        LoopFidelity::ALL.into_iter().find(|f| f.as_str() == name)
+    }
+
     /// The name as reports print it.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -115,40 +129,140 @@ pub struct LoopArgs {
     pub cache_dir: PathBuf,
 }
 
+/// A loop ready to run: the measured data, the base scenario at its fidelity, the options.
+#[derive(Clone, Debug)]
+pub struct LoopStudy {
+    /// The measured data set.
+    pub data: MeasuredData,
+    /// The base scenario document, the fidelity already applied ([`apply_fidelity`]).
+    pub base: Value,
+    /// Where the base's relative paths resolve.
+    pub base_dir: PathBuf,
+    /// The fidelity applied (for the report).
+    pub fidelity: LoopFidelity,
+    /// The loop's settings.
+    pub options: LoopOptions,
+}
+
+/// The loop's options for a first packing seed `seed`: seeds `seed`, `seed + 1`, ...
+/// (`count` of them, 3 for the command line) and the null draws seeded from it too; the rest
+/// as [`LoopOptions::default`]. None when the seeds would pass 2^64 - 1.
+pub fn loop_options_for_seed(seed: u64, count: usize) -> Option<LoopOptions> {
+    let seeds = (0..count as u64)
+        .map(|k| seed.checked_add(k))
+        .collect::<Option<Vec<u64>>>()?;
+    Some(LoopOptions {
+        seeds,
+        null_seed: 0x5eed ^ seed,
+        ..LoopOptions::default()
+    })
+}
+
+/// How a study run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StudyEnd {
+    /// It ran to its end and wrote its files; `doc` is what `report.json` (a loop) or
+    /// `calibration.json` (a calibration) holds.
+    Finished {
+        /// The written document.
+        doc: Value,
+    },
+    /// Its simulator spent its budget of new runs ([`DemOptions::max_new_runs`]) before the
+    /// end: nothing was written, and the study is to be run again (the memo keeps its runs).
+    Yielded,
+    /// The cancel flag stopped it; nothing was written.
+    Cancelled,
+}
+
+/// A study run: how it ended and what its simulator did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StudyRun {
+    /// How it ended.
+    pub end: StudyEnd,
+    /// DEM runs executed by this call (memo hits excluded).
+    pub runs_executed: usize,
+    /// DEM runs recalled from the on-disk memo (executed by an earlier call).
+    pub runs_recalled: usize,
+}
+
+impl StudyRun {
+    fn of(end: StudyEnd, sim: &DemSimulator) -> Self {
+        StudyRun {
+            end,
+            runs_executed: sim.runs_executed(),
+            runs_recalled: sim.runs_recalled(),
+        }
+    }
+}
+
+/// Why a simulator stopped short, if it did: a memo it could not write (an error), the
+/// cancel flag, or a spent budget.
+fn stopped_short(sim: &DemSimulator) -> Result<Option<StudyEnd>, String> {
+    if let Some(e) = sim.memo_error() {
+        return Err(format!("the DEM runs' memo cannot be kept: {e}"));
+    }
+    if sim.cancelled() {
+        return Ok(Some(StudyEnd::Cancelled));
+    }
+    if sim.yielded() {
+        return Ok(Some(StudyEnd::Yielded));
+    }
+    Ok(None)
+}
+
+/// Run the loop and write `report.json`, `report.md` and `plots/` into `out`, with the
+/// fidelity section (the DEM runs counted include those recalled from an on-disk memo).
+pub fn run_loop_study(study: &LoopStudy, dem: DemOptions, out: &Path) -> Result<StudyRun, String> {
+    let mut sim = DemSimulator::new(study.base.clone(), &study.base_dir, dem)?;
+    let res = run_loop(&mut sim, &study.data, &study.options);
+    if let Some(end) = stopped_short(&sim)? {
+        return Ok(StudyRun::of(end, &sim));
+    }
+    let outcome = res.map_err(|e| e.to_string())?;
+    let mut doc = super::report::write_report(out, &outcome, &study.data)
+        .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    let fid = fidelity_json(
+        &study.base,
+        study.fidelity,
+        sim.runs_executed() + sim.runs_recalled(),
+    );
+    doc["fidelity"] = fid.clone();
+    std::fs::write(
+        out.join("report.json"),
+        serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())? + "\n",
+    )
+    .map_err(|e| format!("cannot write report.json: {e}"))?;
+    let md = out.join("report.md");
+    let mut text = std::fs::read_to_string(&md).unwrap_or_default();
+    text += &fidelity_markdown(&fid);
+    std::fs::write(&md, text).map_err(|e| format!("cannot write report.md: {e}"))?;
+    Ok(StudyRun::of(StudyEnd::Finished { doc }, &sim))
+}
+
 /// `soilbin loop`: exit 0 for any verdict, an error only when the loop cannot run.
 pub fn loop_command(a: &LoopArgs) -> Result<ExitCode, String> {
     let data = measured::load(&a.measured, a.sidecar.as_deref()).map_err(|e| e.to_string())?;
     let mut base = read_scenario(&a.scenario)?;
     apply_fidelity(&mut base, a.fidelity)?;
-    let base_dir = a.scenario.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let study = LoopStudy {
+        data,
+        base,
+        base_dir: a.scenario.parent().unwrap_or(Path::new(".")).to_path_buf(),
+        fidelity: a.fidelity,
+        options: loop_options_for_seed(a.seed, 3).ok_or("--seed: must be at most 2^64 - 3")?,
+    };
     let mut opts = DemOptions::new(&a.cache_dir);
     opts.threads = a.threads;
     opts.verbose = true;
-    let mut sim = DemSimulator::new(base.clone(), &base_dir, opts)?;
-    let lo = LoopOptions {
-        seeds: vec![a.seed, a.seed + 1, a.seed + 2],
-        null_seed: 0x5eed ^ a.seed,
-        ..LoopOptions::default()
+    let run = run_loop_study(&study, opts, &a.out)?;
+    let StudyEnd::Finished { doc } = run.end else {
+        return Err("the loop stopped before its end".into());
     };
-    let outcome = run_loop(&mut sim, &data, &lo).map_err(|e| e.to_string())?;
-    let mut doc = super::report::write_report(&a.out, &outcome, &data)
-        .map_err(|e| format!("cannot write {}: {e}", a.out.display()))?;
-    let fid = fidelity_json(&base, a.fidelity, sim.runs_executed());
-    doc["fidelity"] = fid.clone();
-    std::fs::write(
-        a.out.join("report.json"),
-        serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())? + "\n",
-    )
-    .map_err(|e| format!("cannot write report.json: {e}"))?;
-    let md = a.out.join("report.md");
-    let mut text = std::fs::read_to_string(&md).unwrap_or_default();
-    text += &fidelity_markdown(&fid);
-    std::fs::write(&md, text).map_err(|e| format!("cannot write report.md: {e}"))?;
     eprintln!(
         "verdict: {} ({} runs, {:.0} s); wrote {}",
-        outcome.verdict.as_str(),
-        outcome.runs,
-        outcome.wall_time_s,
+        doc["verdict"].as_str().unwrap_or("?"),
+        doc["runs"],
+        doc["wall_time_s"].as_f64().unwrap_or(f64::NAN),
         a.out.join("report.json").display()
     );
     Ok(ExitCode::SUCCESS)
@@ -205,35 +319,85 @@ pub struct CalibrateArgs {
     pub cache_dir: PathBuf,
 }
 
+/// A calibration ready to run: the target, the base cone scenario at its fidelity, the grid.
+#[derive(Clone, Debug)]
+pub struct CalibrationStudy {
+    /// What the grid aims at.
+    pub target: ConeTarget,
+    /// The base cone scenario document, the fidelity already applied.
+    pub base: Value,
+    /// Where the base's relative paths resolve.
+    pub base_dir: PathBuf,
+    /// The grid and the seeds.
+    pub spec: CalibrationSpec,
+}
+
+/// The grid of a calibration: the given kn [N/m] and kn_bar [Pa/m] values (empty: the
+/// study's), and `seeds` packing seeds from `first_seed` on (the command line's 1, 2, ...).
+/// None when the seeds would pass 2^64 - 1.
+pub fn calibration_spec(
+    kn: &[f64],
+    kn_bar: &[f64],
+    seeds: u64,
+    first_seed: u64,
+) -> Option<CalibrationSpec> {
+    let study = CalibrationSpec::study();
+    Some(CalibrationSpec {
+        kn: if kn.is_empty() { study.kn } else { kn.to_vec() },
+        kn_bar: if kn_bar.is_empty() {
+            study.kn_bar
+        } else {
+            kn_bar.to_vec()
+        },
+        seeds: (0..seeds.max(1))
+            .map(|k| first_seed.checked_add(k))
+            .collect::<Option<Vec<u64>>>()?,
+    })
+}
+
+/// Run the calibration grid and write `calibration.json`, `calibration.md` and
+/// `plots/error_surface.svg` into `out`.
+pub fn run_calibration_study(
+    study: &CalibrationStudy,
+    dem: DemOptions,
+    out: &Path,
+) -> Result<StudyRun, String> {
+    let mut sim = DemSimulator::new(study.base.clone(), &study.base_dir, dem)?;
+    let res = calibration::calibrate(&mut sim, &study.target, &study.spec);
+    if let Some(end) = stopped_short(&sim)? {
+        return Ok(StudyRun::of(end, &sim));
+    }
+    let c = res?;
+    calibration::write_calibration(out, &c)
+        .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    Ok(StudyRun::of(
+        StudyEnd::Finished {
+            doc: calibration::calibration_json(&c),
+        },
+        &sim,
+    ))
+}
+
 /// `soilbin calibrate`.
 pub fn calibrate_command(a: &CalibrateArgs) -> Result<ExitCode, String> {
     let data = measured::load(&a.measured, None).map_err(|e| e.to_string())?;
     let target = ConeTarget::from_data(&data)?;
     let mut base = read_scenario(&a.scenario)?;
     apply_fidelity(&mut base, a.fidelity)?;
-    let base_dir = a.scenario.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let study = CalibrationStudy {
+        target,
+        base,
+        base_dir: a.scenario.parent().unwrap_or(Path::new(".")).to_path_buf(),
+        spec: calibration_spec(&a.kn, &a.kn_bar, a.seeds, 1).ok_or("--seeds: too many")?,
+    };
     let mut opts = DemOptions::new(&a.cache_dir);
     opts.threads = a.threads;
     opts.verbose = true;
-    let mut sim = DemSimulator::new(base, &base_dir, opts)?;
-    let study = CalibrationSpec::study();
-    let spec = CalibrationSpec {
-        kn: if a.kn.is_empty() {
-            study.kn
-        } else {
-            a.kn.clone()
-        },
-        kn_bar: if a.kn_bar.is_empty() {
-            study.kn_bar
-        } else {
-            a.kn_bar.clone()
-        },
-        seeds: (1..=a.seeds.max(1)).collect(),
+    let run = run_calibration_study(&study, opts, &a.out)?;
+    let StudyEnd::Finished { doc } = run.end else {
+        return Err("the calibration stopped before its end".into());
     };
-    let c = calibration::calibrate(&mut sim, &target, &spec)?;
-    calibration::write_calibration(&a.out, &c)
-        .map_err(|e| format!("cannot write {}: {e}", a.out.display()))?;
-    eprintln!("{}", c.identifiability);
+    eprintln!("{}", doc["identifiability"].as_str().unwrap_or(""));
     eprintln!("wrote {}", a.out.join("calibration.json").display());
     Ok(ExitCode::SUCCESS)
 }

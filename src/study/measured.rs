@@ -534,6 +534,52 @@ pub fn parse(
     })
 }
 
+/// What a data set given without a sidecar says about its tool, soil and source.
+pub const NOT_STATED: &str = "not stated (no sidecar was given)";
+
+/// Validate a CSV given as text without a sidecar (a service calibration may omit it): the
+/// units are the columns' suffixes, tool, soil and source are [`NOT_STATED`], and no sd
+/// column is allowed (an sd needs a sidecar saying how it was derived).
+pub fn parse_without_sidecar(
+    csv_name: &str,
+    csv_text: &str,
+) -> Result<MeasuredData, MeasuredError> {
+    let records = parse_csv(csv_name, csv_text)?;
+    let (columns, rows) = parse_rows(csv_name, &records)?;
+    if let Some(c) = columns
+        .iter()
+        .find(|c| Observable::ALL.iter().any(|o| o.sd_column() == c.as_str()))
+    {
+        return Err(err(
+            csv_name,
+            records.first().map(|r| r.line),
+            Some(c),
+            "an sd column needs a sidecar stating how it was derived: give the sidecar or drop the column",
+        ));
+    }
+    let units = columns
+        .iter()
+        .filter(|c| *c != "note")
+        .filter_map(|c| column_unit(c).map(|u| (c.clone(), u.to_string())))
+        .collect();
+    Ok(MeasuredData {
+        csv_name: csv_name.to_string(),
+        sidecar_name: String::new(),
+        columns,
+        rows,
+        sidecar: Sidecar {
+            schema_version: SIDECAR_SCHEMA_VERSION,
+            tool: NOT_STATED.into(),
+            soil: NOT_STATED.into(),
+            units,
+            source: NOT_STATED.into(),
+            sd: BTreeMap::new(),
+            ranges: Vec::new(),
+            notes: Vec::new(),
+        },
+    })
+}
+
 fn check_header(file: &str, header: &CsvRecord) -> Result<Vec<String>, MeasuredError> {
     let allowed = allowed_columns();
     let mut cols: Vec<String> = Vec::new();
