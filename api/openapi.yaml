@@ -22,9 +22,10 @@ paths:
       description: |
         Checked before it is queued: the JSON, the scenario's fields and ranges, the files it
         names (relative paths inside the data directory's `inputs/`, no `..`), the operator's
-        ball and step limits (for each run of a sweep) and the owner's queue and disk limits.
-        Nothing is stored for a rejected job. Kinds `calibration` and `loop` are refused (422,
-        `allowed: ["run", "sweep"]`) in this version.
+        ball and step limits (for each run of a sweep, each grid point of a calibration, each
+        row of a loop's data with the adequacy check's halved and doubled knobs), a study's
+        measured data (CSV and sidecar, inline) and the owner's queue and disk limits.
+        Nothing is stored for a rejected job.
       operationId: submitJob
       requestBody:
         required: true
@@ -108,11 +109,14 @@ paths:
     get:
       summary: Live events (server-sent events)
       description: |
-        Events: `state` (the Job, first on connecting and on every change), `progress`
-        (`{id, stage, step, time_s, percent, eta_s, draft_n, vertical_n, bonds_broken, ke_j}`),
-        `forces` (`{id, time_s, draft_n, vertical_n, bonds_broken}`, once per recorded row of
-        the run), then `done` (`{id, state, summary, result, timeseries, files}`) or `failed`
-        (`{id, state, reason, summary}`); a cancelled job ends with its `state`. A client that
+        Events: `state` (the Job, first on connecting and on every change; between a sweep's
+        or a study's turns with `sub_runs: {done, total}`), `progress` (`{id, stage, step,
+        time_s, percent, eta_s, draft_n, vertical_n, bonds_broken, ke_j}`; a calibration or a
+        loop adds `runs_done`, `runs_total`, `runs_executed` and `message`), `forces` (`{id,
+        time_s, draft_n, vertical_n, bonds_broken}`, once per recorded row of a run), then
+        `done` (`{id, state, summary, result, timeseries, files}`; a study has no
+        `timeseries`) or `failed` (`{id, state, reason, summary}`); a cancelled job ends with
+        its `state`. A client that
         connects late gets the current state (and a running job's last progress) first; the
         stream ends after the last event.
       operationId: jobEvents
@@ -129,7 +133,8 @@ paths:
     parameters:
       - $ref: "#/components/parameters/id"
     get:
-      summary: result.json of the job (api/result.schema.json)
+      summary: The job's result document
+      description: "result.json of a run or a sweep (api/result.schema.json), calibration.json of a calibration, report.json of a loop"
       operationId: getResult
       responses:
         "200":
@@ -326,6 +331,8 @@ components:
       oneOf:
         - $ref: "#/components/schemas/RunRequest"
         - $ref: "#/components/schemas/SweepRequest"
+        - $ref: "#/components/schemas/CalibrationRequest"
+        - $ref: "#/components/schemas/LoopRequest"
       discriminator:
         propertyName: kind
     RunRequest:
@@ -364,6 +371,90 @@ components:
           additionalProperties: {type: array}
         combine: {type: string, enum: [grid, zip]}
         replicates: {type: integer, minimum: 1, maximum: 100}
+    Measured:
+      type: object
+      additionalProperties: false
+      required: [csv]
+      description: |
+        A measured data set inline (contracts.md, "Measured data"): the CSV's text with
+        unit-suffixed columns, and its sidecar. Errors name `measured.csv` (with the line and
+        column in the message) or `measured.sidecar.<field>`; at most 200 rows.
+      properties:
+        csv: {type: string, example: "depth_m,speed_m_s,draft_n,draft_n_sd\n0.02,0.5,3.0,0.4\n"}
+        sidecar:
+          description: The sidecar (tool, soil, units, source, sd, ranges, notes) as an object, or its JSON text
+          oneOf:
+            - {type: object}
+            - {type: string}
+    CalibrationRequest:
+      type: object
+      additionalProperties: false
+      required: [kind, scenario, measured]
+      description: |
+        `soilbin calibrate` as a job: kn (= ks) [N/m] x kn_bar (= ks_bar) [Pa/m] on a grid,
+        `seeds` packing seeds per point (`seed`, `seed + 1`, ...; `seed` 1 by default, as the
+        command line), each run a cone penetrometer on its own bed. One job for limits and
+        fairness; its runs go through the fair queue a batch at a time (as many runs as a
+        worker has threads), and runs finished before a restart are kept in the job's
+        `memo/` folder. The result is `calibration.json` (also `GET /api/jobs/{id}/result`),
+        `calibration.md` and `plots/error_surface.svg`, as the command line writes them; the
+        job's summary gives the best point and its error.
+      properties:
+        kind: {type: string, enum: [calibration]}
+        owner: {$ref: "#/components/schemas/Owner"}
+        seed: {type: integer, minimum: 0, description: The first packing seed (default 1)}
+        scenario: {type: object, description: "The base scenario: a cone_penetrometer preset first, parallel bonds, a generated bed"}
+        measured:
+          allOf: [{$ref: "#/components/schemas/Measured"}]
+          description: A cone_index_kpa row (a depth or a band); the sidecar is optional here (without it, no sd column)
+        kn: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1, maxItems: 20, description: "Ball stiffnesses [N/m] (default 5 from 5e3 to 5e4)"}
+        kn_bar: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1, maxItems: 20, description: "Bond stiffnesses [Pa/m] (default 8 from 1e2 to 1e9)"}
+        seeds: {type: integer, minimum: 1, maximum: 10, description: "Packing seeds per grid point (default 2); at most 1000 runs in all"}
+        fidelity: {$ref: "#/components/schemas/Fidelity"}
+    LoopRequest:
+      type: object
+      additionalProperties: false
+      required: [kind, scenario, measured]
+      description: |
+        `soilbin loop` as a job: the residual between the measured data and the base model,
+        the missing effect, the error before and after. One job for limits and fairness; its
+        DEM runs go through the fair queue a batch at a time, and runs finished before a
+        restart are kept. The result is `report.json` (also `GET /api/jobs/{id}/result`),
+        `report.md` and `plots/`, as the command line writes them; the job's summary gives
+        the verdict.
+      properties:
+        kind: {type: string, enum: [loop]}
+        owner: {$ref: "#/components/schemas/Owner"}
+        seed: {type: integer, minimum: 0, description: "The first packing seed (seeds seed, seed + 1, ...; default 1)"}
+        scenario: {type: object, description: "The base scenario: a rolling_tine, blade or cone_penetrometer preset first, a generated bed"}
+        measured: {$ref: "#/components/schemas/Measured"}
+        fidelity: {$ref: "#/components/schemas/Fidelity"}
+        options:
+          type: object
+          additionalProperties: false
+          description: The loop's settings (a subset of its options; the rest as the command line)
+          properties:
+            seeds: {type: integer, minimum: 2, maximum: 10, description: "Packing seeds (default 3)"}
+            trace_seeds: {type: integer, minimum: 1, description: "Seeds the signatures and the fit run on (at most `seeds`; default all)"}
+            split:
+              type: object
+              description: "The held-out rule: {kind: every_kth, k, offset} (default k 3, offset 1), {kind: depth_block, from_m, to_m} or {kind: none}"
+            effects:
+              type: array
+              minItems: 1
+              items: {type: string, enum: [depth_gradient, rolling_resistance, tool_adhesion, cohesion, contact_damping, rolling_slip, offset_angle]}
+            knobs:
+              type: array
+              description: "Numerical knobs the adequacy check halves and doubles (default every knob the tool has; [] for none)"
+              items: {type: string, enum: [bin_width, particle_size, pass_length]}
+            calibrated_parameters: {type: integer, minimum: 0, maximum: 20}
+            null_draws: {type: integer, minimum: 100, maximum: 100000}
+            max_fit_evaluations: {type: integer, minimum: 3, maximum: 20}
+            probe_escalations: {type: integer, minimum: 0, maximum: 4}
+    Fidelity:
+      type: string
+      enum: [default, study, coarse, test]
+      description: "As `soilbin loop --fidelity` (default `default`, the base as given)"
     Owner:
       type: string
       description: "Without tokens: the owner to queue under (default `local`). With tokens: the token's owner or absent (403 otherwise)."
@@ -377,9 +468,16 @@ components:
         position: {type: integer, nullable: true}
     Progress:
       type: object
+      description: |
+        A run's or a sweep's progress; a calibration or a loop shows its DEM runs instead
+        (`runs_done` of `runs_total`, an estimate for a loop; `message`; `step` is the runs
+        done; `time_s`, the forces and `ke_j` are null).
       properties:
-        stage: {type: string, enum: [settle, run]}
+        stage: {type: string, enum: [settle, run, calibration, adequacy, baseline, signatures, fit, rerun, study]}
         step: {type: integer}
+        runs_done: {type: integer}
+        runs_total: {type: integer}
+        message: {type: string, nullable: true}
         time_s: {type: number, nullable: true}
         percent: {type: number, nullable: true}
         eta_s: {type: number, nullable: true}
@@ -404,7 +502,16 @@ components:
         started: {type: string, format: date-time, nullable: true}
         finished: {type: string, format: date-time, nullable: true}
         run_time_s: {type: number}
-        summary: {type: object, nullable: true, description: "result.json's summary (done, and unstable runs)"}
+        summary:
+          type: object
+          nullable: true
+          description: |
+            result.json's summary (done, and unstable runs). A calibration: `best` (kn_n_m,
+            kn_bar_pa_m, mean_kpa, rel_err, share_in_range), `identifiability`, `runs`; a loop:
+            `verdict`, `reason`, `effect`, `runs`; both: `dem_runs` (distinct DEM runs),
+            `dem_runs_kept` (in `memo/`), `dem_runs_executed` (executions over all dispatches:
+            more than `dem_runs` only if a run was run twice) and
+            `dem_runs_executed_last_dispatch`.
         reason: {type: string, nullable: true, description: Why it failed or was cancelled}
         requeued: {type: integer, description: Times it was queued again because the server stopped while it ran}
         note: {type: string, nullable: true}

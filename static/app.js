@@ -79,8 +79,10 @@ async function submit() {
   try { scenario = JSON.parse($("scenario").value); } catch (e) {
     msg.className = "error"; msg.textContent = "the scenario is not valid JSON: " + e.message; return;
   }
-  // A sweep document (`"kind": "sweep"`) is its own body; anything else is a run's scenario.
-  const body = scenario && scenario.kind === "sweep" ? Object.assign({}, scenario) : { kind: "run", scenario: scenario };
+  // A sweep, calibration or loop document (its `kind` set) is its own body; anything else is
+  // a run's scenario.
+  const own = scenario && ["sweep", "calibration", "loop"].includes(scenario.kind);
+  const body = own ? Object.assign({}, scenario) : { kind: "run", scenario: scenario };
   const owner = $("owner").value.trim();
   if (owner) body.owner = owner;
   $("submit").disabled = true;
@@ -191,7 +193,10 @@ function showJob(j) {
 function showProgress(p) {
   const pct = Math.max(0, Math.min(100, p.percent || 0));
   $("progress-bar").style.width = pct + "%";
-  let t = p.stage + " \u00b7 step " + p.step + " \u00b7 t = " + fmt(p.time_s, 4) + " s \u00b7 " + fmt(pct, 3) + "%";
+  // A calibration or a loop counts DEM runs; a run counts steps and simulated time.
+  let t = p.runs_total !== undefined
+    ? p.stage + " \u00b7 DEM runs " + p.runs_done + " of " + p.runs_total + (p.message ? " \u00b7 " + p.message : "") + " \u00b7 " + fmt(pct, 3) + "%"
+    : p.stage + " \u00b7 step " + p.step + " \u00b7 t = " + fmt(p.time_s, 4) + " s \u00b7 " + fmt(pct, 3) + "%";
   if (p.eta_s !== null && p.eta_s !== undefined && pct < 100) t += " \u00b7 ETA " + (p.eta_s < 10 ? p.eta_s.toFixed(1) : Math.round(p.eta_s)) + " s";
   $("progress-text").textContent = t;
   $("live-bonds").textContent = String(p.bonds_broken);

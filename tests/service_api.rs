@@ -636,7 +636,7 @@ fn examples_health_and_the_page() {
     assert_eq!(h.status, 200);
     let h = h.json();
     assert_eq!(h["status"], "ok");
-    assert_eq!(h["kinds"], json!(["run", "sweep"]));
+    assert_eq!(h["kinds"], json!(["run", "sweep", "calibration", "loop"]));
     let ex = c.get("/api/examples").json();
     let list = ex["examples"].as_array().expect("examples");
     assert!(list.len() >= 2);

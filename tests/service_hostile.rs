@@ -94,15 +94,18 @@ fn malformed_and_hostile_submissions_are_rejected_and_nothing_is_stored() {
         Some("kind"),
         "missing",
     );
+    // Studies are runnable now; one without its measured data is refused for that.
     for k in ["calibration", "loop"] {
         let r = raw(&format!(r#"{{"kind": "{k}", "scenario": {sc}}}"#));
-        let e = assert_error(&r, 422, Some("kind"), "not available");
-        assert_eq!(
-            e,
-            json!({"error": format!("job kind '{k}' is not available in this version"),
-                   "field": "kind", "allowed": ["run", "sweep"]})
-        );
+        assert_error(&r, 422, Some("measured"), "missing field `measured`");
     }
+    let e = assert_error(
+        &raw(&format!(r#"{{"kind": "bake", "scenario": {sc}}}"#)),
+        422,
+        Some("kind"),
+        "unknown job kind",
+    );
+    assert_eq!(e["allowed"], json!(["run", "sweep", "calibration", "loop"]));
     // Sweeps: their own fields, their own base, and no way to a server file through `vary`
     // or `base_path`.
     let e = assert_error(

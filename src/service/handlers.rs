@@ -5,6 +5,7 @@ use super::error::{ApiError, ApiResult};
 use super::job::{JobKind, JobState};
 use super::limits::{check_paths, check_scenario_limits};
 use super::store::JobFilter;
+use super::study_jobs;
 use super::worker::runnable_kinds;
 use super::{AppState, Submitted};
 use crate::scenario::Scenario;
@@ -74,7 +75,7 @@ fn allowed_of(message: &str) -> Option<String> {
 }
 
 /// A scenario's field error as an API error; `prefix` is where the scenario sits.
-fn field_error(prefix: &str, e: &crate::scenario::FieldError) -> ApiError {
+pub(crate) fn field_error(prefix: &str, e: &crate::scenario::FieldError) -> ApiError {
     let mut err = ApiError::invalid(format!("{prefix}.{}", e.field), e.to_string());
     if let Some(a) = allowed_of(&e.message) {
         err = err.allowed(a);
@@ -83,7 +84,7 @@ fn field_error(prefix: &str, e: &crate::scenario::FieldError) -> ApiError {
 }
 
 /// Parse and check a scenario given inline at `prefix`.
-fn parse_scenario(raw: &Value, prefix: &str) -> ApiResult<Scenario> {
+pub(crate) fn parse_scenario(raw: &Value, prefix: &str) -> ApiResult<Scenario> {
     if !raw.is_object() {
         return Err(ApiError::invalid(
             prefix,
@@ -147,7 +148,9 @@ fn check_submission(
     }
     let fields: &[&str] = match kind {
         JobKind::Sweep => &SWEEP_FIELDS,
-        _ => &RUN_FIELDS,
+        JobKind::Calibration => &study_jobs::CALIBRATION_FIELDS,
+        JobKind::Loop => &study_jobs::LOOP_FIELDS,
+        JobKind::Run => &RUN_FIELDS,
     };
     if let Some(k) = obj.keys().find(|k| !fields.contains(&k.as_str())) {
         return Err(ApiError::invalid(
@@ -252,7 +255,17 @@ fn check_submission(
                 json!({"sweep": doc, "seed": seed, "runs": runs.len()}),
             ))
         }
-        _ => {
+        JobKind::Calibration => {
+            let spec = study_jobs::stored_spec(&obj, seed);
+            study_jobs::parse_calibration(&spec, &inputs, Some(limits))?;
+            Ok((owner, kind, spec))
+        }
+        JobKind::Loop => {
+            let spec = study_jobs::stored_spec(&obj, seed);
+            study_jobs::parse_loop(&spec, &inputs, Some(limits))?;
+            Ok((owner, kind, spec))
+        }
+        JobKind::Run => {
             let raw = obj
                 .get("scenario")
                 .ok_or_else(|| ApiError::invalid("scenario", "missing field `scenario`"))?;
@@ -485,6 +498,7 @@ fn content_type(name: &str) -> &'static str {
         "json" => "application/json",
         "vtu" | "vtp" | "pvd" | "vtm" | "xml" => "application/xml",
         "txt" | "log" => "text/plain; charset=utf-8",
+        "md" => "text/markdown; charset=utf-8",
         _ => "application/octet-stream",
     }
 }
@@ -566,7 +580,8 @@ pub async fn get_file(
     serve_file(&state, id, &name).await
 }
 
-/// `GET /api/jobs/{id}/result`: `result.json`.
+/// `GET /api/jobs/{id}/result`: the job's result document (`result.json` of a run or a
+/// sweep, `calibration.json` of a calibration, `report.json` of a loop).
 pub async fn get_result(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -574,7 +589,8 @@ pub async fn get_result(
 ) -> ApiResult<Response> {
     require_owner(&state, &headers, None)?;
     let id = parse_id(id)?;
-    serve_file(&state, id, "result.json").await
+    let job = load_job(&state, id).await?;
+    serve_file(&state, id, job.kind.result_file()).await
 }
 
 /// `GET /api/jobs/{id}/timeseries.csv`.

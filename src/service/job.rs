@@ -40,6 +40,15 @@ impl JobKind {
     pub fn parse(s: &str) -> Option<JobKind> {
         JobKind::ALL.into_iter().find(|k| k.as_str() == s)
     }
+
+    /// The result document a finished job of this kind leaves (`GET /api/jobs/{id}/result`).
+    pub fn result_file(self) -> &'static str {
+        match self {
+            JobKind::Run | JobKind::Sweep => "result.json",
+            JobKind::Calibration => "calibration.json",
+            JobKind::Loop => "report.json",
+        }
+    }
 }
 
 /// Where a job stands (the names of `contracts.md`).
@@ -128,11 +137,12 @@ pub struct Job {
 }
 
 /// Live progress of a running job, as the API shows it.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct LiveProgress {
-    /// `settle` or `run`.
+    /// `settle` or `run` (a run, a sweep's sub-run); a loop's stage (`baseline`,
+    /// `signatures`, ...) or `calibration` (a study job).
     pub stage: &'static str,
-    /// Steps done in the stage.
+    /// Steps done in the stage (a study job: its DEM runs done).
     pub step: u64,
     /// Simulated time in the stage [s].
     pub time_s: f64,
@@ -148,12 +158,17 @@ pub struct LiveProgress {
     pub bonds_broken: usize,
     /// Kinetic energy [J].
     pub ke_j: f64,
+    /// A study job's DEM runs: (known so far, estimated in all); None for runs and sweeps.
+    pub runs: Option<(usize, usize)>,
+    /// What a study job is doing, in words.
+    pub message: Option<String>,
 }
 
 impl LiveProgress {
-    /// As JSON (non-finite numbers as null).
+    /// As JSON (non-finite numbers as null); a study job's adds `runs_done`, `runs_total`
+    /// and `message`.
     pub fn to_json(&self) -> Value {
-        json!({
+        let mut v = json!({
             "stage": self.stage,
             "step": self.step,
             "time_s": finite(self.time_s),
@@ -163,7 +178,13 @@ impl LiveProgress {
             "vertical_n": finite(self.vertical_n),
             "bonds_broken": self.bonds_broken,
             "ke_j": finite(self.ke_j),
-        })
+        });
+        if let (Some((done, total)), Some(o)) = (self.runs, v.as_object_mut()) {
+            o.insert("runs_done".into(), json!(done));
+            o.insert("runs_total".into(), json!(total));
+            o.insert("message".into(), json!(self.message));
+        }
+        v
     }
 }
 

@@ -4,12 +4,15 @@
 //!
 //! The pieces, one per file: [`job`] (a job and its states), [`store`] (the [`JobStore`]
 //! seam and SQLite), [`queue`] (fair scheduling), [`worker`] (the pool and the one dispatch of
-//! job kinds), [`events`] (SSE), [`auth`] (tokens), [`limits`] (the operator's limits and the
-//! checks before queueing), [`error`] (the JSON error), [`handlers`] (the routes).
+//! job kinds), [`study_jobs`] (calibration and loop jobs: their requests and dispatches),
+//! [`events`] (SSE), [`auth`] (tokens), [`limits`] (the operator's limits and the checks
+//! before queueing), [`error`] (the JSON error), [`handlers`] (the routes).
 //!
 //! Layout of the data directory: `jobs.sqlite3` (with its WAL files), `jobs/<id>/` (each
-//! job's result folder: `result.json`, `timeseries.csv`, `plots/`, `vtk/`), `inputs/` (files
-//! that scenarios may name by relative path), `cache/` (the bed cache), `soilbin.lock`.
+//! job's result folder: `result.json`, `timeseries.csv`, `plots/`, `vtk/` for a run;
+//! `calibration.json`, `calibration.md` or `report.json`, `report.md`, with `plots/` and the
+//! DEM runs' memo `memo/` for a study), `inputs/` (files that scenarios may name by relative
+//! path), `cache/` (the bed cache), `soilbin.lock`.
 
 pub mod auth;
 pub mod error;
@@ -19,6 +22,7 @@ pub mod job;
 pub mod limits;
 pub mod queue;
 pub mod store;
+pub mod study_jobs;
 pub mod worker;
 
 use auth::Auth;
@@ -54,6 +58,9 @@ pub struct Config {
     pub auth: Auth,
     /// The operator's limits.
     pub limits: Limits,
+    /// New DEM runs one dispatch of a calibration or loop may execute before the job goes
+    /// back to the queue (None: as many as a worker has threads, one batch).
+    pub runs_per_dispatch: Option<usize>,
 }
 
 impl Config {
@@ -65,6 +72,7 @@ impl Config {
             threads_per_worker: None,
             auth: Auth::Anonymous,
             limits: Limits::default(),
+            runs_per_dispatch: None,
         }
     }
 
@@ -424,7 +432,7 @@ impl Shared {
 
     /// A running job's last progress.
     pub fn progress_of(&self, id: Uuid) -> Option<LiveProgress> {
-        lock(&self.progress).get(&id).copied()
+        lock(&self.progress).get(&id).cloned()
     }
 
     /// Every running job's last progress.
@@ -471,17 +479,25 @@ impl Shared {
     pub fn final_event(&self, job: &Job) -> Option<JobEvent> {
         let id = job.id;
         match job.state {
-            JobState::Done => Some(JobEvent::new(
-                "done",
-                &json!({
+            JobState::Done => {
+                let mut data = json!({
                     "id": id.to_string(),
                     "state": "done",
                     "summary": job.summary,
                     "result": format!("/api/jobs/{id}/result"),
-                    "timeseries": format!("/api/jobs/{id}/timeseries.csv"),
                     "files": format!("/api/jobs/{id}/files"),
-                }),
-            )),
+                });
+                // A study leaves documents and plots, no time series.
+                if matches!(job.kind, JobKind::Run | JobKind::Sweep)
+                    && let Some(o) = data.as_object_mut()
+                {
+                    o.insert(
+                        "timeseries".into(),
+                        format!("/api/jobs/{id}/timeseries.csv").into(),
+                    );
+                }
+                Some(JobEvent::new("done", &data))
+            }
             JobState::Failed => Some(JobEvent::new(
                 "failed",
                 &json!({
@@ -674,6 +690,7 @@ pub async fn serve(opts: ServeOptions) -> Result<(), String> {
         threads_per_worker: None,
         auth,
         limits: opts.limits.clone(),
+        runs_per_dispatch: None,
     };
     let shared = Shared::open(config, None)?;
     shared.start_workers()?;

@@ -17,6 +17,24 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+/// Where a calibration or loop job stands, for [`ExecEnv::study_progress`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StudyProgress<'a> {
+    /// A loop stage (`adequacy`, `baseline`, `signatures`, `fit`, `rerun`) or `calibration`.
+    pub stage: &'static str,
+    /// What is happening, in words.
+    pub message: &'a str,
+    /// Distinct DEM runs done (in this dispatch or earlier ones).
+    pub runs_done: usize,
+    /// DEM runs the study is estimated to take (exact for a calibration).
+    pub runs_total: usize,
+    /// DEM runs this dispatch executed.
+    pub runs_executed: usize,
+}
+
+/// A receiver of [`StudyProgress`], called from the threads that run the DEM runs.
+pub type StudyProgressFn = Arc<dyn Fn(&StudyProgress<'_>) + Send + Sync>;
+
 /// What a job runs with, besides itself.
 pub struct ExecEnv<'a> {
     /// The job's result folder.
@@ -27,19 +45,29 @@ pub struct ExecEnv<'a> {
     pub cache_dir: PathBuf,
     /// The worker's threads.
     pub pool: &'a rayon::ThreadPool,
+    /// The job's cancel flag (set by `DELETE`): a study's DEM runs poll it themselves.
+    pub cancel: Arc<AtomicBool>,
+    /// Where a study job reports its progress (None: nowhere).
+    pub study_progress: Option<StudyProgressFn>,
+    /// New DEM runs one dispatch of a study may execute (None or 0: the pool's threads).
+    pub max_new_runs: Option<usize>,
+    /// Steps one DEM run of a study may take, settling included (None: no limit).
+    pub max_steps: Option<u64>,
 }
 
 /// What one dispatch of a job achieved.
 #[derive(Clone, Debug)]
 pub enum JobStep {
-    /// The job has ended (a run, or a sweep's last sub-run and its combined result).
+    /// The job has ended (a run, a sweep's last sub-run and its combined result, or a study
+    /// that wrote its files).
     Finished(Executed),
-    /// One sub-run of a sweep is done and more remain: the job goes back to the queue, so
-    /// that its sub-runs interleave fairly with other owners' work.
+    /// One sub-run of a sweep (or a batch of a study's DEM runs) is done and more remain: the
+    /// job goes back to the queue, so that its runs interleave fairly with other owners'
+    /// work.
     More {
-        /// Sub-runs done so far.
+        /// Sub-runs (a study's DEM runs) done so far.
         done: usize,
-        /// Sub-runs in all.
+        /// Sub-runs in all (for a loop, an estimate).
         total: usize,
     },
 }
@@ -53,12 +81,13 @@ pub type Executor = Arc<
 /// The job kinds this version can run. A kind the API names but this list lacks is refused
 /// at submission (422, `allowed` lists these).
 pub fn runnable_kinds() -> &'static [JobKind] {
-    &[JobKind::Run, JobKind::Sweep]
+    &JobKind::ALL
 }
 
 /// Run one dispatch of a job: the one place where each job kind is dispatched. A run runs
 /// whole; a sweep runs its next unfinished sub-run (sub-runs finished before a restart are
-/// kept), and after the last one writes the combined result.
+/// kept), and after the last one writes the combined result; a calibration or a loop runs
+/// from the top on its memo with a budget of new DEM runs ([`super::study_jobs`]).
 pub fn execute_job(
     job: &Job,
     env: &ExecEnv<'_>,
@@ -80,12 +109,7 @@ pub fn execute_job(
             .map(JobStep::Finished)
         }
         JobKind::Sweep => sweep_step(job, env, obs),
-        // Calibrations and loops join here once `crate::study` runs them: each is one job
-        // for limits and fairness, its sub-runs dispatched like a sweep's.
-        JobKind::Calibration | JobKind::Loop => Err(format!(
-            "job kind '{}' is not available in this version",
-            job.kind.as_str()
-        )),
+        JobKind::Calibration | JobKind::Loop => super::study_jobs::study_step(job, env),
     }
 }
 
@@ -260,10 +284,12 @@ impl Observer for JobObserver<'_> {
             vertical_n: p.vertical_n,
             bonds_broken: p.bonds_broken,
             ke_j: p.ke_j,
+            runs: None,
+            message: None,
         };
+        let mut pj = live.to_json();
         self.shared.set_progress(self.job.id, live);
         let id = &self.id_text;
-        let mut pj = live.to_json();
         if let Some(o) = pj.as_object_mut() {
             o.insert("id".into(), id.clone().into());
         }
@@ -312,6 +338,41 @@ impl Observer for JobObserver<'_> {
     }
 }
 
+/// A study job's progress to the API and the event stream: runs done of estimated, the
+/// percent, an ETA from the time since the job first started, and the stage's message.
+fn study_progress(shared: Arc<Shared>, job: &Job) -> StudyProgressFn {
+    let id = job.id;
+    let started = job.started_ms.unwrap_or_else(now_ms);
+    Arc::new(move |p: &StudyProgress<'_>| {
+        let total = p.runs_total.max(1);
+        let fraction = (p.runs_done as f64 / total as f64).min(0.999);
+        let elapsed_s = (now_ms() - started).max(0) as f64 / 1000.0;
+        let eta_s = (p.runs_done > 0)
+            .then(|| elapsed_s / p.runs_done as f64 * total.saturating_sub(p.runs_done) as f64);
+        // A study has no simulated time or tool forces of its own: those are null.
+        let live = LiveProgress {
+            stage: p.stage,
+            step: p.runs_done as u64,
+            time_s: f64::NAN,
+            percent: 100.0 * fraction,
+            eta_s,
+            draft_n: f64::NAN,
+            vertical_n: f64::NAN,
+            bonds_broken: 0,
+            ke_j: f64::NAN,
+            runs: Some((p.runs_done, p.runs_total)),
+            message: Some(p.message.to_string()),
+        };
+        let mut pj = live.to_json();
+        shared.set_progress(id, live);
+        if let Some(o) = pj.as_object_mut() {
+            o.insert("id".into(), id.to_string().into());
+            o.insert("runs_executed".into(), p.runs_executed.into());
+        }
+        shared.hub.publish(id, JobEvent::new("progress", &pj));
+    })
+}
+
 /// One worker: take jobs until the service shuts down.
 pub fn worker_loop(shared: Arc<Shared>, pool: rayon::ThreadPool) {
     while let Some((job_id, cancel, dispatch)) = shared.next_job() {
@@ -320,7 +381,7 @@ pub fn worker_loop(shared: Arc<Shared>, pool: rayon::ThreadPool) {
 }
 
 fn run_one(
-    shared: &Shared,
+    shared: &Arc<Shared>,
     pool: &rayon::ThreadPool,
     id: uuid::Uuid,
     cancel: Arc<AtomicBool>,
@@ -378,6 +439,10 @@ fn run_one(
         inputs: shared.inputs_dir(),
         cache_dir: shared.cache_dir(),
         pool,
+        cancel: cancel.clone(),
+        study_progress: Some(study_progress(shared.clone(), &job)),
+        max_new_runs: shared.config.runs_per_dispatch,
+        max_steps: Some(shared.config.limits.max_steps),
     };
     let disk_base = shared.store.disk_used(&job.owner).unwrap_or(0);
     let mut obs = JobObserver {
