@@ -147,6 +147,37 @@ enum Cmd {
         #[arg(long)]
         cache_dir: Option<PathBuf>,
     },
+    /// The loop applied to the study, written up as docs/loop-report.md: the calibration on
+    /// the field cone index, the loop on it, and which effects move the tine's draft by 13-60%.
+    LoopReport {
+        /// The Markdown to write (its runs' reports go into a folder of the same stem).
+        #[arg(long, default_value = "docs/loop-report.md")]
+        out: PathBuf,
+        /// The examples folder with study-cone.json and study-tine.json.
+        #[arg(long, default_value = "examples")]
+        examples: PathBuf,
+        /// The field cone-index summary (its sidecar beside it).
+        #[arg(long, default_value = "data/field-cone-index-summary.csv")]
+        data: PathBuf,
+        /// `default` (the study's ball size), `coarse` (balls x1.5) or `test`.
+        #[arg(long, value_enum, default_value_t = soilbin::study::loop_cli::LoopFidelity::Coarse)]
+        fidelity: soilbin::study::loop_cli::LoopFidelity,
+        /// Packing seeds per point.
+        #[arg(long, default_value_t = 2)]
+        seeds: u64,
+        /// Calibration grid: kn points, kn_bar points (at least 5 x 6).
+        #[arg(long, value_delimiter = ',', default_values_t = vec![5usize, 6])]
+        grid: Vec<usize>,
+        /// Tine depths of the sensitivity table [m].
+        #[arg(long, value_delimiter = ',', default_values_t = vec![0.075, 0.125, 0.2])]
+        depths: Vec<f64>,
+        /// Runs at once, one thread each (default: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Bed cache folder.
+        #[arg(long)]
+        cache_dir: Option<PathBuf>,
+    },
     /// Calibrate ball and bond stiffness on a log grid against a measured cone index.
     Calibrate {
         /// Measured CSV with a cone_index_kpa row (and its sidecar beside it).
@@ -282,6 +313,41 @@ fn main() -> ExitCode {
             threads,
             cache_dir: cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir),
         }),
+        Cmd::LoopReport {
+            out,
+            examples,
+            data,
+            fidelity,
+            seeds,
+            grid,
+            depths,
+            threads,
+            cache_dir,
+        } => {
+            if grid.len() != 2 || grid.contains(&0) {
+                Err(format!(
+                    "--grid: two positive counts (kn points, kn_bar points), got {grid:?}"
+                ))
+            } else {
+                soilbin::study::loop_report::loop_report(
+                    &soilbin::study::loop_report::LoopReportOptions {
+                        examples,
+                        field_data: data,
+                        doc: out.clone(),
+                        fidelity,
+                        seeds,
+                        grid: (grid[0], grid[1]),
+                        depths_m: depths,
+                        threads,
+                        cache_dir: cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir),
+                    },
+                )
+                .map(|_| {
+                    eprintln!("wrote {}", out.display());
+                    ExitCode::SUCCESS
+                })
+            }
+        }
         Cmd::Calibrate {
             measured,
             scenario,

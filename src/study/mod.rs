@@ -8,6 +8,7 @@ pub mod dem_simulator;
 pub mod effects;
 pub mod execute;
 pub mod loop_cli;
+pub mod loop_report;
 pub mod loop_stats;
 pub mod measured;
 pub mod report;
