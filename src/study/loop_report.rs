@@ -513,3 +513,37 @@ fn markdown(i: &MdInput<'_>) -> String {
     );
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn band_cells_are_classified_by_the_size_of_the_change() {
+        assert!(in_band(Some((13.4, 1.0))));
+        assert!(in_band(Some((-60.4, 1.0))));
+        assert!(!in_band(Some((13.3, 1.0))));
+        assert!(!in_band(None));
+        assert!(beyond_band(Some((-75.0, 2.0))));
+        assert!(!beyond_band(Some((60.4, 2.0))));
+        assert_eq!(pct(Some((12.345, 0.5))), "+12.3 ± 0.5");
+        assert_eq!(pct(Some((-3.0, f64::NAN))), "-3.0");
+        assert_eq!(pct(None), "failed");
+    }
+
+    #[test]
+    fn errors_read_as_words_and_missing_ones_say_so() {
+        let e = json!({"mape_pct": 12.5, "rmse": 3.26, "unit": "N"});
+        assert_eq!(error_words(&e), "12.5% mean absolute error, RMSE 3.3 N");
+        assert_eq!(error_words(&json!({})), "not defined (no points)");
+    }
+
+    #[test]
+    fn mean_and_sd_over_seeds() {
+        let (m, s) = mean_sd(&[1.0, 2.0, 3.0]);
+        assert!((m - 2.0).abs() < 1e-15 && (s - 1.0).abs() < 1e-15);
+        let (m, s) = mean_sd(&[4.0]);
+        assert_eq!(m, 4.0);
+        assert!(s.is_nan());
+    }
+}
