@@ -106,6 +106,8 @@ function where(j) {
   if (j.state === "running" && j.progress) return fmt(j.progress.percent, 3) + "% " + j.progress.stage;
   if (j.state === "failed") return (j.reason || "").slice(0, 60);
   if (j.state === "done" && j.summary && j.summary.draft_n) return "draft " + fmt(j.summary.draft_n.mean, 4) + " N";
+  if (j.state === "done" && j.summary && j.summary.verdict) return "verdict " + j.summary.verdict;
+  if (j.state === "done" && j.summary && j.summary.best) return "best error " + fmt(100 * j.summary.best.rel_err, 3) + "%";
   return "";
 }
 
@@ -276,6 +278,7 @@ async function showResult(id) {
   }
   if (id !== state.selected) return;
   showPoints(r);
+  showStudy(r);
   const s = r.summary || {};
   passStats("draft", s.draft_n);
   passStats("vertical", s.vertical_n);
@@ -330,6 +333,52 @@ function showPoints(r) {
     for (const c of cells) { const td = document.createElement("td"); td.textContent = c; tr.appendChild(td); }
     t.appendChild(tr);
   });
+  box.appendChild(t);
+}
+
+// A loop's verdict and errors, or a calibration's best point, in the same box as a sweep's
+// points.
+function studyErrorText(e) {
+  if (!e || (e.mape_pct == null && e.rmse == null)) return "\u2013 (no points)";
+  return fmt(e.mape_pct, 3) + "% mean abs. error, RMSE " + fmt(e.rmse, 4) + " " + (e.unit || "");
+}
+
+function showStudy(r) {
+  let rows = null;
+  if (r.verdict !== undefined) {
+    const e = r.effect;
+    const eb = r.error_before || {}, ea = r.error_after || {};
+    rows = [
+      ["verdict", r.verdict],
+      ["effect", e ? e.name + " = " + fmt(e.magnitude, 4) + " \u00b1 " + fmt(e.std, 3) + " " + (e.unit || "") +
+        " (confidence " + fmt(e.confidence, 2) + ")" : "none"],
+      ["error before, fitted", studyErrorText(eb.fitted)],
+      ["error after, fitted", studyErrorText(ea.fitted)],
+      ["error before, held out", studyErrorText(eb.held_out)],
+      ["error after, held out", studyErrorText(ea.held_out)],
+      ["runs", String(r.runs)],
+    ];
+  } else if (r.grid !== undefined && r.best !== undefined) {
+    const b = r.best || {};
+    rows = [
+      ["best kn [N/m]", fmt(b.kn_n_m, 4)],
+      ["best kn_bar [Pa/m]", fmt(b.kn_bar_pa_m, 4)],
+      ["cone index [kPa]", fmt(b.mean_kpa, 4)],
+      ["relative error", fmt(100 * b.rel_err, 3) + "%"],
+      ["what the data identify", r.identifiability || ""],
+    ];
+  }
+  if (!rows) return;
+  const box = $("points");
+  box.textContent = "";
+  box.hidden = false;
+  const t = document.createElement("table");
+  for (const [k, v] of rows) {
+    const tr = document.createElement("tr");
+    const th = document.createElement("th"); th.textContent = k; tr.appendChild(th);
+    const td = document.createElement("td"); td.textContent = v; tr.appendChild(td);
+    t.appendChild(tr);
+  }
   box.appendChild(t);
 }
 
