@@ -84,6 +84,9 @@ pub fn loop_report(o: &LoopReportOptions) -> Result<String, String> {
     let mut opts = DemOptions::new(&o.cache_dir);
     opts.threads = o.threads;
     opts.verbose = true;
+    // Every run's summary is kept beside the bed cache: the report can be rewritten (a new
+    // table layout, another depth) without running again what it already ran.
+    opts.memo_dir = Some(o.cache_dir.join("loop-report-runs"));
 
     // 1. Calibration.
     let data = measured::load(&o.field_data, None).map_err(|e| format!("field cone index: {e}"))?;
@@ -143,6 +146,23 @@ pub fn loop_report(o: &LoopReportOptions) -> Result<String, String> {
     );
     let (base_draft, rows) = sensitivity(&mut tine_sim, &o.depths_m, &seeds)?;
     let wall = t0.elapsed().as_secs_f64();
+    let table = json!({
+        "depths_m": o.depths_m,
+        "seeds": seeds,
+        "base_draft_n": base_draft.iter().map(|(m, sd)| json!({"mean": m, "sd": sd})).collect::<Vec<_>>(),
+        "rows": rows.iter().map(|r| json!({
+            "effect": r.effect.as_str(),
+            "magnitude": r.magnitude,
+            "unit": r.unit,
+            "change_pct": r.change_pct.iter().map(|x| x.map(|(m, sd)| json!({"mean": m, "sd": sd}))).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+        "study_draft_error_pct": [STUDY_DRAFT_ERROR_PCT.0, STUDY_DRAFT_ERROR_PCT.1],
+    });
+    std::fs::write(
+        run_dir.join("sensitivity.json"),
+        serde_json::to_string_pretty(&table).map_err(|e| e.to_string())? + "\n",
+    )
+    .map_err(|e| format!("cannot write sensitivity.json: {e}"))?;
 
     let md = markdown(&MdInput {
         o,
@@ -290,6 +310,12 @@ fn pct(x: Option<(f64, f64)>) -> String {
         Some((m, _)) => format!("{m:+.1}"),
         None => "failed".into(),
     }
+}
+
+/// Whether a mean change over `n` seeds with between-seed sd `sd` is resolved: at least two
+/// standard errors (sd / sqrt(n)) from zero. One seed resolves nothing.
+fn resolved(x: Option<(f64, f64)>, n: usize) -> bool {
+    x.is_some_and(|(m, sd)| n > 1 && sd.is_finite() && m.abs() >= 2.0 * sd / (n as f64).sqrt())
 }
 
 /// Whether a change reaches the study's error band (by its magnitude).
@@ -453,28 +479,49 @@ fn markdown(i: &MdInput<'_>) -> String {
         }
     }
     let _ = writeln!(s, "{base}");
+    let n = o.seeds as usize;
     for r in i.rows {
         let mut line = format!("| `{}` | {} {} |", r.effect.as_str(), r.magnitude, r.unit);
         for x in &r.change_pct {
-            if in_band(*x) {
-                let _ = write!(line, " **{}** |", pct(*x));
+            let cell = pct(*x);
+            if !resolved(*x, n) {
+                let _ = write!(line, " *{cell}* |");
+            } else if in_band(*x) {
+                let _ = write!(line, " **{cell}** |");
             } else {
-                let _ = write!(line, " {} |", pct(*x));
+                let _ = write!(line, " {cell} |");
             }
         }
         let _ = writeln!(s, "{line}");
     }
+    let _ = writeln!(
+        s,
+        "\nItalic: not resolved (less than two standard errors of the seed scatter from zero, \
+         sd / sqrt({n})); bold: resolved and inside the band."
+    );
+    let label =
+        |r: &SensitivityRow| format!("`{}` at {} {}", r.effect.as_str(), r.magnitude, r.unit);
     let reaching: Vec<String> = i
         .rows
         .iter()
-        .filter(|r| r.change_pct.iter().any(|x| in_band(*x)))
-        .map(|r| format!("`{}` at {} {}", r.effect.as_str(), r.magnitude, r.unit))
+        .filter(|r| r.change_pct.iter().any(|x| resolved(*x, n) && in_band(*x)))
+        .map(label)
         .collect();
     let beyond: Vec<String> = i
         .rows
         .iter()
-        .filter(|r| r.change_pct.iter().any(|x| beyond_band(*x)))
-        .map(|r| format!("`{}` at {} {}", r.effect.as_str(), r.magnitude, r.unit))
+        .filter(|r| {
+            r.change_pct
+                .iter()
+                .any(|x| resolved(*x, n) && beyond_band(*x))
+        })
+        .map(label)
+        .collect();
+    let unresolved: Vec<String> = i
+        .rows
+        .iter()
+        .filter(|r| !r.change_pct.iter().any(|x| resolved(*x, n)))
+        .map(label)
         .collect();
     let _ = writeln!(s, "\n### What this says about the study's draft errors\n");
     if !beyond.is_empty() {
@@ -485,19 +532,29 @@ fn markdown(i: &MdInput<'_>) -> String {
             beyond.join(", ")
         );
     }
+    if !unresolved.is_empty() {
+        let _ = writeln!(
+            s,
+            "Not resolved at any depth with {n} seeds (the change is within the model's own \
+             scatter): {}.\n",
+            unresolved.join(", ")
+        );
+    }
     if reaching.is_empty() {
         let _ = writeln!(
             s,
             "No catalogued effect at its probe magnitudes moves the draft into the {:.1}-{:.1}% \
-             band: within this model, errors that large need either larger magnitudes than \
-             probed or something outside the catalogue (tool geometry, the soil's bulk density, \
-             the bin's side walls).\n",
+             band by a resolved amount: within this model at this fidelity, errors that large \
+             need either larger magnitudes than probed, more seeds to resolve them, or \
+             something outside the catalogue (tool geometry, the soil's bulk density, the bin's \
+             side walls).\n",
             STUDY_DRAFT_ERROR_PCT.0, STUDY_DRAFT_ERROR_PCT.1
         );
     } else {
         let _ = writeln!(
             s,
-            "Effects that reach the band at some depth: {}. Each of them alone could account \
+            "Effects that reach the band by a resolved amount at some depth: {}. Each of them \
+             alone could account \
              for errors of the study's size, so the size of the errors does not single one \
              out; only measured drafts at several depths and speeds (their signatures differ \
              in shape) could. The loop is built to do that as soon as such data exist.\n",
@@ -529,6 +586,16 @@ mod tests {
         assert_eq!(pct(Some((12.345, 0.5))), "+12.3 ± 0.5");
         assert_eq!(pct(Some((-3.0, f64::NAN))), "-3.0");
         assert_eq!(pct(None), "failed");
+    }
+
+    #[test]
+    fn a_change_is_resolved_only_beyond_two_standard_errors() {
+        // sd 10 over 4 seeds: standard error 5, so 10 is resolved and 9.9 is not.
+        assert!(resolved(Some((10.0, 10.0)), 4));
+        assert!(resolved(Some((-10.0, 10.0)), 4));
+        assert!(!resolved(Some((9.9, 10.0)), 4));
+        assert!(!resolved(Some((50.0, f64::NAN)), 1));
+        assert!(!resolved(None, 4));
     }
 
     #[test]
