@@ -15,7 +15,7 @@ const COLOURS: [&str; 6] = [
 ];
 
 /// Round tick step of about `span / 5`.
-fn tick_step(span: f64) -> f64 {
+pub(crate) fn tick_step(span: f64) -> f64 {
     if !(span > 0.0 && span.is_finite()) {
         return 1.0;
     }
@@ -103,11 +103,140 @@ pub fn error_plot(title: &str, x_label: &str, y_label: &str, series: &[ErrorSeri
     render(title, x_label, y_label, &lines)
 }
 
+/// A plot's page and axes: the SVG size, the margins around the plot area and the data
+/// ranges rounded out to whole tick steps.
+pub(crate) struct Frame {
+    w: f64,
+    h: f64,
+    ml: f64,
+    mr: f64,
+    mt: f64,
+    mb: f64,
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+    sx: f64,
+    sy: f64,
+}
+
+impl Frame {
+    /// A `size` (w, h) page with `margins` (left, right, top, bottom) around the data ranges
+    /// `x` and `y`, each rounded out to its tick step.
+    pub(crate) fn new(size: (f64, f64), margins: [f64; 4], x: (f64, f64), y: (f64, f64)) -> Self {
+        let (sx, sy) = (tick_step(x.1 - x.0), tick_step(y.1 - y.0));
+        Frame {
+            w: size.0,
+            h: size.1,
+            ml: margins[0],
+            mr: margins[1],
+            mt: margins[2],
+            mb: margins[3],
+            x0: (x.0 / sx).floor() * sx,
+            x1: (x.1 / sx).ceil() * sx,
+            y0: (y.0 / sy).floor() * sy,
+            y1: (y.1 / sy).ceil() * sy,
+            sx,
+            sy,
+        }
+    }
+
+    /// Page x of data x.
+    pub(crate) fn px(&self, x: f64) -> f64 {
+        self.ml + (x - self.x0) / (self.x1 - self.x0) * (self.w - self.ml - self.mr)
+    }
+
+    /// Page y of data y.
+    pub(crate) fn py(&self, y: f64) -> f64 {
+        self.h - self.mb - (y - self.y0) / (self.y1 - self.y0) * (self.h - self.mt - self.mb)
+    }
+
+    /// Lowest and highest x, then y, of the axes (whole ticks).
+    pub(crate) fn limits(&self) -> (f64, f64, f64, f64) {
+        (self.x0, self.x1, self.y0, self.y1)
+    }
+
+    /// Left, right, bottom and top of the plot area on the page.
+    pub(crate) fn area(&self) -> (f64, f64, f64, f64) {
+        (self.ml, self.w - self.mr, self.h - self.mb, self.mt)
+    }
+
+    /// The opening tag, a white page and the title.
+    pub(crate) fn open(&self, s: &mut String, title: &str) {
+        let (w, h) = (self.w, self.h);
+        let _ = writeln!(
+            s,
+            "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"12\">"
+        );
+        let _ = writeln!(s, "<rect width=\"{w}\" height=\"{h}\" fill=\"white\"/>");
+        let _ = writeln!(
+            s,
+            "<text x=\"{}\" y=\"24\" text-anchor=\"middle\" font-size=\"15\">{}</text>",
+            w / 2.0,
+            escape(title)
+        );
+    }
+
+    /// Grid lines with their tick labels (`tick(value, step)`), and the plot area's frame.
+    pub(crate) fn grid(&self, s: &mut String, tick: impl Fn(f64, f64) -> String) {
+        let (w, h, ml, mr, mt, mb) = (self.w, self.h, self.ml, self.mr, self.mt, self.mb);
+        let mut x = self.x0;
+        while x <= self.x1 + 0.5 * self.sx {
+            let gx = self.px(x);
+            let _ = writeln!(
+                s,
+                "<line x1=\"{gx:.1}\" y1=\"{mt}\" x2=\"{gx:.1}\" y2=\"{:.1}\" stroke=\"#ddd\"/><text x=\"{gx:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>",
+                h - mb,
+                h - mb + 16.0,
+                tick(x, self.sx)
+            );
+            x += self.sx;
+        }
+        let mut y = self.y0;
+        while y <= self.y1 + 0.5 * self.sy {
+            let gy = self.py(y);
+            let _ = writeln!(
+                s,
+                "<line x1=\"{ml}\" y1=\"{gy:.1}\" x2=\"{:.1}\" y2=\"{gy:.1}\" stroke=\"#ddd\"/><text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
+                w - mr,
+                ml - 6.0,
+                gy + 4.0,
+                tick(y, self.sy)
+            );
+            y += self.sy;
+        }
+        let _ = writeln!(
+            s,
+            "<rect x=\"{ml}\" y=\"{mt}\" width=\"{:.1}\" height=\"{:.1}\" fill=\"none\" stroke=\"black\"/>",
+            w - ml - mr,
+            h - mt - mb
+        );
+    }
+
+    /// The axis labels: x centred under the plot area, y turned along its left side.
+    pub(crate) fn labels(&self, s: &mut String, x_label: &str, y_label: &str) {
+        let (w, h, ml, mr, mt, mb) = (self.w, self.h, self.ml, self.mr, self.mt, self.mb);
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>",
+            (ml + w - mr) / 2.0,
+            h - 16.0,
+            escape(x_label)
+        );
+        let _ = writeln!(
+            s,
+            "<text x=\"18\" y=\"{:.1}\" text-anchor=\"middle\" transform=\"rotate(-90 18 {:.1})\">{}</text>",
+            (mt + h - mb) / 2.0,
+            (mt + h - mb) / 2.0,
+            escape(y_label)
+        );
+    }
+}
+
+/// An SVG document of the series against a shared x axis.
 fn render(title: &str, x_label: &str, y_label: &str, series: &[Line]) -> String {
-    let (w, h) = (720.0, 420.0);
-    let (ml, mr, mt, mb) = (80.0, 20.0, 40.0, 60.0);
-    let (x0, x1) = range(series.iter().flat_map(|s| s.pts.iter().map(|p| p.0)));
-    let (y0, y1) = range(series.iter().flat_map(|s| {
+    let x = range(series.iter().flat_map(|s| s.pts.iter().map(|p| p.0)));
+    let y = range(series.iter().flat_map(|s| {
         s.pts.iter().enumerate().flat_map(move |(k, p)| {
             let e = s
                 .err
@@ -118,69 +247,13 @@ fn render(title: &str, x_label: &str, y_label: &str, series: &[Line]) -> String 
             [p.1 - e, p.1 + e]
         })
     }));
-    let (sx, sy) = (tick_step(x1 - x0), tick_step(y1 - y0));
-    let (x0, x1) = ((x0 / sx).floor() * sx, (x1 / sx).ceil() * sx);
-    let (y0, y1) = ((y0 / sy).floor() * sy, (y1 / sy).ceil() * sy);
-    let px = |x: f64| ml + (x - x0) / (x1 - x0) * (w - ml - mr);
-    let py = |y: f64| h - mb - (y - y0) / (y1 - y0) * (h - mt - mb);
+    let f = Frame::new((720.0, 420.0), [80.0, 20.0, 40.0, 60.0], x, y);
+    let (px, py) = (|x: f64| f.px(x), |y: f64| f.py(y));
+    let (ml, _, _, mt) = f.area();
     let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"12\">"
-    );
-    let _ = writeln!(s, "<rect width=\"{w}\" height=\"{h}\" fill=\"white\"/>");
-    let _ = writeln!(
-        s,
-        "<text x=\"{}\" y=\"24\" text-anchor=\"middle\" font-size=\"15\">{}</text>",
-        w / 2.0,
-        escape(title)
-    );
-    // Grid and ticks.
-    let mut x = x0;
-    while x <= x1 + 0.5 * sx {
-        let gx = px(x);
-        let _ = writeln!(
-            s,
-            "<line x1=\"{gx:.1}\" y1=\"{mt}\" x2=\"{gx:.1}\" y2=\"{:.1}\" stroke=\"#ddd\"/><text x=\"{gx:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>",
-            h - mb,
-            h - mb + 16.0,
-            fmt_tick(x, sx)
-        );
-        x += sx;
-    }
-    let mut y = y0;
-    while y <= y1 + 0.5 * sy {
-        let gy = py(y);
-        let _ = writeln!(
-            s,
-            "<line x1=\"{ml}\" y1=\"{gy:.1}\" x2=\"{:.1}\" y2=\"{gy:.1}\" stroke=\"#ddd\"/><text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
-            w - mr,
-            ml - 6.0,
-            gy + 4.0,
-            fmt_tick(y, sy)
-        );
-        y += sy;
-    }
-    let _ = writeln!(
-        s,
-        "<rect x=\"{ml}\" y=\"{mt}\" width=\"{:.1}\" height=\"{:.1}\" fill=\"none\" stroke=\"black\"/>",
-        w - ml - mr,
-        h - mt - mb
-    );
-    let _ = writeln!(
-        s,
-        "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>",
-        (ml + w - mr) / 2.0,
-        h - 16.0,
-        escape(x_label)
-    );
-    let _ = writeln!(
-        s,
-        "<text x=\"18\" y=\"{:.1}\" text-anchor=\"middle\" transform=\"rotate(-90 18 {:.1})\">{}</text>",
-        (mt + h - mb) / 2.0,
-        (mt + h - mb) / 2.0,
-        escape(y_label)
-    );
+    f.open(&mut s, title);
+    f.grid(&mut s, fmt_tick);
+    f.labels(&mut s, x_label, y_label);
     for (k, ser) in series.iter().enumerate() {
         let c = COLOURS[k % COLOURS.len()];
         let pts: Vec<String> = ser
@@ -230,7 +303,8 @@ fn render(title: &str, x_label: &str, y_label: &str, series: &[Line]) -> String 
     s
 }
 
-fn escape(t: &str) -> String {
+/// Text made safe for SVG.
+pub(crate) fn escape(t: &str) -> String {
     t.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")

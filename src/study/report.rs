@@ -6,7 +6,7 @@
 use super::loop_stats::{ErrorMetrics, ScatterModel, error_metrics};
 use super::measured::{Depth, MeasuredData, Observable};
 use super::residual_loop::{Chi2Test, LoopOutcome, PointResult, SkipReason};
-use crate::output::svg;
+use crate::output::svg::{self, Frame, escape};
 use serde_json::{Map, Value, json};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -519,24 +519,6 @@ struct Markers<'a> {
     points: Vec<(f64, f64, bool)>,
 }
 
-fn nice_step(span: f64) -> f64 {
-    if !(span > 0.0 && span.is_finite()) {
-        return 1.0;
-    }
-    let raw = span / 5.0;
-    let mag = 10f64.powf(raw.log10().floor());
-    let m = raw / mag;
-    mag * if m < 1.5 {
-        1.0
-    } else if m < 3.5 {
-        2.0
-    } else if m < 7.5 {
-        5.0
-    } else {
-        10.0
-    }
-}
-
 fn bounds(v: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for x in v.filter(|x| x.is_finite()) {
@@ -551,12 +533,6 @@ fn bounds(v: impl Iterator<Item = f64>) -> (f64, f64) {
         return (lo - pad, hi + pad);
     }
     (lo, hi)
-}
-
-fn esc(t: &str) -> String {
-    t.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
 }
 
 /// One marker: a circle, or a triangle (the fitted model's points).
@@ -589,8 +565,6 @@ fn scatter_plot(
     diagonal: bool,
     hlines: &[f64],
 ) -> String {
-    let (w, h) = (720.0, 460.0);
-    let (ml, mr, mt, mb) = (80.0, 20.0, 60.0, 60.0);
     let xs = sets.iter().flat_map(|m| m.points.iter().map(|p| p.0));
     let ys = sets.iter().flat_map(|m| m.points.iter().map(|p| p.1));
     let (mut x0, mut x1) = bounds(xs.clone());
@@ -601,24 +575,17 @@ fn scatter_plot(
     }
     // A margin so that points on a round value do not sit on the frame.
     let (px0, py0) = (0.04 * (x1 - x0), 0.04 * (y1 - y0));
-    let (x0, x1, y0, y1) = (x0 - px0, x1 + px0, y0 - py0, y1 + py0);
-    let (sx, sy) = (nice_step(x1 - x0), nice_step(y1 - y0));
-    let (x0, x1) = ((x0 / sx).floor() * sx, (x1 / sx).ceil() * sx);
-    let (y0, y1) = ((y0 / sy).floor() * sy, (y1 / sy).ceil() * sy);
-    let px = |x: f64| ml + (x - x0) / (x1 - x0) * (w - ml - mr);
-    let py = |y: f64| h - mb - (y - y0) / (y1 - y0) * (h - mt - mb);
+    let f = Frame::new(
+        (720.0, 460.0),
+        [80.0, 20.0, 60.0, 60.0],
+        (x0 - px0, x1 + px0),
+        (y0 - py0, y1 + py0),
+    );
+    let (x0, x1, y0, y1) = f.limits();
+    let (px, py) = (|x: f64| f.px(x), |y: f64| f.py(y));
+    let (ml, right, _, _) = f.area();
     let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"12\">"
-    );
-    let _ = writeln!(s, "<rect width=\"{w}\" height=\"{h}\" fill=\"white\"/>");
-    let _ = writeln!(
-        s,
-        "<text x=\"{}\" y=\"24\" text-anchor=\"middle\" font-size=\"15\">{}</text>",
-        w / 2.0,
-        esc(title)
-    );
+    f.open(&mut s, title);
     let tick = |v: f64, step: f64| {
         let digits = if step >= 1.0 {
             0
@@ -627,37 +594,7 @@ fn scatter_plot(
         };
         format!("{v:.digits$}")
     };
-    let mut x = x0;
-    while x <= x1 + 0.5 * sx {
-        let gx = px(x);
-        let _ = writeln!(
-            s,
-            "<line x1=\"{gx:.1}\" y1=\"{mt}\" x2=\"{gx:.1}\" y2=\"{:.1}\" stroke=\"#ddd\"/><text x=\"{gx:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>",
-            h - mb,
-            h - mb + 16.0,
-            tick(x, sx)
-        );
-        x += sx;
-    }
-    let mut y = y0;
-    while y <= y1 + 0.5 * sy {
-        let gy = py(y);
-        let _ = writeln!(
-            s,
-            "<line x1=\"{ml}\" y1=\"{gy:.1}\" x2=\"{:.1}\" y2=\"{gy:.1}\" stroke=\"#ddd\"/><text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
-            w - mr,
-            ml - 6.0,
-            gy + 4.0,
-            tick(y, sy)
-        );
-        y += sy;
-    }
-    let _ = writeln!(
-        s,
-        "<rect x=\"{ml}\" y=\"{mt}\" width=\"{:.1}\" height=\"{:.1}\" fill=\"none\" stroke=\"black\"/>",
-        w - ml - mr,
-        h - mt - mb
-    );
+    f.grid(&mut s, tick);
     if diagonal {
         let (a, b) = (x0.max(y0), x1.min(y1));
         let _ = writeln!(
@@ -674,7 +611,7 @@ fn scatter_plot(
             s,
             "<line x1=\"{ml}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#888\" stroke-dasharray=\"4 3\"/>",
             py(v),
-            w - mr,
+            right,
             py(v)
         );
     }
@@ -698,7 +635,7 @@ fn scatter_plot(
             "<text x=\"{:.1}\" y=\"{:.1}\">{}</text>",
             lx + 10.0,
             ly + 4.0,
-            esc(m.label)
+            escape(m.label)
         );
         lx += 20.0 + 7.0 * m.label.len() as f64 + 20.0;
     }
@@ -709,20 +646,7 @@ fn scatter_plot(
         lx + 10.0,
         ly + 4.0
     );
-    let _ = writeln!(
-        s,
-        "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>",
-        (ml + w - mr) / 2.0,
-        h - 16.0,
-        esc(x_label)
-    );
-    let _ = writeln!(
-        s,
-        "<text x=\"18\" y=\"{:.1}\" text-anchor=\"middle\" transform=\"rotate(-90 18 {:.1})\">{}</text>",
-        (mt + h - mb) / 2.0,
-        (mt + h - mb) / 2.0,
-        esc(y_label)
-    );
+    f.labels(&mut s, x_label, y_label);
     s.push_str("</svg>\n");
     s
 }
