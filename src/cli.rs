@@ -262,7 +262,10 @@ pub fn bench_command(
     let secs = t0.elapsed().as_secs_f64();
     let ke = world.balls.kinetic_energy();
     println!("kinetic_energy_j={ke:.6e} (after {steps} steps)");
-    println!("neighbour_builds={} loop_time_s={secs:.4}", world.rebuilds);
+    println!(
+        "neighbour_builds={} tool_candidate_builds={} loop_time_s={secs:.4}",
+        world.rebuilds, world.tool_rebuilds
+    );
     println!(
         "particle_steps_per_s={:.0}",
         world.balls.len() as f64 * steps as f64 / secs

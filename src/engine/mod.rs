@@ -32,4 +32,4 @@ pub use tool::{Adhesion, Motion, PartLoad, Pose, Shape, Tool, ToolMaterial, Tool
 pub use world::{BondBreak, BondModel, ConfigError, Unstable, World};
 
 /// Version of the engine's physics; part of the bed-cache key.
-pub const PHYSICS_VERSION: u32 = 1;
+pub const PHYSICS_VERSION: u32 = 2;

@@ -152,8 +152,12 @@ pub struct World {
     poses: Vec<Pose>,
     poses_build: Vec<Pose>,
     tool_reach: Vec<f64>,
+    /// Ball centres at the last pair-list build [m].
     x_build: Vec<DVec3>,
+    /// Largest ball displacement since the last pair-list build [m].
     max_disp: f64,
+    /// Ball centres at the last tool-candidate build [m].
+    x_tool_build: Vec<DVec3>,
     /// Simulated time [s].
     pub time: f64,
     /// Steps taken.
@@ -166,8 +170,11 @@ pub struct World {
     pub breaks: Vec<BondBreak>,
     /// Energy ledger (kept when `params.track_energy`).
     pub energy: EnergyLedger,
-    /// Neighbour builds so far.
+    /// Neighbour builds so far (the ball-ball pair list, with the tool candidates).
     pub rebuilds: u64,
+    /// Builds of the tool candidates alone (a tool moved the width of the skin while the
+    /// balls stayed within theirs), so far.
+    pub tool_rebuilds: u64,
     primed: bool,
     needs_build: bool,
     /// Largest squared ball speed and whether any velocity or spin was not finite, from
@@ -256,6 +263,7 @@ impl World {
             tool_reach: Vec::new(),
             x_build: Vec::new(),
             max_disp: 0.0,
+            x_tool_build: Vec::new(),
             time: 0.0,
             step: 0,
             dt_info: TimeStepInfo {
@@ -273,6 +281,7 @@ impl World {
             breaks: Vec::new(),
             energy: EnergyLedger::default(),
             rebuilds: 0,
+            tool_rebuilds: 0,
             primed: false,
             needs_build: true,
             last_speed: (0.0, false),
@@ -423,6 +432,28 @@ impl World {
         };
         let old = std::mem::take(&mut self.pairs);
         self.pairs = build_pairs(&inp, &old);
+        self.build_tools();
+        let span = (0..self.pairs.len())
+            .map(|k| (self.pairs.j[k] - self.pairs.i[k]) as usize)
+            .max()
+            .unwrap_or(0);
+        // Blocks of span / (PHASES - 1) balls: a block's pairs reach at most PHASES - 1 blocks
+        // ahead, so blocks PHASES apart never share a ball.
+        self.block = span.div_ceil(PHASES - 1).max(256);
+        if self.params.track_energy {
+            self.diss
+                .resize(self.pairs.len(), PairDissipation::default());
+        }
+        self.x_build.clone_from(&self.balls.pos);
+        self.max_disp = 0.0;
+        self.rebuilds += 1;
+        self.needs_build = false;
+        self.update_time_step();
+    }
+
+    /// Tool-candidate build: the balls within the skin of every tool part, with their
+    /// contact history carried over. The pair list is left as it is.
+    fn build_tools(&mut self) {
         let old_tools = std::mem::take(&mut self.tool_list);
         self.tool_list = build_tool_candidates(
             &self.balls,
@@ -431,29 +462,14 @@ impl World {
             self.params.skin,
             &old_tools,
         );
-        let span = (0..self.pairs.len())
-            .map(|k| (self.pairs.j[k] - self.pairs.i[k]) as usize)
-            .max()
-            .unwrap_or(0);
-        // Blocks of span / (PHASES - 1) balls: a block's pairs reach at most PHASES - 1 blocks
-        // ahead, so blocks PHASES apart never share a ball.
-        self.block = span.div_ceil(PHASES - 1).max(256);
         self.tool_slots
             .resize(self.tool_list.cands.len(), ToolSlot::default());
         if self.params.track_energy {
             self.tool_energy
                 .resize(self.tool_list.cands.len(), ToolEnergy::default());
         }
-        if self.params.track_energy {
-            self.diss
-                .resize(self.pairs.len(), PairDissipation::default());
-        }
-        self.x_build.clone_from(&self.balls.pos);
+        self.x_tool_build.clone_from(&self.balls.pos);
         self.poses_build.clone_from(&self.poses);
-        self.max_disp = 0.0;
-        self.rebuilds += 1;
-        self.needs_build = false;
-        self.update_time_step();
     }
 
     /// Re-evaluate the automatic time step from the current contacts and bonds.
@@ -605,7 +621,8 @@ impl World {
         // 1. First half-kick and drift.
         let b = &mut self.balls;
         let xb = &self.x_build;
-        let (maxd2, bad, wg) = b
+        let xt = &self.x_tool_build;
+        let (maxd2, maxt2, bad, wg) = b
             .pos
             .par_chunks_mut(BALL_CHUNK)
             .zip(b.vel.par_chunks_mut(BALL_CHUNK))
@@ -616,6 +633,7 @@ impl World {
             .map(|(c, ((((pos, vel), om), fo), to))| {
                 let base = c * BALL_CHUNK;
                 let mut maxd2: f64 = 0.0;
+                let mut maxt2: f64 = 0.0;
                 let mut bad = false;
                 let mut wg = 0.0;
                 for k in 0..pos.len() {
@@ -633,14 +651,15 @@ impl World {
                     }
                     let d2 = (pos[k] - xb[i]).length_squared();
                     maxd2 = maxd2.max(d2);
+                    maxt2 = maxt2.max((pos[k] - xt[i]).length_squared());
                     bad |= !d2.is_finite();
                 }
-                (maxd2, bad, wg)
+                (maxd2, maxt2, bad, wg)
             })
             .collect::<Vec<_>>()
             .into_iter()
-            .fold((0.0f64, false, 0.0), |a, x| {
-                (a.0.max(x.0), a.1 | x.1, a.2 + x.2)
+            .fold((0.0f64, 0.0f64, false, 0.0), |a, x| {
+                (a.0.max(x.0), a.1.max(x.1), a.2 | x.2, a.3 + x.3)
             });
         if E {
             self.energy.work_gravity += wg;
@@ -664,9 +683,15 @@ impl World {
                 );
             }
         }
+        // The pair list holds while no two balls can have closed the skin between them; the
+        // tool candidates while no ball and tool surface can have (each measured since its
+        // own last build).
         let skin = self.params.skin;
-        if 2.0 * self.max_disp > skin || self.max_disp + tool_disp > skin || self.needs_build {
+        if 2.0 * self.max_disp > skin || self.needs_build {
             self.build();
+        } else if maxt2.sqrt() + tool_disp > skin {
+            self.build_tools();
+            self.tool_rebuilds += 1;
         }
         self.forces::<E>(dt, true);
         // 7. Stability.

@@ -87,6 +87,7 @@ pub fn sanity(world: &World, moving_tool: bool) -> Value {
         "bond_breaking_stretch_over_radius": break_stretch,
         "local_damping": world.params.local_damping,
         "neighbour_builds": world.rebuilds,
+        "tool_candidate_builds": world.tool_rebuilds,
         "warnings": warnings,
     })
 }
