@@ -290,12 +290,6 @@ pub fn tool_interaction<const ENERGY: bool>(
         }
         return slot;
     }
-    // The old contacts (usually one), copied before they are overwritten in place.
-    let old_len = st.len as usize;
-    let mut old = [PartContact::default(); MAX_PART_CONTACTS];
-    old[..old_len].copy_from_slice(&st.c[..old_len]);
-    let mut used = [false; MAX_PART_CONTACTS];
-    let mut len = 0usize;
     let mat = ball.mat;
     let k = ContactConstants::resolve(
         law,
@@ -307,11 +301,36 @@ pub fn tool_interaction<const ENERGY: bool>(
         || mat.mass,
         || r,
     );
-    let v = ball.vel;
-    let w = ball.omega;
+    let extra = match part.material.adhesion {
+        Some(a) => -a.stress * std::f64::consts::PI * r * r,
+        None => 0.0,
+    };
+    let ctx = ContactContext {
+        ball,
+        pose,
+        reference,
+        law,
+        k: &k,
+        extra,
+        dt,
+    };
+    let old_len = st.len as usize;
+    if count == 1 && old_len <= 1 {
+        // One contact now and at most one before (planes, most mesh and cylinder
+        // contacts): matched or not, without the general bookkeeping.
+        let n = pose.dir_to_world(found[0].n);
+        let prev = (old_len == 1 && st.c[0].n_prev.dot(n) > 0.5).then_some(st.c[0]);
+        st.c[0] = ctx.evaluate::<ENERGY>(&found[0], n, prev, &mut slot, energy);
+        st.len = 1;
+        return slot;
+    }
+    // The old contacts, copied before they are overwritten in place.
+    let mut old = [PartContact::default(); MAX_PART_CONTACTS];
+    old[..old_len].copy_from_slice(&st.c[..old_len]);
+    let mut used = [false; MAX_PART_CONTACTS];
+    let mut len = 0usize;
     for sp in &found[..count] {
         let n = pose.dir_to_world(sp.n);
-        let overlap = r - sp.dist;
         // Match to the old contact with the closest normal (carries shear across triangles).
         let mut best = None;
         let mut best_dot = 0.5;
@@ -322,11 +341,54 @@ pub fn tool_interaction<const ENERGY: bool>(
                 best = Some(kk);
             }
         }
-        let (mut hist, rot) = match best {
-            Some(kk) => {
-                used[kk] = true;
+        let prev = best.map(|kk| {
+            used[kk] = true;
+            old[kk]
+        });
+        st.c[len] = ctx.evaluate::<ENERGY>(sp, n, prev, &mut slot, energy);
+        len += 1;
+    }
+    st.len = len as u8;
+    slot
+}
+
+/// What every contact of one ball with one part shares.
+struct ContactContext<'a> {
+    ball: &'a BallState<'a>,
+    pose: &'a Pose,
+    reference: DVec3,
+    law: &'a ContactLaw,
+    k: &'a ContactConstants,
+    /// Adhesion's pull, added to the normal spring force [N].
+    extra: f64,
+    dt: f64,
+}
+
+impl ContactContext<'_> {
+    /// One contact at surface point `sp` with world normal `n`, continuing `prev` (the
+    /// matched contact of the last step) if any. Adds its loads to `slot` and returns the
+    /// contact's new history.
+    #[inline(always)]
+    fn evaluate<const ENERGY: bool>(
+        &self,
+        sp: &SurfacePoint,
+        n: DVec3,
+        prev: Option<PartContact>,
+        slot: &mut ToolSlot,
+        energy: &mut ToolEnergy,
+    ) -> PartContact {
+        let (pose, dt) = (self.pose, self.dt);
+        let (x, r, v, w) = (
+            self.ball.pos,
+            self.ball.radius,
+            self.ball.vel,
+            self.ball.omega,
+        );
+        let overlap = r - sp.dist;
+        let (mut hist, rot) = match prev {
+            Some(old) => {
                 let twist = 0.5 * (w + pose.omega).dot(n) * dt;
-                (old[kk].hist, PlaneRotation::new(old[kk].n_prev, n, twist))
+                (old.hist, PlaneRotation::new(old.n_prev, n, twist))
             }
             None => (ContactHistory::default(), PlaneRotation::identity(n)),
         };
@@ -339,15 +401,11 @@ pub fn tool_interaction<const ENERGY: bool>(
             dv: v + w.cross(-n * lever) - vs,
             dw: w - pose.omega,
         };
-        let extra = match part.material.adhesion {
-            Some(a) => -a.stress * std::f64::consts::PI * r * r,
-            None => 0.0,
-        };
-        let cf = linear_contact::<ENERGY>(&mut hist, &k, law, &cm, &rot, dt, extra);
+        let cf = linear_contact::<ENERGY>(&mut hist, self.k, self.law, &cm, &rot, dt, self.extra);
         let tb = (-n * lever).cross(cf.f) + cf.m;
         slot.f += cf.f;
         slot.t += tb;
-        slot.t_tool += (xc - reference).cross(-cf.f) - cf.m;
+        slot.t_tool += (xc - self.reference).cross(-cf.f) - cf.m;
         if ENERGY {
             energy.power += cf.f.dot(vs) + cf.m.dot(pose.omega);
             energy.slip += cf.slip_j;
@@ -357,13 +415,10 @@ pub fn tool_interaction<const ENERGY: bool>(
             energy.vs[q] = vs;
         }
         slot.contacts += 1;
-        st.c[len] = PartContact {
+        PartContact {
             n_prev: n,
             hist,
             overlap,
-        };
-        len += 1;
+        }
     }
-    st.len = len as u8;
-    slot
 }

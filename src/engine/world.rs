@@ -842,6 +842,8 @@ impl World {
                 let base = c * BALL_CHUNK;
                 let mut vmax2: f64 = 0.0;
                 let mut bad = false;
+                // Stands in for the ledger outside energy mode (never read there).
+                let mut scratch = ToolEnergy::default();
                 for k in 0..vel.len() {
                     let i = base + k;
                     let iv = &inv[i];
@@ -860,7 +862,6 @@ impl World {
                     for (off, cand) in cands[c0..c1].iter().enumerate() {
                         let c = c0 + off;
                         let ti = cand.tool as usize;
-                        let mut scratch = ToolEnergy::default();
                         // SAFETY: candidate c belongs to ball i, which is this task's; the
                         // ledger exists in energy mode.
                         let (st, energy) =
