@@ -60,11 +60,13 @@ struct CellGrid {
     len: DVec3,
     start: Vec<u32>,
     items: Vec<u32>,
+    /// Centre and radius of each item, in item order (the search reads them in sequence).
+    packed: Vec<(DVec3, f64)>,
     cell_of: Vec<u32>,
 }
 
 impl CellGrid {
-    fn build(pos: &[DVec3], cutoff: f64, pbc: Option<&PeriodicBox>) -> Self {
+    fn build(pos: &[DVec3], radius: &[f64], cutoff: f64, pbc: Option<&PeriodicBox>) -> Self {
         let mut lo = DVec3::splat(f64::INFINITY);
         let mut hi = DVec3::splat(f64::NEG_INFINITY);
         for p in pos {
@@ -134,8 +136,11 @@ impl CellGrid {
         }
         let mut fill = start.clone();
         let mut items = vec![0u32; pos.len()];
+        let mut packed = vec![(DVec3::ZERO, 0.0); pos.len()];
         for (b, &c) in cell_of.iter().enumerate() {
-            items[fill[c as usize] as usize] = b as u32;
+            let at = fill[c as usize] as usize;
+            items[at] = b as u32;
+            packed[at] = (pos[b], radius[b]);
             fill[c as usize] += 1;
         }
         Self {
@@ -144,13 +149,15 @@ impl CellGrid {
             len,
             start,
             items,
+            packed,
             cell_of,
         }
     }
 
-    /// Calls `f(j, shift)` for every ball in the 27 cells around ball `b`'s cell.
+    /// Calls `f(j, centre_j, radius_j, shift)` for every ball in the 27 cells around ball
+    /// `b`'s cell.
     #[inline]
-    fn for_neighbours(&self, b: usize, mut f: impl FnMut(u32, DVec3)) {
+    fn for_neighbours(&self, b: usize, mut f: impl FnMut(u32, DVec3, f64, DVec3)) {
         let c = self.cell_of[b] as usize;
         let cx = (c % self.dims[0]) as isize;
         let cy = ((c / self.dims[0]) % self.dims[1]) as isize;
@@ -173,8 +180,8 @@ impl CellGrid {
                     let cell = (z as usize * self.dims[1] + y) * self.dims[0] + x;
                     let shift = DVec3::new(sx, sy, 0.0);
                     let (a, e) = (self.start[cell] as usize, self.start[cell + 1] as usize);
-                    for &j in &self.items[a..e] {
-                        f(j, shift);
+                    for (&j, &(xj, rj)) in self.items[a..e].iter().zip(&self.packed[a..e]) {
+                        f(j, xj, rj, shift);
                     }
                 }
             }
@@ -220,7 +227,7 @@ pub struct BuildInput<'a> {
 pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
     let n = inp.pos.len();
     let rmax = inp.radius.iter().copied().fold(0.0, f64::max);
-    let grid = CellGrid::build(inp.pos, 2.0 * rmax + inp.skin, inp.pbc);
+    let grid = CellGrid::build(inp.pos, inp.radius, 2.0 * rmax + inp.skin, inp.pbc);
     let periodic = inp.pbc.is_some();
 
     struct Chunk {
@@ -243,14 +250,15 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
                 bond: Vec::new(),
             };
             let mut cand: Vec<(u32, DVec3)> = Vec::new();
+            let mut bonds_here: Vec<(u32, u32)> = Vec::new();
             for i in lo..hi {
                 cand.clear();
                 let xi = inp.pos[i];
                 let ri = inp.radius[i];
-                grid.for_neighbours(i, |j, shift| {
+                grid.for_neighbours(i, |j, xj, rj, shift| {
                     if (j as usize) > i {
-                        let d = inp.pos[j as usize] + shift - xi;
-                        let cut = ri + inp.radius[j as usize] + inp.skin;
+                        let d = xj + shift - xi;
+                        let cut = ri + rj + inp.skin;
                         if d.length_squared() < cut * cut {
                             cand.push((j, shift));
                         }
@@ -263,7 +271,7 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
                 } else {
                     (inp.bond_start[i] as usize, inp.bond_start[i + 1] as usize)
                 };
-                let mut bonds_here: Vec<(u32, u32)> = Vec::new();
+                bonds_here.clear();
                 for b in b0..b1 {
                     if inp.bond_intact[b] {
                         bonds_here.push((inp.bond_ij[b].1, b as u32));
@@ -329,12 +337,12 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
     };
     pl.start.push(0);
     let mut b = 0u32;
+    let mut at = 0u32;
     for c in &chunks {
         for &cnt in &c.counts {
-            for _ in 0..cnt {
-                pl.i.push(b);
-            }
-            pl.start.push(pl.start.last().copied().unwrap_or(0) + cnt);
+            pl.i.extend(std::iter::repeat_n(b, cnt as usize));
+            at += cnt;
+            pl.start.push(at);
             b += 1;
         }
         pl.j.extend_from_slice(&c.j);
