@@ -436,10 +436,14 @@ pub fn pairs4(inp: &LaneIn, bond: Option<&BondIn>, law: &ContactLaw, dt: f64) ->
         Dashpot::Absolute { cn, cs } => (F::splat(cn), F::splat(cs)),
         Dashpot::Critical { beta_n, beta_s } => {
             let m = (inp.mi * inp.mj).div(inp.mi + inp.mj);
-            (
-                F::splat(2.0 * beta_n) * (m * kn).sqrt(),
-                F::splat(2.0 * beta_s) * (m * ks).sqrt(),
-            )
+            // Without a shear ratio its coefficient is 0 * sqrt(m ks) = +0 in the general
+            // path too: no need for the root.
+            let cs = if beta_s == 0.0 {
+                zero
+            } else {
+                F::splat(2.0 * beta_s) * (m * ks).sqrt()
+            };
+            (F::splat(2.0 * beta_n) * (m * kn).sqrt(), cs)
         }
     };
     let vn = dv.dot(n);
@@ -504,9 +508,12 @@ pub fn pairs4(inp: &LaneIn, bond: Option<&BondIn>, law: &ContactLaw, dt: f64) ->
         let fsb = rot.apply_in_plane(b.fs) - vs.s(b.ks * a * dtv);
         let mn = b.mn - b.ks * polar * dth_n;
         let ms = rot.apply_in_plane(b.ms) - dth_s.s(b.kn * inertia);
-        let sigma = (-fn_).div(a) + (ms.dot(ms).sqrt() * b.radius).div(inertia);
+        // 1 / A and 1 / I = 4 pi / A^2 with one division, as ParallelBond does.
+        let inv_a = F::splat(1.0).div(a);
+        let inv_i = F::splat(4.0 * std::f64::consts::PI) * inv_a * inv_a;
+        let sigma = -fn_ * inv_a + ms.dot(ms).sqrt() * b.radius * inv_i;
         let tension = sigma.ge(b.tensile);
-        let tau = fsb.dot(fsb).sqrt().div(a) + (mn.abs() * b.radius).div(polar);
+        let tau = fsb.dot(fsb).sqrt() * inv_a + mn.abs() * b.radius * (half * inv_i);
         let shear = tension.not().and(tau.ge(b.shear));
         let broke = tension.or(shear);
         let fb = n.s(fn_) + fsb;

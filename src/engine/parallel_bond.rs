@@ -97,14 +97,24 @@ impl ParallelBond {
         2.0 * self.inertia()
     }
 
-    /// Maximum tensile stress sigma_max = -F_n / A + |M_s| R_bar / I [Pa].
-    pub fn sigma_max(&self) -> f64 {
-        -self.fn_ / self.area() + self.ms.length() * self.radius / self.inertia()
+    /// 1 / A and 1 / I, with one division: I = A^2 / (4 pi), so 1 / I = 4 pi / A^2
+    /// [1/m^2, 1/m^4]. The lane path computes them the same way.
+    #[inline(always)]
+    fn reciprocals(&self) -> (f64, f64) {
+        let inv_a = 1.0 / self.area();
+        (inv_a, 4.0 * PI * inv_a * inv_a)
     }
 
-    /// Maximum shear stress tau_max = |F_s| / A + |M_n| R_bar / J [Pa].
+    /// Maximum tensile stress sigma_max = -F_n / A + |M_s| R_bar / I [Pa].
+    pub fn sigma_max(&self) -> f64 {
+        let (inv_a, inv_i) = self.reciprocals();
+        -self.fn_ * inv_a + self.ms.length() * self.radius * inv_i
+    }
+
+    /// Maximum shear stress tau_max = |F_s| / A + |M_n| R_bar / J [Pa] (J = 2 I).
     pub fn tau_max(&self) -> f64 {
-        self.fs.length() / self.area() + self.mn.abs() * self.radius / self.polar()
+        let (inv_a, inv_i) = self.reciprocals();
+        self.fs.length() * inv_a + self.mn.abs() * self.radius * (0.5 * inv_i)
     }
 
     /// Stored strain energy [J].
@@ -153,13 +163,10 @@ impl ParallelBond {
         self.mn -= self.props.ks * polar * dth_n;
         self.ms = rot.apply_in_plane(self.ms) - dth_s * (self.props.kn * inertia);
 
-        let r = self.radius;
-        let sigma = -self.fn_ / a + self.ms.length() * r / inertia;
-        let mode = if sigma >= self.props.tensile {
+        let mode = if self.sigma_max() >= self.props.tensile {
             Some(BreakMode::Tension)
         } else {
-            let tau = self.fs.length() / a + self.mn.abs() * r / polar;
-            (tau >= self.props.shear).then_some(BreakMode::Shear)
+            (self.tau_max() >= self.props.shear).then_some(BreakMode::Shear)
         };
         if mode.is_some() {
             self.broken = mode;
