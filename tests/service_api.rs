@@ -797,3 +797,77 @@ fn more_workers_run_jobs_side_by_side() {
     }
     assert_eq!(c.get("/api/jobs?state=cancelled").json()["count"], 3);
 }
+
+fn gunzip(b: &[u8]) -> Vec<u8> {
+    use std::io::Read;
+    let mut out = Vec::new();
+    flate2::read::GzDecoder::new(b)
+        .read_to_end(&mut out)
+        .expect("a gzip body");
+    out
+}
+
+/// The page, results and time series go gzipped to a client that sends `Accept-Encoding:
+/// gzip` (the same bytes once unpacked) and plain to one that does not; the live event
+/// stream is never compressed (a proxy or browser would hold the events back).
+#[test]
+fn replies_are_gzipped_for_clients_that_ask_and_events_never_are() {
+    use std::io::{BufRead, BufReader, Write};
+    let d = tmp("gzip");
+    let srv = InProc::start(test_config(&d), None);
+    let c = srv.client();
+    let gz = [("Accept-Encoding", "gzip")];
+    let plain = c.get("/app.js");
+    assert_eq!(plain.header("content-encoding"), None);
+    let packed = request(srv.addr, "GET", "/app.js", &gz, None);
+    assert_eq!(packed.status, 200);
+    assert_eq!(packed.header("content-encoding"), Some("gzip"));
+    assert!(
+        packed.body.len() * 2 < plain.body.len(),
+        "gzip shrinks the script"
+    );
+    assert_eq!(gunzip(&packed.body), plain.body);
+
+    let id = c.submit(&tiny_box(0.02));
+    let job = c.wait_for(&id, &["done", "failed"], Duration::from_secs(120));
+    assert_eq!(job["state"], "done", "{job}");
+    for path in [
+        format!("/api/jobs/{id}/result"),
+        format!("/api/jobs/{id}/timeseries.csv"),
+    ] {
+        let plain = c.get(&path);
+        assert_eq!(plain.status, 200, "{path}");
+        let packed = request(srv.addr, "GET", &path, &gz, None);
+        assert_eq!(packed.header("content-encoding"), Some("gzip"), "{path}");
+        assert_eq!(gunzip(&packed.body), plain.body, "{path}");
+    }
+
+    // The event stream's head, asked for with gzip allowed.
+    let mut s = std::net::TcpStream::connect(srv.addr).expect("connect");
+    s.set_read_timeout(Some(Duration::from_secs(30))).ok();
+    write!(
+        s,
+        "GET /api/jobs/{id}/events HTTP/1.1\r\nHost: x\r\nAccept-Encoding: gzip\r\n\r\n"
+    )
+    .expect("write");
+    let mut r = BufReader::new(s);
+    let mut head = Vec::new();
+    loop {
+        let mut line = String::new();
+        r.read_line(&mut line).expect("head");
+        if line.trim_end().is_empty() {
+            break;
+        }
+        head.push(line.trim_end().to_ascii_lowercase());
+    }
+    assert!(head[0].contains(" 200"), "{head:?}");
+    assert!(
+        head.iter()
+            .any(|h| h.starts_with("content-type: text/event-stream")),
+        "{head:?}"
+    );
+    assert!(
+        !head.iter().any(|h| h.starts_with("content-encoding")),
+        "the event stream must not be compressed: {head:?}"
+    );
+}

@@ -42,6 +42,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 pub use store::JobStore;
 use store::{Finish, JobFilter, NewJob, SqliteStore};
+use tower_http::compression::CompressionLayer;
 use uuid::Uuid;
 use worker::Executor;
 
@@ -615,6 +616,9 @@ pub fn app(state: AppState) -> Router {
         .fallback(h::fallback)
         .method_not_allowed_fallback(h::method_not_allowed)
         .layer(DefaultBodyLimit::max(body_limit))
+        // Results, time series and VTK files shrink several times under gzip for clients that
+        // ask for it; the event stream and tiny replies go as they are.
+        .layer(CompressionLayer::new().gzip(true))
         .with_state(state)
 }
 
