@@ -315,15 +315,6 @@ pub fn tool_interaction<const ENERGY: bool>(
         dt,
     };
     let old_len = st.len as usize;
-    if count == 1 && old_len <= 1 {
-        // One contact now and at most one before (planes, most mesh and cylinder
-        // contacts): matched or not, without the general bookkeeping.
-        let n = pose.dir_to_world(found[0].n);
-        let prev = (old_len == 1 && st.c[0].n_prev.dot(n) > 0.5).then_some(st.c[0]);
-        st.c[0] = ctx.evaluate::<ENERGY>(&found[0], n, prev, &mut slot, energy);
-        st.len = 1;
-        return slot;
-    }
     // The old contacts, copied before they are overwritten in place.
     let mut old = [PartContact::default(); MAX_PART_CONTACTS];
     old[..old_len].copy_from_slice(&st.c[..old_len]);

@@ -622,6 +622,9 @@ impl World {
         let b = &mut self.balls;
         let xb = &self.x_build;
         let xt = &self.x_tool_build;
+        // Without a moving tool the candidates need no test of their own: the pair list's
+        // (balls within half the skin since its build) covers them.
+        let tools_move = self.tools.iter().any(|t| t.moves());
         let (maxd2, maxt2, bad, wg) = b
             .pos
             .par_chunks_mut(BALL_CHUNK)
@@ -651,7 +654,9 @@ impl World {
                     }
                     let d2 = (pos[k] - xb[i]).length_squared();
                     maxd2 = maxd2.max(d2);
-                    maxt2 = maxt2.max((pos[k] - xt[i]).length_squared());
+                    if tools_move {
+                        maxt2 = maxt2.max((pos[k] - xt[i]).length_squared());
+                    }
                     bad |= !d2.is_finite();
                 }
                 (maxd2, maxt2, bad, wg)

@@ -275,18 +275,11 @@ fn sensitivity(
     Ok((base, rows))
 }
 
+/// Mean and sample sd over seeds; the sd of one seed is unknown (NaN), not zero, so a
+/// one-seed change is never taken as resolved.
 fn mean_sd(v: &[f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let sd = if v.len() > 1 {
-        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-    } else {
-        f64::NAN
-    };
-    (m, sd)
+    let (m, sd) = super::loop_stats::mean_sd(v);
+    (m, if v.len() > 1 { sd } else { f64::NAN })
 }
 
 struct MdInput<'a> {
