@@ -336,6 +336,55 @@ fn rolling_tine_is_placed_at_depth_and_rolls_at_v_over_r_star() {
     assert_eq!(placed.parts.len(), 5);
 }
 
+/// A blade's offset (yaw) angle turns its mesh about the vertical through the middle of its
+/// tip; it still travels along +x, starts clear of the bed and keeps its working depth.
+/// Tolerance 1e-12: exact rotation of the mesh vertices.
+#[test]
+fn blade_offset_angle_turns_the_blade_about_the_vertical_through_its_tip() {
+    let spec = |offset: f64| {
+        json!({"kind": "blade", "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.01,
+               "length_m": 0.1}, "depth_m": 0.03, "speed_m_s": 0.5, "offset_deg": offset})
+    };
+    let at = Placement {
+        surface_z: 0.06,
+        bin_lo: [0.0, 0.0],
+        bin_hi: [0.3, 0.2],
+        periodic_x: false,
+    };
+    let mesh_of = |p: &soilbin::scenario::presets::PlacedTool| match &p.parts[0].1 {
+        soilbin::engine::Shape::Mesh(m) => m.vertices.clone(),
+        _ => panic!("a blade is a mesh"),
+    };
+    let straight: ToolPreset = serde_json::from_value(spec(0.0)).unwrap();
+    let turned: ToolPreset = serde_json::from_value(spec(20.0)).unwrap();
+    let (a, b) = (straight.place(&at, 0.03), turned.place(&at, 0.03));
+    assert_eq!(b.motion.velocity, DVec3::new(0.5, 0.0, 0.0));
+    assert_eq!(b.motion.angular_velocity, DVec3::ZERO);
+    let (va, vb) = (mesh_of(&a), mesh_of(&b));
+    let rot = glam::DQuat::from_rotation_z(20f64.to_radians());
+    // Each vertex, taken about its placed tip centre, is the straight blade's turned by 20 deg.
+    for (p, q) in va.iter().zip(&vb) {
+        let want = rot * (*p - a.reference);
+        assert!((*q - b.reference - want).length() < 1e-12);
+    }
+    // Same depth, and the front-most point still starts clear of the bed.
+    let zmin = vb.iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+    assert!((zmin - (0.06 - 0.03)).abs() < 1e-12, "lowest point {zmin}");
+    let xmax = vb.iter().map(|v| v.x).fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        xmax < 0.0,
+        "front-most point {xmax} inside the bed at the start"
+    );
+    assert_eq!(b.facts["offset_deg"], json!(20.0));
+    // Out of range: the error names the field and the range.
+    let bad: ToolPreset = serde_json::from_value(spec(50.0)).unwrap();
+    let e = bad.validate("tools[0].preset").unwrap_err().to_string();
+    assert!(
+        e.contains("tools[0].preset.offset_deg") && e.contains("45"),
+        "{e}"
+    );
+}
+
 #[test]
 fn stl_tool_in_millimetres_is_read_scaled_and_its_bounding_box_echoed() {
     let dir = tmp("stl");

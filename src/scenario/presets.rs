@@ -107,6 +107,11 @@ pub struct BladeTool {
     /// Blade centre across the bin [m] (default: the centre line).
     #[serde(default)]
     pub lateral_position_m: Option<f64>,
+    /// Offset (yaw) angle of the blade to the travel direction [deg] (default 0: the width
+    /// square to travel; -45 to 45): the blade is turned about the vertical through the
+    /// middle of its tip and still travels along +x, as an angled dozer blade.
+    #[serde(default)]
+    pub offset_deg: f64,
     /// Gap between the blade and the bed's front end at the start [m] (default 0.02).
     #[serde(default = "default_clearance")]
     pub start_clearance_m: f64,
@@ -276,6 +281,13 @@ impl ToolPreset {
                     "m",
                 )?;
                 in_range(&format!("{prefix}.entry_m"), b.entry_m, 0.0, 1e3, "m")?;
+                in_range(
+                    &format!("{prefix}.offset_deg"),
+                    b.offset_deg,
+                    -45.0,
+                    45.0,
+                    "deg",
+                )?;
                 in_range_open_low(
                     &format!("{prefix}.pass_length_m"),
                     b.pass_length_m,
@@ -440,7 +452,13 @@ fn place_tine(t: &RollingTineTool, at: &Placement, cell: f64) -> PlacedTool {
 }
 
 fn place_blade(b: &BladeTool, at: &Placement, cell: f64) -> PlacedTool {
-    let m = b.blade.mesh();
+    let mut m = b.blade.mesh();
+    if b.offset_deg != 0.0 {
+        let rot = DQuat::from_rotation_z(b.offset_deg.to_radians());
+        for p in &mut m.vertices {
+            *p = rot * *p;
+        }
+    }
     let (lo, hi) = m.bbox_m();
     let y = b.lateral_position_m.unwrap_or_else(|| centre_y(at));
     let z = at.surface_z - b.depth_m;
@@ -482,6 +500,7 @@ fn place_blade(b: &BladeTool, at: &Placement, cell: f64) -> PlacedTool {
             "depth_m": b.depth_m,
             "width_m": b.blade.width_m,
             "rake_deg": b.blade.rake_deg,
+            "offset_deg": b.offset_deg,
             "pass_start_s": t_in,
             "lateral_position_m": y,
             "bin_lo_m": at.bin_lo,
