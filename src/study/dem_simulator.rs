@@ -739,11 +739,7 @@ pub fn apply_condition(doc: &mut Value, tool: ToolKind, c: &Condition) -> Result
                 set_path(doc, "tools.0.preset.speed_m_s", json!(v))?;
             }
             if let Some(a) = c.offset_deg {
-                if tool == ToolKind::RollingTine {
-                    set_path(doc, "tools.0.preset.offset_deg", json!(a))?;
-                } else if a != 0.0 {
-                    return Err("a blade preset has no offset angle".into());
-                }
+                set_path(doc, "tools.0.preset.offset_deg", json!(a))?;
             }
         }
         ToolKind::Cone => {
@@ -850,7 +846,8 @@ fn plain(doc: &Value, ptr: &str) -> Result<f64, String> {
 /// - `contact_damping` beta: critical dashpots with the base's ratios plus beta on both the
 ///   normal and the shear part (the catalogue's dashpot where the base has none).
 /// - `rolling_slip` s: `tools.0.preset.slip` plus s (rolling tine only).
-/// - `offset_angle` theta [deg]: `tools.0.preset.offset_deg` plus theta (rolling tine only).
+/// - `offset_angle` theta [deg]: `tools.0.preset.offset_deg` plus theta (a rolling tine's
+///   gang angle, a blade's yaw).
 pub fn apply_effect(doc: &mut Value, tool: ToolKind, e: EffectSetting) -> Result<(), String> {
     let m = e.magnitude;
     if !m.is_finite() {
@@ -950,8 +947,17 @@ pub fn apply_effect(doc: &mut Value, tool: ToolKind, e: EffectSetting) -> Result
             )?;
         }
         EffectName::RollingSlip | EffectName::OffsetAngle => {
-            if tool != ToolKind::RollingTine {
-                return Err(format!("{} needs a rolling tine", e.name));
+            let fits = match e.name {
+                EffectName::RollingSlip => tool == ToolKind::RollingTine,
+                _ => tool != ToolKind::Cone,
+            };
+            if !fits {
+                let what = if e.name == EffectName::RollingSlip {
+                    "a rolling tine"
+                } else {
+                    "a travelling tool (a rolling tine or a blade)"
+                };
+                return Err(format!("{} needs {what}", e.name));
             }
             let key = if e.name == EffectName::RollingSlip {
                 "slip"
@@ -1075,7 +1081,8 @@ impl Simulator for DemSimulator {
 
     fn supports(&self, effect: EffectName) -> bool {
         match effect {
-            EffectName::RollingSlip | EffectName::OffsetAngle => self.tool == ToolKind::RollingTine,
+            EffectName::RollingSlip => self.tool == ToolKind::RollingTine,
+            EffectName::OffsetAngle => self.tool != ToolKind::Cone,
             EffectName::DepthGradient => {
                 self.base
                     .pointer("/soil/kn_n_m")

@@ -171,8 +171,8 @@ pub fn catalogue() -> Vec<Effect> {
             unit: "deg",
             probes: [5.0, 10.0],
             valid_range: (-30.0, 30.0),
-            model: "The roller's offset (gang) angle theta to the travel direction (field: 5 deg; the study's validation runs: 0 deg): the tool turns about the vertical while it travels along the same direction; a lateral force appears and draft rises about as 1/cos(theta).",
-            scenario_knobs: "tool geometry and angular velocity rotated by theta about z through the hub, travel_direction and velocity unchanged",
+            model: "The tool's offset angle theta to the travel direction, a roller's gang angle (field: 5 deg; the study's validation runs: 0 deg) or a blade's yaw: the tool turns about the vertical while it travels along the same direction; a lateral force appears and draft rises about as 1/cos(theta).",
+            scenario_knobs: "tools.0.preset.offset_deg plus theta: a rolling tine's geometry and angular velocity rotated about z through the hub, a blade's about z through the middle of its tip; travel direction and velocity unchanged",
         },
     ]
 }
