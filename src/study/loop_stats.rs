@@ -314,11 +314,30 @@ pub enum ScatterModel {
         /// Pooled sd of one run, in the observable's unit.
         sd: f64,
     },
+    /// A floor plus a part proportional to the mean: sd^2 = sd_abs^2 + (sd_rel mean)^2, for
+    /// forces whose scatter does not vanish with the mean (a shallow tool working a few
+    /// particles: its relative scatter is far larger than a deep one's).
+    Combined {
+        /// The floor, in the observable's unit.
+        sd_abs: f64,
+        /// The part proportional to the mean [-].
+        sd_rel: f64,
+    },
 }
 
 impl ScatterModel {
     /// Pool per-point sds `sds` (between seeds, one run each) about their `means`.
+    ///
+    /// With at least three points whose |mean| differ, the variance is fitted as
+    /// `a + b mean^2` (a, b >= 0) by least squares reweighted by 1 / (a + b mean^2)^2 (a
+    /// sample variance's own variance grows with the square of its expectation); an a or b of
+    /// zero gives the relative or the absolute model. Otherwise (or when that fit has no
+    /// positive variance): the relative model where the means keep one sign, the absolute one
+    /// where they change sign or touch zero.
     pub fn pool(means: &[f64], sds: &[f64]) -> Self {
+        if let Some(m) = Self::fit_combined(means, sds) {
+            return m;
+        }
         let n = means.len().max(1) as f64;
         let same_sign = means.iter().all(|m| *m > 0.0) || means.iter().all(|m| *m < 0.0);
         if same_sign && !means.is_empty() {
@@ -335,11 +354,79 @@ impl ScatterModel {
         }
     }
 
+    /// The reweighted least-squares fit of `var = a + b mean^2` (see [`ScatterModel::pool`]).
+    fn fit_combined(means: &[f64], sds: &[f64]) -> Option<Self> {
+        let pts: Vec<(f64, f64)> = means
+            .iter()
+            .zip(sds)
+            .filter(|(m, s)| m.is_finite() && s.is_finite())
+            .map(|(m, s)| (m * m, s * s))
+            .collect();
+        let (lo, hi) = pts.iter().fold((f64::INFINITY, 0.0f64), |(l, h), p| {
+            (l.min(p.0), h.max(p.0))
+        });
+        if pts.len() < 3 || hi <= 0.0 || hi - lo <= 1e-9 * hi {
+            return None;
+        }
+        let mut w = vec![1.0; pts.len()];
+        let (mut a, mut b) = (0.0, 0.0);
+        for _ in 0..8 {
+            let (mut sw, mut sx, mut sxx, mut sy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for (&(x, y), &wi) in pts.iter().zip(&w) {
+                sw += wi;
+                sx += wi * x;
+                sxx += wi * x * x;
+                sy += wi * y;
+                sxy += wi * x * y;
+            }
+            let det = sw * sxx - sx * sx;
+            (a, b) = if det > 0.0 {
+                ((sy * sxx - sx * sxy) / det, (sw * sxy - sx * sy) / det)
+            } else {
+                (-1.0, -1.0)
+            };
+            if a < 0.0 || b < 0.0 {
+                // The better of the two one-parameter fits.
+                let b_only = (sxy / sxx).max(0.0);
+                let a_only = (sy / sw).max(0.0);
+                let sse = |a: f64, b: f64| -> f64 {
+                    pts.iter()
+                        .zip(&w)
+                        .map(|(&(x, y), &wi)| wi * (y - a - b * x).powi(2))
+                        .sum()
+                };
+                (a, b) = if sse(0.0, b_only) <= sse(a_only, 0.0) {
+                    (0.0, b_only)
+                } else {
+                    (a_only, 0.0)
+                };
+            }
+            let floor = 1e-12 * (a + b * hi).max(f64::MIN_POSITIVE);
+            for (wi, &(x, _)) in w.iter_mut().zip(&pts) {
+                *wi = 1.0 / (a + b * x).max(floor).powi(2);
+            }
+        }
+        if !(a.is_finite() && b.is_finite()) || a + b * lo <= 0.0 {
+            return None;
+        }
+        Some(if a == 0.0 {
+            ScatterModel::Relative { sd_rel: b.sqrt() }
+        } else if b == 0.0 {
+            ScatterModel::Absolute { sd: a.sqrt() }
+        } else {
+            ScatterModel::Combined {
+                sd_abs: a.sqrt(),
+                sd_rel: b.sqrt(),
+            }
+        })
+    }
+
     /// The sd of one run whose mean is `mean`.
     pub fn sd_at(&self, mean: f64) -> f64 {
         match *self {
             ScatterModel::Relative { sd_rel } => sd_rel * mean.abs(),
             ScatterModel::Absolute { sd } => sd,
+            ScatterModel::Combined { sd_abs, sd_rel } => sd_abs.hypot(sd_rel * mean),
         }
     }
 }
@@ -537,6 +624,46 @@ mod tests {
         assert!((loo_score(&r, &s, &w, (-10.0, 10.0)) - full).abs() < 1e-9);
         // Clamped to a range that excludes the true amplitude's sign: no gain.
         assert!(loo_score(&r, &s, &w, (-10.0, 0.0)) <= 0.0);
+    }
+
+    #[test]
+    fn scatter_pool_fits_a_floor_plus_a_relative_part() {
+        // sd^2 = 0.2^2 + (0.1 m)^2 exactly: the fit returns both (1e-9 relative).
+        let means = [0.5, 1.0, 2.0, 4.0, 8.0];
+        let sds: Vec<f64> = means.iter().map(|m: &f64| 0.2f64.hypot(0.1 * m)).collect();
+        match ScatterModel::pool(&means, &sds) {
+            ScatterModel::Combined { sd_abs, sd_rel } => {
+                assert!((sd_abs - 0.2).abs() < 1e-9 * 0.2, "{sd_abs}");
+                assert!((sd_rel - 0.1).abs() < 1e-9 * 0.1, "{sd_rel}");
+            }
+            m => panic!("expected a combined model, got {m:?}"),
+        }
+        // Purely proportional scatter comes back relative, a constant one absolute.
+        let rel: Vec<f64> = means.iter().map(|m| 0.05 * m).collect();
+        match ScatterModel::pool(&means, &rel) {
+            ScatterModel::Relative { sd_rel } => assert!((sd_rel - 0.05).abs() < 1e-9),
+            m => panic!("expected relative, got {m:?}"),
+        }
+        let abs = [0.3; 5];
+        match ScatterModel::pool(&means, &abs) {
+            ScatterModel::Absolute { sd } => assert!((sd - 0.3).abs() < 1e-9),
+            m => panic!("expected absolute, got {m:?}"),
+        }
+        // Two points, or means of one size: the old rules (relative for one sign).
+        match ScatterModel::pool(&[1.0, 2.0], &[0.1, 0.2]) {
+            ScatterModel::Relative { sd_rel } => assert!((sd_rel - 0.1).abs() < 1e-12),
+            m => panic!("expected relative, got {m:?}"),
+        }
+        match ScatterModel::pool(&[-1.0, 1.0, 1.0], &[0.2, 0.2, 0.2]) {
+            ScatterModel::Absolute { sd } => assert!((sd - 0.2).abs() < 1e-12),
+            m => panic!("expected absolute, got {m:?}"),
+        }
+        // The sd at a mean follows the model.
+        let c = ScatterModel::Combined {
+            sd_abs: 0.3,
+            sd_rel: 0.4,
+        };
+        assert!((c.sd_at(-1.0) - 0.5).abs() < 1e-15);
     }
 
     #[test]

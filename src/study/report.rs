@@ -15,7 +15,7 @@ use std::path::Path;
 pub const REPORT_SCHEMA_VERSION: u32 = 1;
 
 /// How the total sigma of a residual is made, as the report states it.
-pub const NOISE_MODEL: &str = "sigma_i^2 = sd_meas,i^2 + sd_model,i^2 (1 + 1/n_seeds): sd_model is one run's scatter between packing seeds, pooled per observable (relative to the mean where the means keep one sign, absolute otherwise); the measurement is one more realisation of a bed and the simulated mean over n seeds carries sd_model^2/n";
+pub const NOISE_MODEL: &str = "sigma_i^2 = sd_meas,i^2 + sd_model,i^2 (1 + 1/n_seeds): sd_model is one run's scatter between packing seeds, pooled per observable (sd^2 = a + b mean^2 fitted over the points, a or b possibly 0; with fewer than three points of different size: relative to the mean where the means keep one sign, absolute otherwise); the measurement is one more realisation of a bed and the simulated mean over n seeds carries sd_model^2/n";
 
 fn metrics_json(e: &ErrorMetrics, pts: &[&PointResult], after: bool) -> Value {
     let worst = e.worst.as_ref().and_then(|w| {
@@ -129,18 +129,8 @@ pub fn report_json(o: &LoopOutcome, data: &MeasuredData) -> Value {
             v
         })
         .collect();
-    let mut scatter = Map::new();
-    for (obs, s) in &o.scatter {
-        scatter.insert(
-            obs.column().into(),
-            match s {
-                ScatterModel::Relative { sd_rel } => json!({"kind": "relative", "sd_rel": sd_rel}),
-                ScatterModel::Absolute { sd } => {
-                    json!({"kind": "absolute", "sd": sd, "unit": obs.unit()})
-                }
-            },
-        );
-    }
+    let scatter = scatter_json(&o.scatter);
+    let scatter_after = scatter_json(&o.scatter_after);
     let candidate_error = o.candidate_error.as_ref().map(|e| {
         json!({
             "fitted": metrics_json(&e.fitted, &fit_pts, true),
@@ -206,6 +196,7 @@ pub fn report_json(o: &LoopOutcome, data: &MeasuredData) -> Value {
         "adequacy": serde_json::to_value(&o.adequacy).unwrap_or(Value::Null),
         "noise_model": NOISE_MODEL,
         "scatter": scatter,
+        "scatter_after": scatter_after,
         "points": points,
         "options": serde_json::to_value(&o.options).unwrap_or(Value::Null),
         "data": {
@@ -554,6 +545,26 @@ fn marker(s: &mut String, cx: f64, cy: f64, triangle: bool, fill: &str, stroke: 
             "<circle cx=\"{cx:.1}\" cy=\"{cy:.1}\" r=\"4\" fill=\"{fill}\" stroke=\"{stroke}\"/>"
         );
     }
+}
+
+/// The pooled scatter per observable column, as report.json gives it.
+fn scatter_json(models: &[(Observable, ScatterModel)]) -> Value {
+    let mut scatter = Map::new();
+    for (obs, s) in models {
+        scatter.insert(
+            obs.column().into(),
+            match s {
+                ScatterModel::Relative { sd_rel } => json!({"kind": "relative", "sd_rel": sd_rel}),
+                ScatterModel::Absolute { sd } => {
+                    json!({"kind": "absolute", "sd": sd, "unit": obs.unit()})
+                }
+                ScatterModel::Combined { sd_abs, sd_rel } => json!({
+                    "kind": "combined", "sd_abs": sd_abs, "sd_rel": sd_rel, "unit": obs.unit()
+                }),
+            },
+        );
+    }
+    Value::Object(scatter)
 }
 
 /// A scatter plot with optional 1:1 diagonal and horizontal reference lines.

@@ -17,7 +17,7 @@
 use super::effects::{Applicability, DataShape, Effect, EffectName, catalogue};
 use super::loop_stats::{
     ErrorMetrics, NullDistribution, ScatterModel, chi2, chi2_quantile, chi2_sf, error_metrics,
-    fit_parabola, loo_score, mean_sd, weighted_cosine, wls_amplitude,
+    loo_score, mean_sd, weighted_cosine, wls_amplitude,
 };
 use super::measured::{Condition, MeasuredData, Observable};
 use super::split::{Split, SplitRule, split};
@@ -581,6 +581,9 @@ pub struct LoopOutcome {
     pub adequacy: Adequacy,
     /// Pooled scatter per observable.
     pub scatter: Vec<(Observable, ScatterModel)>,
+    /// Pooled scatter per observable of the rerun with the fitted effect (fitted rows only);
+    /// empty without a fit. The points' `sigma_after` use it.
+    pub scatter_after: Vec<(Observable, ScatterModel)>,
     /// Effects ranked or skipped: everything tried.
     pub effects_tried: Vec<EffectName>,
     /// Runs the simulator did.
@@ -799,8 +802,8 @@ fn mean_at(stats: &HashMap<usize, RowStats>, p: &Pt) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-/// The winning effect, its linearised amplitude, and the (magnitude, chi^2) already known.
-type Winner = (Effect, f64, Vec<(f64, f64)>);
+/// The winning effect, its linearised amplitude, and the magnitudes already simulated.
+type Winner = (Effect, f64, Vec<Known>);
 
 /// Run the loop on `data` with `sim`.
 pub fn run_loop<S: Simulator + ?Sized>(
@@ -1045,6 +1048,7 @@ pub fn run_loop<S: Simulator + ?Sized>(
         fit: None,
         adequacy,
         scatter: scatter.clone(),
+        scatter_after: Vec::new(),
         effects_tried: Vec::new(),
         runs: 0,
         runs_by_stage: BTreeMap::new(),
@@ -1167,9 +1171,8 @@ pub fn run_loop<S: Simulator + ?Sized>(
             let top = &trace.ranking[0];
             let eff = top.name.effect();
             let cand = cands.iter().find(|c| c.effect.name == top.name);
-            let known: Vec<(f64, f64)> = cand.map(|c| c.known_chi2.clone()).unwrap_or_default();
-            let mut known = known;
-            known.push((0.0, chi2_base));
+            let mut known: Vec<Known> = cand.map(|c| c.known.clone()).unwrap_or_default();
+            known.push((0.0, chi2_base, base_mean_fit.clone()));
             winner = Some((eff, top.amplitude, known));
         }
         outcome.runs = runner.runs;
@@ -1231,6 +1234,31 @@ pub fn run_loop<S: Simulator + ?Sized>(
         None => None,
     };
 
+    // The model's scatter where the fitted effect puts it, pooled (as the baseline's) over
+    // the fitted rows of the rerun only: the held-out rows take no part in it.
+    let mut scatter_after = Vec::new();
+    if let Some(a) = &after_all {
+        for &o in &observables {
+            let (means, sds): (Vec<f64>, Vec<f64>) = fit_rows
+                .iter()
+                .filter_map(|r| a.get(r).and_then(|s| s[obs_index(o)]))
+                .unzip();
+            if !means.is_empty() {
+                scatter_after.push((o, ScatterModel::pool(&means, &sds)));
+            }
+        }
+    }
+    let sigma_after_of = |p: &Pt, mean: f64| -> f64 {
+        let m = scatter_after
+            .iter()
+            .find(|(x, _)| *x == p.obs)
+            .map(|(_, s)| s.sd_at(mean))
+            .unwrap_or_else(|| sd_model(p.obs, mean))
+            * model_factor;
+        (p.sd.unwrap_or(0.0).powi(2) + m * m).sqrt()
+    };
+    outcome.scatter_after = scatter_after.clone();
+
     // Points and errors.
     for p in &pts {
         let before = mean_at(&base_all, p);
@@ -1247,7 +1275,7 @@ pub fn run_loop<S: Simulator + ?Sized>(
             sd_model_before: sd_model(p.obs, before),
             sigma_before: sigma_of(p, before),
             simulated_after: after,
-            sigma_after: after.map(|a| sigma_of(p, a)),
+            sigma_after: after.map(|a| sigma_after_of(p, a)),
         });
     }
     let pr = &outcome.points;
@@ -1463,9 +1491,13 @@ struct Candidate {
     signature: Vec<f64>,
     response_ratio: f64,
     nonlinearity: f64,
-    /// chi^2 over the fitted points at each probe magnitude (for the fit's start).
-    known_chi2: Vec<(f64, f64)>,
+    /// (magnitude, chi^2 over the fitted points, simulated means of the fitted points) at
+    /// each probe magnitude, for the fit's start.
+    known: Vec<Known>,
 }
+
+/// A magnitude already simulated: (magnitude, chi^2, simulated means of the fitted points).
+type Known = (f64, f64, Vec<f64>);
 
 struct Trace {
     ranking: Vec<RankedEffect>,
@@ -1610,7 +1642,7 @@ impl State<'_> {
                             signature: sig,
                             response_ratio: ratio,
                             nonlinearity: nl,
-                            known_chi2: vec![(m1, c1), (m2, c2)],
+                            known: vec![(m1, c1, y1.clone()), (m2, c2, y2.clone())],
                         },
                     ));
                 } else {
@@ -1701,156 +1733,140 @@ impl State<'_> {
         }
     }
 
-    /// Step 4: the magnitude minimising chi^2 over the fitted points, by re-simulation
-    /// (bracketing, successive parabolic interpolation with golden-section steps), its std
-    /// from the curvature (delta chi^2 = 1) measured at +-1 std, inflated by sqrt(chi^2/dof)
-    /// when above 1.
+    /// Step 4: the magnitude minimising chi^2 over the fitted points, by re-simulation.
+    ///
+    /// Every simulated magnitude (the baseline, the two probes and the fit's own runs) gives
+    /// the means of the fitted points; a per-point quadratic in the magnitude, fitted by least
+    /// squares to the magnitudes nearest the current estimate, is a smooth surrogate of the
+    /// simulator whose chi^2 is minimised instead of the jagged chi^2 of single runs (a
+    /// re-simulated packing scatters). The next run goes to the surrogate's minimum, then one
+    /// estimated std either side of it, until the budget is spent or the minimum and both
+    /// sides are covered. The std comes from the surrogate's curvature (delta chi^2 = 1),
+    /// inflated by sqrt(chi^2/dof) when above 1.
     fn fit<S: Simulator + ?Sized>(
         &self,
         runner: &mut Runner<'_, S>,
         effect: &Effect,
         guess: f64,
-        known: Vec<(f64, f64)>,
+        known: Vec<Known>,
     ) -> Result<FitResult, String> {
         let (lo, hi) = effect.valid_range;
         let width = hi - lo;
         let rows = self.fit_rows();
-        let mut evals: Vec<FitEvaluation> = known
-            .iter()
-            .map(|&(m, c)| FitEvaluation {
-                magnitude: m,
-                chi2: c,
-                fit_run: false,
+        let mut evals: Vec<(FitEvaluation, Vec<f64>)> = known
+            .into_iter()
+            .map(|(m, c, y)| {
+                (
+                    FitEvaluation {
+                        magnitude: m,
+                        chi2: c,
+                        fit_run: false,
+                    },
+                    y,
+                )
             })
             .collect();
         let budget = self.opts.max_fit_evaluations;
         let mut used = 0usize;
-        let mut eval =
-            |m: f64, evals: &mut Vec<FitEvaluation>, used: &mut usize| -> Result<(), String> {
-                let spec = [Spec {
-                    rows: rows.clone(),
-                    effect: Some(EffectSetting {
-                        name: effect.name,
-                        magnitude: m,
-                    }),
-                    numerics: None,
-                    seeds: self.trace_seeds.clone(),
-                }];
-                let res = runner
-                    .ensembles(LoopStage::Fit, &spec, "fit")
-                    .map_err(|e| e.to_string())?
-                    .pop()
-                    .ok_or("internal: fit bookkeeping")?;
-                let stats = collect_rows(&rows, res)?;
-                let (c, _) = self.chi2_of(&stats);
-                *used += 1;
-                evals.push(FitEvaluation {
+        let mut eval = |m: f64,
+                        evals: &mut Vec<(FitEvaluation, Vec<f64>)>,
+                        used: &mut usize|
+         -> Result<(), String> {
+            let spec = [Spec {
+                rows: rows.clone(),
+                effect: Some(EffectSetting {
+                    name: effect.name,
+                    magnitude: m,
+                }),
+                numerics: None,
+                seeds: self.trace_seeds.clone(),
+            }];
+            let res = runner
+                .ensembles(LoopStage::Fit, &spec, "fit")
+                .map_err(|e| e.to_string())?
+                .pop()
+                .ok_or("internal: fit bookkeeping")?;
+            let stats = collect_rows(&rows, res)?;
+            let (c, y) = self.chi2_of(&stats);
+            *used += 1;
+            evals.push((
+                FitEvaluation {
                     magnitude: m,
                     chi2: c,
                     fit_run: true,
-                });
-                evals.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
-                Ok(())
+                },
+                y,
+            ));
+            Ok(())
+        };
+        let estimate = |evals: &[(FitEvaluation, Vec<f64>)], centre: f64| {
+            Surrogate::fit(evals, centre).and_then(|sg| sg.minimum(self, lo, hi))
+        };
+        let mut centre = guess.clamp(lo, hi);
+        while used < budget {
+            let Some((m_hat, _, sd)) = estimate(&evals, centre) else {
+                // No surrogate yet (fewer than two magnitudes): run the linearised guess.
+                if evals
+                    .iter()
+                    .any(|(e, _)| (e.magnitude - centre).abs() <= 1e-9 * width)
+                {
+                    break;
+                }
+                eval(centre, &mut evals, &mut used)?;
+                continue;
             };
-        let near = |evals: &[FitEvaluation], m: f64, tol: f64| {
-            evals.iter().any(|e| (e.magnitude - m).abs() <= tol)
-        };
-        evals.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
-        let search_budget = budget.saturating_sub(3).max(1);
-        let mut next = Some(guess.clamp(lo, hi));
-        let mut at_bound = false;
-        while let Some(m) = next.take() {
-            if used >= search_budget {
-                break;
-            }
-            if !near(&evals, m, 1e-9 * width) {
-                eval(m, &mut evals, &mut used)?;
-            }
-            let (b, sigma_est) = local_min(&evals);
-            let tol = sigma_est
-                .map(|s| 0.1 * s)
-                .unwrap_or(1e-3 * width)
-                .max(1e-9 * width);
-            let mb = evals[b].magnitude;
-            if b == 0 || b + 1 == evals.len() {
-                if (b == 0 && mb <= lo + tol) || (b + 1 == evals.len() && mb >= hi - tol) {
-                    at_bound = true;
-                    break;
-                }
-                let mn = evals[if b == 0 { 1 } else { evals.len() - 2 }].magnitude;
-                next = Some((mb + 2.0 * (mb - mn)).clamp(lo, hi));
+            centre = m_hat;
+            let h = sd.clamp(1e-4 * width, 0.25 * width);
+            let covered = |a: f64, b: f64| {
+                evals.iter().any(|(e, _)| {
+                    e.magnitude >= a.min(b) - 1e-12 && e.magnitude <= a.max(b) + 1e-12
+                })
+            };
+            let next = if !covered(m_hat - 0.3 * h, m_hat + 0.3 * h) {
+                Some(m_hat)
+            } else if m_hat - h >= lo && !covered(m_hat - 1.5 * h, m_hat - 0.5 * h) {
+                Some(m_hat - h)
+            } else if m_hat + h <= hi && !covered(m_hat + 0.5 * h, m_hat + 1.5 * h) {
+                Some(m_hat + h)
             } else {
-                let (a, c) = (evals[b - 1], evals[b + 1]);
-                let v = parabola_vertex(&[a, evals[b], c])
-                    .filter(|v| *v > a.magnitude && *v < c.magnitude)
-                    .unwrap_or({
-                        if c.magnitude - mb > mb - a.magnitude {
-                            mb + 0.381_966 * (c.magnitude - mb)
-                        } else {
-                            mb - 0.381_966 * (mb - a.magnitude)
-                        }
-                    });
-                if (v - mb).abs() < tol {
-                    break;
-                }
-                next = Some(v);
+                None
+            };
+            match next {
+                Some(m) => eval(m.clamp(lo, hi), &mut evals, &mut used)?,
+                None => break,
             }
         }
-        // Curvature: evaluate at the estimated minimum and +-1 estimated std.
-        let (b, sigma_est) = local_min(&evals);
-        let vertex = if b > 0 && b + 1 < evals.len() {
-            parabola_vertex(&evals[b - 1..=b + 1])
-                .filter(|v| *v >= evals[b - 1].magnitude && *v <= evals[b + 1].magnitude)
-        } else {
-            None
+        let seen = |evals: &[(FitEvaluation, Vec<f64>)]| {
+            let mut v: Vec<&FitEvaluation> = evals.iter().map(|(e, _)| e).collect();
+            v.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
+            v.iter()
+                .map(|e| format!("{:.4} -> {:.2}", e.magnitude, e.chi2))
+                .collect::<Vec<_>>()
+                .join(", ")
         };
-        let m0 = vertex.unwrap_or(evals[b].magnitude).clamp(lo, hi);
-        let h = sigma_est
-            .unwrap_or(0.05 * width)
-            .clamp(1e-6 * width, 0.25 * width);
-        for m in [m0, m0 - h, m0 + h] {
-            let m = m.clamp(lo, hi);
-            if used < budget && !near(&evals, m, 0.2 * h) {
-                eval(m, &mut evals, &mut used)?;
-            }
-        }
-        let mut local: Vec<(f64, f64)> = evals
-            .iter()
-            .filter(|e| (e.magnitude - m0).abs() <= 3.0 * h)
-            .map(|e| (e.magnitude, e.chi2))
-            .collect();
-        if local.len() < 3 {
-            let mut by_dist: Vec<&FitEvaluation> = evals.iter().collect();
-            by_dist.sort_by(|a, b| {
-                (a.magnitude - m0)
-                    .abs()
-                    .total_cmp(&(b.magnitude - m0).abs())
-            });
-            local = by_dist
-                .iter()
-                .take(3)
-                .map(|e| (e.magnitude, e.chi2))
-                .collect();
-        }
-        let c =
-            fit_parabola(&local).ok_or("fewer than three distinct magnitudes near the minimum")?;
-        if c[2].is_nan() || c[2] <= 0.0 {
+        let Some((m_hat, chi2_min, _)) = estimate(&evals, centre) else {
             return Err(format!(
-                "chi^2 has no minimum near {m0:.4} [{}] within the valid range [{lo}, {hi}]",
-                effect.unit
+                "chi^2 has no minimum near {centre:.4} [{}] within the valid range [{lo}, {hi}] (magnitude -> chi^2: {})",
+                effect.unit,
+                seen(&evals)
+            ));
+        };
+        let sg = Surrogate::fit(&evals, m_hat).ok_or("internal: surrogate lost")?;
+        let curvature = sg.curvature(self, m_hat, width);
+        if !(curvature.is_finite() && curvature > 0.0) {
+            return Err(format!(
+                "chi^2 has no minimum near {m_hat:.4} [{}] within the valid range [{lo}, {hi}] (magnitude -> chi^2: {})",
+                effect.unit,
+                seen(&evals)
             ));
         }
-        let m_hat = (-c[1] / (2.0 * c[2])).clamp(lo, hi);
-        let best = evals.iter().map(|e| e.chi2).fold(f64::INFINITY, f64::min);
-        let chi2_min = (c[0] + c[1] * m_hat + c[2] * m_hat * m_hat)
-            .max(0.0)
-            .min(best.max(0.0) + 1e-12)
-            .max(0.0);
         let dof =
             (self.fit_idx.len() as f64 - 1.0 - self.opts.calibrated_parameters as f64).max(1.0);
         let inflation = (chi2_min / dof).sqrt().max(1.0);
-        let std = inflation / c[2].sqrt();
-        let at_bound = at_bound || m_hat <= lo + 1e-9 * width || m_hat >= hi - 1e-9 * width;
+        let std = inflation / curvature.sqrt();
+        let at_bound = m_hat <= lo + 1e-9 * width || m_hat >= hi - 1e-9 * width;
+        let mut evaluations: Vec<FitEvaluation> = evals.into_iter().map(|(e, _)| e).collect();
+        evaluations.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
         Ok(FitResult {
             effect: FittedEffect {
                 name: effect.name,
@@ -1859,48 +1875,173 @@ impl State<'_> {
                 std,
                 confidence: 0.0,
             },
-            evaluations: evals,
+            evaluations,
             chi2_min,
             dof,
-            curvature: c[2],
+            curvature,
             inflation,
             at_bound,
         })
     }
 }
 
-/// Index of the smallest chi^2 and, when its neighbours make a convex parabola, the std
-/// 1/sqrt(curvature) that parabola implies.
-fn local_min(evals: &[FitEvaluation]) -> (usize, Option<f64>) {
-    let b = evals
-        .iter()
-        .enumerate()
-        .min_by(|x, y| x.1.chi2.total_cmp(&y.1.chi2))
-        .map(|(i, _)| i)
-        .unwrap_or(0);
-    let window = if evals.len() < 3 {
-        None
-    } else if b == 0 {
-        Some(0..3)
-    } else if b + 1 == evals.len() {
-        Some(evals.len() - 3..evals.len())
-    } else {
-        Some(b - 1..b + 2)
-    };
-    let sigma = window.and_then(|w| {
-        let pts: Vec<(f64, f64)> = evals[w].iter().map(|e| (e.magnitude, e.chi2)).collect();
-        fit_parabola(&pts)
-            .filter(|c| c[2] > 0.0)
-            .map(|c| 1.0 / c[2].sqrt())
-    });
-    (b, sigma)
+/// The fit's surrogate: per fitted point, the simulated mean as a polynomial in the magnitude
+/// (quadratic with three or more distinct magnitudes, linear with two), fitted by least
+/// squares to the (at most [`Surrogate::NEAREST`]) simulated magnitudes nearest a centre.
+struct Surrogate {
+    /// Per point: coefficients of 1, m, m^2.
+    coef: Vec<[f64; 3]>,
+    /// The range of magnitudes it was fitted on.
+    span: (f64, f64),
 }
 
-fn parabola_vertex(three: &[FitEvaluation]) -> Option<f64> {
-    let pts: Vec<(f64, f64)> = three.iter().map(|e| (e.magnitude, e.chi2)).collect();
-    fit_parabola(&pts)
-        .filter(|c| c[2] > 0.0)
-        .map(|c| -c[1] / (2.0 * c[2]))
+impl Surrogate {
+    /// Magnitudes a surrogate is fitted on at most.
+    const NEAREST: usize = 8;
+
+    fn fit(evals: &[(FitEvaluation, Vec<f64>)], centre: f64) -> Option<Surrogate> {
+        let mut near: Vec<&(FitEvaluation, Vec<f64>)> = evals.iter().collect();
+        near.sort_by(|a, b| {
+            (a.0.magnitude - centre)
+                .abs()
+                .total_cmp(&(b.0.magnitude - centre).abs())
+        });
+        near.truncate(Self::NEAREST);
+        let mut ms: Vec<f64> = near.iter().map(|e| e.0.magnitude).collect();
+        ms.sort_by(f64::total_cmp);
+        ms.dedup_by(|a, b| (*a - *b).abs() <= 1e-12 * (1.0 + b.abs()));
+        if ms.len() < 2 {
+            return None;
+        }
+        let span = (ms[0], ms[ms.len() - 1]);
+        let order = if ms.len() >= 3 { 3 } else { 2 };
+        // Scale the magnitude to [-1, 1] over the span for a well-conditioned system.
+        let mid = 0.5 * (span.0 + span.1);
+        let half = 0.5 * (span.1 - span.0);
+        let n_pts = near[0].1.len();
+        let mut ata = [[0.0; 3]; 3];
+        for e in &near {
+            let t = (e.0.magnitude - mid) / half;
+            let b = [1.0, t, t * t];
+            for r in 0..order {
+                for c in 0..order {
+                    ata[r][c] += b[r] * b[c];
+                }
+            }
+        }
+        let mut coef = Vec::with_capacity(n_pts);
+        for i in 0..n_pts {
+            let mut atb = [0.0; 3];
+            for e in &near {
+                let t = (e.0.magnitude - mid) / half;
+                let b = [1.0, t, t * t];
+                for r in 0..order {
+                    atb[r] += b[r] * e.1[i];
+                }
+            }
+            let x = solve_small(&ata, &atb, order)?;
+            // Back to powers of m: y = x0 + x1 t + x2 t^2, t = (m - mid) / half.
+            let (a, b, c) = (x[0], x[1] / half, x[2] / (half * half));
+            coef.push([a - b * mid + c * mid * mid, b - 2.0 * c * mid, c]);
+        }
+        Some(Surrogate { coef, span })
+    }
+
+    /// chi^2 of the surrogate's means at magnitude `m` against the fitted points.
+    fn chi2(&self, st: &State<'_>, m: f64) -> f64 {
+        st.fit_idx
+            .iter()
+            .zip(&self.coef)
+            .zip(st.w_fit)
+            .map(|((&i, c), w)| w * (st.pts[i].value - (c[0] + c[1] * m + c[2] * m * m)).powi(2))
+            .sum()
+    }
+
+    /// (magnitude, chi^2, std from the curvature) of the surrogate's minimum over the span it
+    /// was fitted on, widened by a quarter of it each way, inside the valid range.
+    fn minimum(&self, st: &State<'_>, lo: f64, hi: f64) -> Option<(f64, f64, f64)> {
+        let w = self.span.1 - self.span.0;
+        let (a, b) = (
+            (self.span.0 - 0.25 * w).max(lo),
+            (self.span.1 + 0.25 * w).min(hi),
+        );
+        if b.partial_cmp(&a) != Some(std::cmp::Ordering::Greater) {
+            return None;
+        }
+        const GRID: usize = 400;
+        let mut best = (a, f64::INFINITY);
+        for k in 0..=GRID {
+            let m = a + (b - a) * k as f64 / GRID as f64;
+            let c = self.chi2(st, m);
+            if c < best.1 {
+                best = (m, c);
+            }
+        }
+        // Golden-section refinement inside the neighbouring grid cells.
+        let step = (b - a) / GRID as f64;
+        let (mut x0, mut x1) = ((best.0 - step).max(a), (best.0 + step).min(b));
+        let g = 0.618_033_988_749_895;
+        for _ in 0..60 {
+            let (p, q) = (x1 - g * (x1 - x0), x0 + g * (x1 - x0));
+            if self.chi2(st, p) < self.chi2(st, q) {
+                x1 = q;
+            } else {
+                x0 = p;
+            }
+        }
+        let m = 0.5 * (x0 + x1);
+        let c = self.chi2(st, m).min(best.1);
+        let m = if self.chi2(st, m) <= best.1 {
+            m
+        } else {
+            best.0
+        };
+        let curv = self.curvature(st, m, hi - lo);
+        let sd = if curv > 0.0 {
+            1.0 / curv.sqrt()
+        } else {
+            0.05 * (hi - lo)
+        };
+        c.is_finite().then_some((m, c, sd))
+    }
+
+    /// Half the second derivative of the surrogate's chi^2 at `m` (the m^2 coefficient of
+    /// its local parabola) [1/unit^2].
+    fn curvature(&self, st: &State<'_>, m: f64, width: f64) -> f64 {
+        let d = 1e-4 * width.max(f64::MIN_POSITIVE);
+        (self.chi2(st, m + d) - 2.0 * self.chi2(st, m) + self.chi2(st, m - d)) / (2.0 * d * d)
+    }
+}
+
+/// Solve the leading `n` x `n` block of `a x = b` (n <= 3) by Gaussian elimination with
+/// partial pivoting; None when singular.
+fn solve_small(a: &[[f64; 3]; 3], b: &[f64; 3], n: usize) -> Option<[f64; 3]> {
+    let mut m = [[0.0; 4]; 3];
+    for r in 0..n {
+        m[r][..n].copy_from_slice(&a[r][..n]);
+        m[r][3] = b[r];
+    }
+    for col in 0..n {
+        let piv = (col..n).max_by(|&x, &y| m[x][col].abs().total_cmp(&m[y][col].abs()))?;
+        if m[piv][col].abs() < 1e-300 {
+            return None;
+        }
+        m.swap(col, piv);
+        let pivot_row = m[col];
+        for (r, row) in m.iter_mut().enumerate().take(n) {
+            if r != col {
+                let f = row[col] / pivot_row[col];
+                for (x, p) in row.iter_mut().zip(&pivot_row).skip(col) {
+                    *x -= f * p;
+                }
+            }
+        }
+    }
+    let mut x = [0.0; 3];
+    for r in 0..n {
+        x[r] = m[r][3] / m[r][r];
+    }
+    Some(x)
 }
 
 /// The winner's relative likelihood among the ranked candidates and the null: with scores S_k
