@@ -26,10 +26,11 @@ const SPEEDS: [f64; 2] = [0.75, 1.5];
 const NOISE: f64 = 0.03;
 const UNSEEN_SEED_BASE: u64 = 7000;
 const OBS: [Observable; 3] = [Observable::Draft, Observable::Vertical, Observable::Lateral];
-/// The effects the loop is told to try. Left out, as measured on this bin (3 seeds, 4 rows):
-/// `contact_damping` (beta 0.4 moves no force by more than 1.5 model sds, so the loop would
-/// only escalate its probes and skip it), `cohesion` (this bed has no local damping: the
-/// bonds it installs break throughout the bed as the tine enters, leaving no signature) and
+/// The effects the loop is told to try. Left out, from trials beside this test (not rerun on
+/// this exact bin): `contact_damping` (on a version of this bin 0.12 m wide with a 25 mm hub,
+/// beta 0.4 moved no force by more than 1.5 between-seed sds, so the loop would only
+/// escalate its probes and skip it), `cohesion` (on an undamped blade bin of the same balls
+/// the bonds it installs all broke as the tool entered, leaving no signature) and
 /// `depth_gradient` (without bonds it scales only the contact stiffness, which leaves the
 /// failure forces unchanged).
 const TRIED: [EffectName; 4] = [

@@ -794,6 +794,26 @@ fn collect_rows(
     Ok(m)
 }
 
+/// The between-seed scatter of each observable pooled over `rows` of `stats`
+/// ([`ScatterModel::pool`]); an observable without values there is left out.
+fn pool_scatter(
+    observables: &[Observable],
+    rows: &[usize],
+    stats: &HashMap<usize, RowStats>,
+) -> Vec<(Observable, ScatterModel)> {
+    let mut out = Vec::new();
+    for &o in observables {
+        let (means, sds): (Vec<f64>, Vec<f64>) = rows
+            .iter()
+            .filter_map(|r| stats.get(r).and_then(|s| s[obs_index(o)]))
+            .unzip();
+        if !means.is_empty() {
+            out.push((o, ScatterModel::pool(&means, &sds)));
+        }
+    }
+    out
+}
+
 fn mean_at(stats: &HashMap<usize, RowStats>, p: &Pt) -> f64 {
     stats
         .get(&p.row)
@@ -892,16 +912,7 @@ pub fn run_loop<S: Simulator + ?Sized>(
         .map_err(|m| LoopError::Simulator(format!("baseline run failed: {m}")))?;
 
     // Pooled scatter per observable, from the fitted rows only.
-    let mut scatter = Vec::new();
-    for &o in &observables {
-        let (means, sds): (Vec<f64>, Vec<f64>) = fit_rows
-            .iter()
-            .filter_map(|r| base_fit.get(r).and_then(|s| s[obs_index(o)]))
-            .unzip();
-        if !means.is_empty() {
-            scatter.push((o, ScatterModel::pool(&means, &sds)));
-        }
-    }
+    let scatter = pool_scatter(&observables, &fit_rows, &base_fit);
     let sd_model = |o: Observable, mean: f64| -> f64 {
         scatter
             .iter()
@@ -1236,18 +1247,10 @@ pub fn run_loop<S: Simulator + ?Sized>(
 
     // The model's scatter where the fitted effect puts it, pooled (as the baseline's) over
     // the fitted rows of the rerun only: the held-out rows take no part in it.
-    let mut scatter_after = Vec::new();
-    if let Some(a) = &after_all {
-        for &o in &observables {
-            let (means, sds): (Vec<f64>, Vec<f64>) = fit_rows
-                .iter()
-                .filter_map(|r| a.get(r).and_then(|s| s[obs_index(o)]))
-                .unzip();
-            if !means.is_empty() {
-                scatter_after.push((o, ScatterModel::pool(&means, &sds)));
-            }
-        }
-    }
+    let scatter_after = after_all
+        .as_ref()
+        .map(|a| pool_scatter(&observables, &fit_rows, a))
+        .unwrap_or_default();
     let sigma_after_of = |p: &Pt, mean: f64| -> f64 {
         let m = scatter_after
             .iter()
@@ -1989,12 +1992,12 @@ impl Surrogate {
                 x0 = p;
             }
         }
-        let m = 0.5 * (x0 + x1);
-        let c = self.chi2(st, m).min(best.1);
-        let m = if self.chi2(st, m) <= best.1 {
-            m
+        let golden = 0.5 * (x0 + x1);
+        let at_golden = self.chi2(st, golden);
+        let (m, c) = if at_golden <= best.1 {
+            (golden, at_golden)
         } else {
-            best.0
+            best
         };
         let curv = self.curvature(st, m, hi - lo);
         let sd = if curv > 0.0 {
