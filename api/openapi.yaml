@@ -344,7 +344,7 @@ components:
         owner: {$ref: "#/components/schemas/Owner"}
         scenario:
           type: object
-          description: A scenario, as a scenario file holds it (unknown fields are rejected)
+          description: "A scenario, as a scenario file holds it (unknown fields are rejected): `$defs/Scenario` of the JSON Schema api/scenario.schema.json (`soilbin schema`)"
         seed:
           type: integer
           minimum: 0
@@ -363,7 +363,7 @@ components:
         owner: {$ref: "#/components/schemas/Owner"}
         seed: {type: integer, minimum: 0, description: "The base seed (replicate r uses seed + r)"}
         name: {type: string}
-        base: {type: object, description: The base scenario, inline}
+        base: {type: object, description: "The base scenario, inline (`$defs/Scenario` of api/scenario.schema.json)"}
         base_path: {type: string, description: "Or a file in the data directory's inputs/ (relative, no `..`)"}
         vary:
           type: object

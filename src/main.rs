@@ -39,6 +39,8 @@ enum Cmd {
         #[arg(long)]
         no_cache: bool,
     },
+    /// Print the JSON Schema of a scenario file (as api/scenario.schema.json holds it).
+    Schema,
     /// Rerun the reference study and write docs/reproduction.md with its plots.
     Reproduce {
         /// The Markdown to write (plots and runs go into a folder of the same name).
@@ -263,6 +265,10 @@ fn main() -> ExitCode {
             },
             threads,
         ),
+        Cmd::Schema => {
+            print!("{}", soilbin::scenario::schema::scenario_file_schema_text());
+            Ok(ExitCode::SUCCESS)
+        }
         Cmd::Cache { action, cache_dir } => cli::cache_command(
             action,
             &cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir),

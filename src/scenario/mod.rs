@@ -10,10 +10,12 @@ pub mod error;
 pub mod lammps;
 pub mod presets;
 pub mod rng;
+pub mod schema;
 pub mod tools;
 pub mod validate;
 
 use crate::engine::PropertyField;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 pub use build::{BuiltScenario, build_world};
@@ -42,7 +44,7 @@ fn default_safety() -> f64 {
 }
 
 /// A scalar given as a plain number or as a property field over position.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(untagged)]
 pub enum Field {
     /// The same value everywhere.
@@ -62,7 +64,7 @@ impl Field {
 }
 
 /// A whole run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
     /// Format version (1).
@@ -102,7 +104,7 @@ pub struct Scenario {
 }
 
 /// The balls and their material.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Soil {
     /// Where the balls come from.
@@ -126,7 +128,7 @@ pub struct Soil {
 }
 
 /// Radius range [m], uniform in radius.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RadiusRange {
     /// Smallest radius [m].
@@ -136,7 +138,7 @@ pub struct RadiusRange {
 }
 
 /// One explicitly placed ball.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BallEntry {
     /// Centre [m].
@@ -152,7 +154,7 @@ pub struct BallEntry {
 }
 
 /// How the balls are made.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Packing {
     /// Read from a LAMMPS/LIGGGHTS granular data file (id type diameter density x y z).
@@ -200,7 +202,7 @@ fn default_porosity_tol() -> f64 {
 }
 
 /// How a generated bed is made.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BedSpec {
     /// Radii, uniform in radius [m] (PFC's "ball size" is a radius).
@@ -236,7 +238,7 @@ pub struct BedSpec {
 }
 
 /// Bonds between touching balls.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum BondSpec {
     /// Parallel bonds (Potyondy & Cundall 2004).
@@ -274,7 +276,7 @@ pub enum BondSpec {
 }
 
 /// How a parallel bond's stiffness numbers are read.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum StiffnessBasis {
     /// Stiffness per unit area [Pa/m] (PFC's pb_kn).
@@ -285,7 +287,7 @@ pub enum StiffnessBasis {
 }
 
 /// Contact dashpots.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum DashpotSpec {
     /// None.
@@ -310,7 +312,7 @@ pub enum DashpotSpec {
 }
 
 /// Dashpot mode.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum DashpotModeSpec {
     /// Total normal force clipped at zero.
@@ -321,7 +323,7 @@ pub enum DashpotModeSpec {
 }
 
 /// The contact law.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
 #[serde(deny_unknown_fields)]
 pub struct ContactSpec {
     /// Dashpots.
@@ -336,7 +338,7 @@ pub struct ContactSpec {
 }
 
 /// Surface properties of a wall or tool.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MaterialSpec {
     /// Normal stiffness [N/m].
@@ -354,7 +356,7 @@ pub struct MaterialSpec {
 }
 
 /// Floor and four side walls of a bin.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ContainerSpec {
     /// Lower corner [m] (the floor is at `lo_m[2]`).
@@ -366,7 +368,7 @@ pub struct ContainerSpec {
 }
 
 /// Periodic sides.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PeriodicSpec {
     /// Periodic in x.
@@ -382,7 +384,7 @@ pub struct PeriodicSpec {
 }
 
 /// A tool part's geometry (body frame = world frame at the start of the run).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ShapeSpec {
     /// Infinite one-sided plane.
@@ -452,7 +454,7 @@ pub enum ShapeSpec {
 }
 
 /// One tool part.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PartSpec {
     /// Name (letters, digits, `_`), used in outputs.
@@ -464,7 +466,7 @@ pub struct PartSpec {
 }
 
 /// Prescribed motion, times relative to the start of the run (after settling).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
 #[serde(deny_unknown_fields)]
 pub struct MotionSpec {
     /// Translation velocity [m/s].
@@ -485,7 +487,7 @@ pub struct MotionSpec {
 }
 
 /// A rigid tool.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ToolSpec {
     /// Name.
@@ -513,7 +515,7 @@ pub struct ToolSpec {
 }
 
 /// Settling under gravity.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SettleSpec {
     /// Longest settling time [s].
@@ -527,7 +529,7 @@ pub struct SettleSpec {
 }
 
 /// Time-step rule.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum TimeStepSpec {
     /// Automatic with a safety factor.
@@ -550,7 +552,7 @@ impl Default for TimeStepSpec {
 }
 
 /// The run after settling.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RunSpec {
     /// Simulated time [s] (or give `steps`).

@@ -13,6 +13,7 @@ use super::tools::rolling_tine::RollingTine;
 use crate::engine::geometry::{Revolved, TriMesh};
 use crate::engine::{Motion, Shape};
 use glam::{DQuat, DVec3};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -42,7 +43,7 @@ fn default_cone_clearance() -> f64 {
 }
 
 /// A named tool.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ToolPreset {
     /// The AerWay rolling tine.
@@ -54,7 +55,7 @@ pub enum ToolPreset {
 }
 
 /// The AerWay rolling tine, rolling along +x.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RollingTineTool {
     /// Geometry (defaults: the study's tine with documented assumptions).
@@ -91,7 +92,7 @@ pub struct RollingTineTool {
 }
 
 /// A flat blade or narrow tine pulled along +x.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BladeTool {
     /// Geometry.
@@ -131,7 +132,7 @@ pub struct BladeTool {
 }
 
 /// A cone penetrometer pushed down into the bed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ConeTool {
     /// The probe and its push.

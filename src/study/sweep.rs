@@ -9,12 +9,13 @@
 use super::execute::{ExecOptions, Executed, execute_scenario};
 use crate::runner::{Control, Observer, Progress, Status};
 use crate::scenario::Scenario;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 use std::path::Path;
 
 /// How the lists of a sweep combine.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Combine {
     /// Every combination (the Cartesian product), the first parameter varying slowest.
@@ -29,16 +30,18 @@ fn one() -> u32 {
 }
 
 /// A sweep file (`"kind": "sweep"`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SweepSpec {
     /// Always `sweep`.
+    #[schemars(extend("const" = "sweep"))]
     pub kind: String,
     /// Free text name.
     #[serde(default)]
     pub name: String,
-    /// The base scenario, inline ...
+    /// The base scenario, inline (a Scenario, though `vary` may supply some of its leaves) ...
     #[serde(default)]
+    #[schemars(with = "Option<Map<String, Value>>")]
     pub base: Option<Value>,
     /// ... or a path to it, relative to the sweep file.
     #[serde(default)]

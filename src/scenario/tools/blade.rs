@@ -16,10 +16,11 @@ use crate::scenario::FieldError;
 use crate::scenario::build::box_mesh;
 use crate::scenario::error::{in_range, in_range_open_low};
 use glam::{DQuat, DVec3};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// A flat blade (frame and conventions: see the module docs).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct FlatBlade {
     /// Width across the travel direction [m] (default 0.05; 0 < w <= 10).

@@ -13,10 +13,11 @@ use crate::engine::geometry::Revolved;
 use crate::scenario::FieldError;
 use crate::scenario::error::{field_err, in_range_open_low};
 use glam::DVec3;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The two cone sizes of ASABE S313.3.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum ConeSize {
     /// Base diameter 20.27 mm (base area 323 mm^2 = 1/2 in^2), shaft diameter 15.88 mm;
@@ -50,7 +51,7 @@ impl ConeSize {
 pub const CONE_INCLUDED_ANGLE_DEG: f64 = 30.0;
 
 /// A cone penetrometer test (frame and conventions: see the module docs).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ConePenetrometer {
     /// Cone size, `"large"` (default) or `"small"`.

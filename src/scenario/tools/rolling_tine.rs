@@ -51,11 +51,12 @@ use crate::engine::geometry::Revolved;
 use crate::scenario::FieldError;
 use crate::scenario::error::{field_err, in_range, in_range_open_low};
 use glam::DVec3;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 /// The rolling tine's parameters (local frame and conventions: see the module docs).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct RollingTine {
     /// Number of tines at equal angles around the hub (default 4, i.e. 90 deg apart; 1-12).
