@@ -436,6 +436,7 @@ components:
           properties:
             seeds: {type: integer, minimum: 2, maximum: 10, description: "Packing seeds (default 3)"}
             trace_seeds: {type: integer, minimum: 1, description: "Seeds the signatures and the fit run on (at most `seeds`; default all)"}
+            adequacy_seeds: {type: integer, minimum: 1, description: "Seeds the adequacy check's halved and doubled knobs run on (at most `seeds`; default all)"}
             split:
               type: object
               description: "The held-out rule: {kind: every_kth, k, offset} (default k 3, offset 1), {kind: depth_block, from_m, to_m} or {kind: none}"

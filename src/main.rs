@@ -142,6 +142,24 @@ enum Cmd {
         /// `default` (the base as given), `coarse` (balls x1.5) or `test`.
         #[arg(long, value_enum, default_value_t = soilbin::study::loop_cli::LoopFidelity::Default)]
         fidelity: soilbin::study::loop_cli::LoopFidelity,
+        /// Packing seeds: seed, seed + 1, ... (at least 2; 3 recommended).
+        #[arg(long, default_value_t = 3)]
+        seeds: usize,
+        /// How many of the seeds the signatures and the fit run on (default: all).
+        #[arg(long)]
+        trace_seeds: Option<usize>,
+        /// How many of the seeds the adequacy check's halved and doubled knobs run on
+        /// (default: all).
+        #[arg(long)]
+        adequacy_seeds: Option<usize>,
+        /// Effects to try, comma separated (default: the whole catalogue).
+        #[arg(long, value_delimiter = ',')]
+        effects: Option<Vec<String>>,
+        /// Numerical knobs the adequacy check halves and doubles, comma separated
+        /// (`bin_width`, `particle_size`, `pass_length`; default: every knob the tool has;
+        /// `none`: no check).
+        #[arg(long, value_delimiter = ',')]
+        knobs: Option<Vec<String>>,
         /// Runs at once, one thread each (default: all cores).
         #[arg(long, default_value_t = 0)]
         threads: usize,
@@ -307,6 +325,11 @@ fn main() -> ExitCode {
             out,
             seed,
             fidelity,
+            seeds,
+            trace_seeds,
+            adequacy_seeds,
+            effects,
+            knobs,
             threads,
             cache_dir,
         } => soilbin::study::loop_cli::loop_command(&soilbin::study::loop_cli::LoopArgs {
@@ -316,6 +339,11 @@ fn main() -> ExitCode {
             out,
             seed,
             fidelity,
+            seeds,
+            trace_seeds,
+            adequacy_seeds,
+            effects,
+            knobs,
             threads,
             cache_dir: cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir),
         }),

@@ -786,3 +786,35 @@ fn signatures_on_one_seed_find_the_same_effect() {
     let err = run_loop(&mut AnalyticBin::new(), &s.data, &opts).unwrap_err();
     assert!(err.to_string().contains("trace_seeds"));
 }
+
+/// The adequacy check's halved and doubled knobs on one of the three seeds: a third of its
+/// runs, every comparison still made, and a count outside 1..=seeds refused by name.
+#[test]
+fn adequacy_on_one_seed_runs_a_third_of_the_knob_runs() {
+    use soilbin::study::residual_loop::LoopStage;
+    let s = synthetic(None, false, &BOTH, &DEPTHS, 5);
+    let full = run(&s.data);
+    let opts = LoopOptions {
+        adequacy_seeds: Some(1),
+        ..LoopOptions::default()
+    };
+    let o = run_loop(&mut AnalyticBin::new(), &s.data, &opts).unwrap();
+    let knob_runs = |o: &soilbin::study::residual_loop::LoopOutcome| {
+        *o.runs_by_stage.get(&LoopStage::Adequacy).unwrap_or(&0)
+    };
+    // 2 knobs x 2 factors x 2 rows x seeds.
+    assert_eq!(knob_runs(&full), 2 * 2 * 2 * 3);
+    assert_eq!(knob_runs(&o), 2 * 2 * 2);
+    assert!(o.adequacy.checked);
+    assert_eq!(o.adequacy.checks.len(), full.adequacy.checks.len());
+    assert!(!o.adequacy.problem, "{:?}", o.adequacy.checks);
+    assert_eq!(o.verdict, full.verdict);
+    for k in [0, 4] {
+        let opts = LoopOptions {
+            adequacy_seeds: Some(k),
+            ..LoopOptions::default()
+        };
+        let err = run_loop(&mut AnalyticBin::new(), &s.data, &opts).unwrap_err();
+        assert!(err.to_string().contains("adequacy_seeds"), "{err}");
+    }
+}

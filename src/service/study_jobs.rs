@@ -80,6 +80,9 @@ pub struct LoopJobOptions {
     pub seeds: Option<usize>,
     /// How many of the seeds the signatures and the fit run on (1 to `seeds`; default all).
     pub trace_seeds: Option<usize>,
+    /// How many of the seeds the adequacy check's halved and doubled knobs run on (1 to
+    /// `seeds`; default all).
+    pub adequacy_seeds: Option<usize>,
     /// The held-out rule (default every third row from the second).
     pub split: Option<SplitRule>,
     /// Effects to try (default the whole catalogue).
@@ -411,6 +414,7 @@ fn loop_options_of(spec: &Value) -> ApiResult<LoopJobOptions> {
     let allowed = json!([
         "seeds",
         "trace_seeds",
+        "adequacy_seeds",
         "split",
         "effects",
         "knobs",
@@ -457,11 +461,12 @@ pub fn loop_runs_estimate(
     held_out: usize,
     seeds: usize,
     trace: usize,
+    adequacy: usize,
     knobs: usize,
     effects: usize,
 ) -> usize {
     fitted * seeds
-        + knobs * 2 * fitted.min(2) * seeds
+        + knobs * 2 * fitted.min(2) * adequacy
         + effects * 2 * fitted * trace
         + held_out * seeds
 }
@@ -490,6 +495,14 @@ pub fn parse_loop(spec: &Value, inputs: &Path, limits: Option<&Limits>) -> ApiRe
     )?;
     let mut lo = loop_options_for_seed(first_seed(spec), n_seeds).ok_or_else(seed_overflow)?;
     lo.trace_seeds = o.trace_seeds.map(|_| trace);
+    let adequacy = count_of(
+        o.adequacy_seeds.map(|n| json!(n)).as_ref(),
+        "options.adequacy_seeds",
+        1,
+        n_seeds,
+        n_seeds,
+    )?;
+    lo.adequacy_seeds = o.adequacy_seeds.map(|_| adequacy);
     if let Some(s) = &o.split {
         lo.split = s.clone();
     }
@@ -595,6 +608,7 @@ pub fn parse_loop(spec: &Value, inputs: &Path, limits: Option<&Limits>) -> ApiRe
         sp.held_out.len(),
         n_seeds,
         trace,
+        adequacy,
         knobs.len(),
         n_effects,
     );

@@ -5,7 +5,8 @@
 use super::calibration::{self, CalibrationSpec, ConeTarget};
 use super::dem_simulator::{DemOptions, DemSimulator};
 use super::measured::{self, MeasuredData};
-use super::residual_loop::{LoopOptions, run_loop};
+use super::effects::EffectName;
+use super::residual_loop::{LoopOptions, NumericalKnob, run_loop};
 use super::sweep::set_path;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -123,6 +124,16 @@ pub struct LoopArgs {
     pub seed: u64,
     /// Fidelity.
     pub fidelity: LoopFidelity,
+    /// Number of packing seeds (seed, seed + 1, ...).
+    pub seeds: usize,
+    /// Seeds the signatures and the fit run on (None: all).
+    pub trace_seeds: Option<usize>,
+    /// Seeds the adequacy check's knobs run on (None: all).
+    pub adequacy_seeds: Option<usize>,
+    /// Effect names to try (None: all).
+    pub effects: Option<Vec<String>>,
+    /// Knob names for the adequacy check (None: all the tool has; `none`: no check).
+    pub knobs: Option<Vec<String>>,
     /// Runs at once (0: all cores).
     pub threads: usize,
     /// Bed cache folder.
@@ -239,6 +250,69 @@ pub fn run_loop_study(study: &LoopStudy, dem: DemOptions, out: &Path) -> Result<
     Ok(StudyRun::of(StudyEnd::Finished { doc }, &sim))
 }
 
+/// The loop's options from the command line's flags (checked by the loop itself too).
+fn cli_loop_options(a: &LoopArgs) -> Result<LoopOptions, String> {
+    if a.seeds < 2 {
+        return Err(format!(
+            "--seeds: {}; at least 2 packing seeds are needed (3 recommended)",
+            a.seeds
+        ));
+    }
+    let mut o = loop_options_for_seed(a.seed, a.seeds)
+        .ok_or_else(|| format!("--seed: must be at most 2^64 - {}", a.seeds))?;
+    for (flag, k) in [
+        ("--trace-seeds", a.trace_seeds),
+        ("--adequacy-seeds", a.adequacy_seeds),
+    ] {
+        if let Some(k) = k
+            && !(1..=a.seeds).contains(&k)
+        {
+            return Err(format!("{flag}: {k}; must be in 1..={} (--seeds)", a.seeds));
+        }
+    }
+    o.trace_seeds = a.trace_seeds;
+    o.adequacy_seeds = a.adequacy_seeds;
+    if let Some(names) = &a.effects {
+        let mut v = Vec::new();
+        for n in names {
+            v.push(EffectName::parse(n.trim()).ok_or_else(|| {
+                format!(
+                    "--effects: unknown effect `{n}`; allowed: {}",
+                    EffectName::ALL.map(|e| e.as_str()).join(", ")
+                )
+            })?);
+        }
+        if v.is_empty() {
+            return Err("--effects: name at least one effect".into());
+        }
+        o.effects = Some(v);
+    }
+    Ok(o)
+}
+
+/// The adequacy check's knobs from `--knobs` (None: every knob the tool has).
+fn cli_knobs(names: Option<&[String]>) -> Result<Option<Vec<NumericalKnob>>, String> {
+    let Some(names) = names else {
+        return Ok(None);
+    };
+    let all = [
+        NumericalKnob::BinWidth,
+        NumericalKnob::ParticleSize,
+        NumericalKnob::PassLength,
+    ];
+    let mut v = Vec::new();
+    for n in names {
+        let n = n.trim();
+        if n == "none" {
+            continue;
+        }
+        v.push(all.into_iter().find(|k| k.as_str() == n).ok_or_else(|| {
+            format!("--knobs: unknown knob `{n}`; allowed: bin_width, particle_size, pass_length, none")
+        })?);
+    }
+    Ok(Some(v))
+}
+
 /// `soilbin loop`: exit 0 for any verdict, an error only when the loop cannot run.
 pub fn loop_command(a: &LoopArgs) -> Result<ExitCode, String> {
     let data = measured::load(&a.measured, a.sidecar.as_deref()).map_err(|e| e.to_string())?;
@@ -249,9 +323,10 @@ pub fn loop_command(a: &LoopArgs) -> Result<ExitCode, String> {
         base,
         base_dir: a.scenario.parent().unwrap_or(Path::new(".")).to_path_buf(),
         fidelity: a.fidelity,
-        options: loop_options_for_seed(a.seed, 3).ok_or("--seed: must be at most 2^64 - 3")?,
+        options: cli_loop_options(a)?,
     };
     let mut opts = DemOptions::new(&a.cache_dir);
+    opts.knobs = cli_knobs(a.knobs.as_deref())?;
     opts.threads = a.threads;
     opts.verbose = true;
     let run = run_loop_study(&study, opts, &a.out)?;

@@ -200,6 +200,10 @@ pub struct LoopOptions {
     /// Their responses are differences from the baseline on the same seeds (common random
     /// numbers); the baseline, the adequacy check and the final rerun use every seed.
     pub trace_seeds: Option<usize>,
+    /// How many of `seeds` (the first ones) the adequacy check's halved and doubled knobs run
+    /// on (None: all). Fewer seeds make the check cheaper (a halved particle size is 8 times
+    /// the balls) and less sensitive: the difference's noise is sd sqrt(1/k + 1/n).
+    pub adequacy_seeds: Option<usize>,
     /// The held-out rule.
     pub split: SplitRule,
     /// Effects to try (None: the whole catalogue).
@@ -236,6 +240,7 @@ impl Default for LoopOptions {
         LoopOptions {
             seeds: vec![1, 2, 3],
             trace_seeds: None,
+            adequacy_seeds: None,
             split: SplitRule::default(),
             effects: None,
             calibrated_parameters: 0,
@@ -881,6 +886,8 @@ pub fn run_loop<S: Simulator + ?Sized>(
     // halved and doubled at the shallowest and deepest fitted rows.
     let knobs = runner.sim.numerical_knobs();
     let adequacy_rows = extreme_rows(data, &fit_rows);
+    let adequacy_seeds: Vec<u64> =
+        opts.seeds[..opts.adequacy_seeds.unwrap_or(opts.seeds.len())].to_vec();
     let mut specs = vec![Spec {
         rows: fit_rows.clone(),
         effect: None,
@@ -895,13 +902,13 @@ pub fn run_loop<S: Simulator + ?Sized>(
                 rows: adequacy_rows.clone(),
                 effect: None,
                 numerics: Some(NumericsChange { knob, factor }),
-                seeds: opts.seeds.clone(),
+                seeds: adequacy_seeds.clone(),
             });
         }
     }
     let mut batch = runner.ensembles(LoopStage::Baseline, &specs, "baseline and adequacy")?;
     // Count the knob runs under adequacy.
-    let knob_runs = knob_specs.len() * adequacy_rows.len() * opts.seeds.len();
+    let knob_runs = knob_specs.len() * adequacy_rows.len() * adequacy_seeds.len();
     let knob_runs = knob_runs.min(*runner.by_stage.get(&LoopStage::Baseline).unwrap_or(&0));
     if knob_runs > 0 {
         *runner.by_stage.entry(LoopStage::Baseline).or_insert(0) -= knob_runs;
@@ -965,7 +972,8 @@ pub fn run_loop<S: Simulator + ?Sized>(
                 let Some((base, _)) = base_fit.get(row).and_then(|s| s[obs_index(o)]) else {
                     continue;
                 };
-                let noise = sd_model(o, base) * (2.0 / n_seeds).sqrt();
+                let noise =
+                    sd_model(o, base) * (1.0 / adequacy_seeds.len() as f64 + 1.0 / n_seeds).sqrt();
                 let (changed, z) = match &r {
                     Ok(s) => match s[obs_index(o)] {
                         Some((m, _)) => {
@@ -1429,6 +1437,14 @@ fn check_options(o: &LoopOptions) -> Result<(), LoopError> {
     {
         return bad(format!(
             "trace_seeds: {k}; must be in 1..={} (the number of seeds)",
+            o.seeds.len()
+        ));
+    }
+    if let Some(k) = o.adequacy_seeds
+        && (k == 0 || k > o.seeds.len())
+    {
+        return bad(format!(
+            "adequacy_seeds: {k}; must be in 1..={} (the number of seeds)",
             o.seeds.len()
         ));
     }
