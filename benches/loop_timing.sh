@@ -44,7 +44,8 @@ PY
 
 t0=$(date +%s.%N)
 for f in "$OUT"/data/row*.json; do
-  "$BIN" run "$f" --out "${f%.json}" --quiet --threads "$THREADS" --cache-dir "$CACHE" >/dev/null
+  "$BIN" run "$f" --out "${f%.json}" --quiet --threads "$THREADS" --cache-dir "$CACHE" \
+    >/dev/null 2>> "$OUT/data.log"
 done
 t1=$(date +%s.%N)
 
