@@ -463,6 +463,10 @@ pub struct ErrorMetrics {
     pub n: usize,
     /// Mean absolute percentage error [%] over points with measured != 0.
     pub mape_pct: Option<f64>,
+    /// Weighted absolute percentage error [%]: sum |measured - simulated| / sum |measured|.
+    /// Unlike the MAPE it is not blown up by a point measured near zero; None when the
+    /// points mix units or every measured value is 0.
+    pub wape_pct: Option<f64>,
     /// Root-mean-square residual in `unit` (None when the points mix units or there are none).
     pub rmse: Option<f64>,
     /// The unit of `rmse`.
@@ -476,10 +480,13 @@ pub fn error_metrics(measured: &[f64], simulated: &[f64], units: &[&str]) -> Err
     let n = measured.len();
     let mut ape = Vec::new();
     let mut sq = 0.0;
+    let (mut abs_r, mut abs_m) = (0.0, 0.0);
     let mut worst: Option<(bool, f64, usize)> = None;
     for i in 0..n {
         let r = measured[i] - simulated[i];
         sq += r * r;
+        abs_r += r.abs();
+        abs_m += measured[i].abs();
         let rel = (measured[i] != 0.0).then(|| 100.0 * r / measured[i].abs());
         if let Some(x) = rel {
             ape.push(x.abs());
@@ -503,6 +510,7 @@ pub fn error_metrics(measured: &[f64], simulated: &[f64], units: &[&str]) -> Err
     ErrorMetrics {
         n,
         mape_pct: (!ape.is_empty()).then(|| ape.iter().sum::<f64>() / ape.len() as f64),
+        wape_pct: (one_unit.is_some() && abs_m > 0.0).then(|| 100.0 * abs_r / abs_m),
         rmse: (n > 0 && one_unit.is_some()).then(|| (sq / n as f64).sqrt()),
         unit: one_unit.map(|u| u.to_string()),
         worst,
@@ -572,6 +580,22 @@ fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A point measured near zero blows the MAPE up; the WAPE stays the share of the total.
+    #[test]
+    fn wape_is_not_blown_up_by_a_point_measured_near_zero() {
+        let measured = [0.01, 10.0, 20.0];
+        let simulated = [1.01, 9.0, 21.0];
+        let e = error_metrics(&measured, &simulated, &["N", "N", "N"]);
+        // MAPE: (10000 + 10 + 5) / 3 %; WAPE: 3 / 30.01.
+        assert!((e.mape_pct.unwrap() - 10015.0 / 3.0).abs() < 1e-9);
+        assert!((e.wape_pct.unwrap() - 300.0 / 30.01).abs() < 1e-9);
+        assert!((e.rmse.unwrap() - 1.0).abs() < 1e-12);
+        // Mixed units: neither a WAPE nor an RMSE.
+        let e = error_metrics(&measured, &simulated, &["N", "kPa", "N"]);
+        assert!(e.wape_pct.is_none() && e.rmse.is_none());
+        assert!(error_metrics(&[0.0], &[1.0], &["N"]).wape_pct.is_none());
+    }
 
     #[test]
     fn ln_gamma_matches_factorials_and_sqrt_pi() {

@@ -41,12 +41,13 @@ fn metrics_json(e: &ErrorMetrics, pts: &[&PointResult], after: bool) -> Value {
         let em = error_metrics(&m, &s, &u);
         by.insert(
             o.column().into(),
-            json!({"n": em.n, "mape_pct": em.mape_pct, "rmse": em.rmse, "unit": em.unit}),
+            json!({"n": em.n, "mape_pct": em.mape_pct, "wape_pct": em.wape_pct, "rmse": em.rmse, "unit": em.unit}),
         );
     }
     json!({
         "n": e.n,
         "mape_pct": e.mape_pct,
+        "wape_pct": e.wape_pct,
         "rmse": e.rmse,
         "unit": e.unit,
         "worst": worst,
@@ -221,9 +222,10 @@ fn fmt_opt(v: Option<f64>, digits: usize) -> String {
 
 fn metrics_row(label: &str, e: &ErrorMetrics) -> String {
     format!(
-        "| {label} | {} | {} | {} {} |\n",
+        "| {label} | {} | {} | {} | {} {} |\n",
         e.n,
         fmt_opt(e.mape_pct, 1),
+        fmt_opt(e.wape_pct, 1),
         fmt_opt(e.rmse, 2),
         e.unit.as_deref().unwrap_or("")
     )
@@ -442,7 +444,10 @@ pub fn report_markdown(o: &LoopOutcome, data: &MeasuredData, plot_names: &[Strin
         }
     }
     let _ = writeln!(s, "\n## Step 6: error before and after\n");
-    let _ = writeln!(s, "| set | n | MAPE [%] | RMSE |\n|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "| set | n | MAPE [%] | WAPE [%] | RMSE |\n|---|---|---|---|---|"
+    );
     s.push_str(&metrics_row("fitted, before", &o.error_before.fitted));
     s.push_str(&metrics_row("fitted, after", &o.error_after.fitted));
     s.push_str(&metrics_row("held-out, before", &o.error_before.held_out));
