@@ -136,13 +136,13 @@ enum Cmd {
         /// Output folder (report.json, report.md, plots/).
         #[arg(long)]
         out: PathBuf,
-        /// First packing seed (seeds S, S+1, S+2).
+        /// First packing seed (seeds S, S+1, ..., `--seeds` of them).
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// `default` (the base as given), `coarse` (balls x1.5) or `test`.
         #[arg(long, value_enum, default_value_t = soilbin::study::loop_cli::LoopFidelity::Default)]
         fidelity: soilbin::study::loop_cli::LoopFidelity,
-        /// Packing seeds: seed, seed + 1, ... (at least 2; 3 recommended).
+        /// Packing seeds: seed, seed + 1, ... (2 to 10; 3 recommended).
         #[arg(long, default_value_t = 3)]
         seeds: usize,
         /// How many of the seeds the signatures and the fit run on (default: all).
@@ -156,8 +156,8 @@ enum Cmd {
         #[arg(long, value_delimiter = ',')]
         effects: Option<Vec<String>>,
         /// Numerical knobs the adequacy check halves and doubles, comma separated
-        /// (`bin_width`, `particle_size`, `pass_length`; default: every knob the tool has;
-        /// `none`: no check).
+        /// (`bin_width`, `particle_size`, `pass_length`; default: every knob the tool has, and
+        /// a knob it lacks, such as a cone's pass length, is left out; `none` alone: no check).
         #[arg(long, value_delimiter = ',')]
         knobs: Option<Vec<String>>,
         /// Runs at once, one thread each (default: all cores).

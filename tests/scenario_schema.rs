@@ -21,7 +21,7 @@ fn schema() -> Value {
 /// Does the loader's parser (before range checks) take this document?
 fn parser_accepts(doc: &Value) -> bool {
     if is_sweep(doc) {
-        serde_json::from_value::<SweepSpec>(doc.clone()).is_ok()
+        serde_json::from_value::<SweepSpec>(doc.clone()).is_ok_and(|s| s.check_base().is_ok())
     } else {
         serde_json::from_value::<Scenario>(doc.clone()).is_ok()
     }
@@ -94,6 +94,14 @@ fn mutations(doc: &Value, path: &str, out: &mut Vec<(String, Value)>) {
                     num.insert(k.clone(), Value::from(2.5));
                     out.push((format!("{path}.{k} = 2.5"), Value::Object(num)));
                 }
+                if let Some(x) = child.as_u64() {
+                    // Too large for any unsigned field it may be, or negative.
+                    for bad in [Value::from(u64::MAX), Value::from(-1)] {
+                        let mut num = m.clone();
+                        num.insert(k.clone(), bad.clone());
+                        out.push((format!("{path}.{k} = {bad} (was {x})"), Value::Object(num)));
+                    }
+                }
                 if child.is_string() && k != "kind" {
                     let mut num = m.clone();
                     num.insert(k.clone(), Value::from(7));
@@ -128,7 +136,33 @@ fn scenario_schema_accepts_exactly_what_the_parser_accepts() {
     let v = jsonschema::validator_for(&schema()).expect("the schema compiles");
     let mut checked = 0;
     let mut rejected = 0;
+    // The sweeps once more with their base inline (the examples give it by path).
+    let mut docs = examples();
     for (name, doc) in examples() {
+        if let Some(p) = doc.get("base_path").and_then(Value::as_str) {
+            let base: Value = serde_json::from_str(
+                &std::fs::read_to_string(root().join("examples").join(p)).unwrap(),
+            )
+            .unwrap();
+            let mut inline = doc.clone();
+            inline.as_object_mut().unwrap().remove("base_path");
+            inline["base"] = base;
+            let mut both = inline.clone();
+            both["base_path"] = Value::from(p);
+            assert!(
+                !parser_accepts(&both) && !v.is_valid(&both),
+                "{name}: base and base_path"
+            );
+            let mut number = inline.clone();
+            number["base"] = Value::from(5);
+            assert!(
+                !parser_accepts(&number) && !v.is_valid(&number),
+                "{name}: base 5"
+            );
+            docs.push((format!("{name} (base inline)"), inline));
+        }
+    }
+    for (name, doc) in docs {
         let mut muts = Vec::new();
         // A sweep's `vary` is free-form: mutate the scenario part.
         mutations(&doc, "", &mut muts);
@@ -152,4 +186,23 @@ fn scenario_schema_accepts_exactly_what_the_parser_accepts() {
         "{checked} checked, {rejected} rejected"
     );
     println!("{checked} mutated documents agree, {rejected} of them rejected");
+}
+
+/// `{"kind": "none", "beta_n": 0.3}` was taken and its `beta_n` dropped without a word: the
+/// dashpot's `none` was a unit variant, which serde lets take unknown keys.
+#[test]
+fn dashpot_none_with_a_stray_field_is_rejected() {
+    let (_, mut doc) = examples()
+        .into_iter()
+        .find(|(_, d)| !is_sweep(d) && d.get("contact").is_some())
+        .expect("an example with a contact section");
+    doc["contact"]["dashpot"] = serde_json::json!({"kind": "none"});
+    assert!(parser_accepts(&doc));
+    doc["contact"]["dashpot"] = serde_json::json!({"kind": "none", "beta_n": 0.3});
+    assert!(
+        !parser_accepts(&doc),
+        "a stray beta_n beside kind none was accepted"
+    );
+    let v = jsonschema::validator_for(&schema()).unwrap();
+    assert!(!v.is_valid(&doc));
 }

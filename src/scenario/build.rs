@@ -122,7 +122,7 @@ pub fn build_world(s: &Scenario, base: &Path) -> Result<BuiltScenario, FieldErro
 pub fn contact_law(s: &Scenario) -> ContactLaw {
     ContactLaw {
         dashpot: match s.contact.dashpot {
-            DashpotSpec::None => Dashpot::None,
+            DashpotSpec::None {} => Dashpot::None,
             DashpotSpec::Critical { beta_n, beta_s } => Dashpot::Critical { beta_n, beta_s },
             DashpotSpec::Absolute { cn_n_s_m, cs_n_s_m } => Dashpot::Absolute {
                 cn: cn_n_s_m,

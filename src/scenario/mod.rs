@@ -286,13 +286,19 @@ pub enum StiffnessBasis {
     PerBond,
 }
 
+impl Default for DashpotSpec {
+    fn default() -> Self {
+        DashpotSpec::None {}
+    }
+}
+
 /// Contact dashpots.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum DashpotSpec {
-    /// None.
-    #[default]
-    None,
+    /// None. (A struct variant with no fields, not a unit variant: serde would let a unit
+    /// variant of this tagged enum take unknown keys, such as `beta_n`, and drop them.)
+    None {},
     /// Critical-damping ratios.
     Critical {
         /// Normal ratio [-].

@@ -38,7 +38,8 @@ pub fn scenario_file_schema() -> Value {
             "One run (a Scenario) or a sweep of one (a SweepSpec, \"kind\": \"sweep\"). SI \
              units, named in the field names. Unknown fields are rejected. Value ranges are \
              checked when the file is loaded (`soilbin run`, or POST /jobs), with a message \
-             that names the field and the allowed range.",
+             that names the field and the allowed range. Integer fields take integers written \
+             without a fraction (4, not 4.0).",
         ),
     );
     if let Value::Object(m) = generated {
@@ -48,7 +49,43 @@ pub fn scenario_file_schema() -> Value {
             }
         }
     }
-    Value::Object(out)
+    let mut schema = Value::Object(out);
+    bound_unsigned_integers(&mut schema);
+    // A sweep gives its base inline or by path: exactly one of the two.
+    if let Some(sweep) = schema
+        .pointer_mut("/$defs/SweepSpec")
+        .and_then(Value::as_object_mut)
+    {
+        sweep.insert(
+            "oneOf".into(),
+            serde_json::json!([{"required": ["base"]}, {"required": ["base_path"]}]),
+        );
+    }
+    schema
+}
+
+/// Give every unsigned integer its upper bound (schemars states only `minimum: 0`), so that
+/// a count too large for its field fails the schema as it fails the loader.
+fn bound_unsigned_integers(v: &mut Value) {
+    match v {
+        Value::Object(m) => {
+            let max: Option<Value> = match m.get("format").and_then(Value::as_str) {
+                Some("uint8") => Some(u8::MAX.into()),
+                Some("uint16") => Some(u16::MAX.into()),
+                Some("uint32") => Some(u32::MAX.into()),
+                Some("uint64" | "uint") => Some(u64::MAX.into()),
+                _ => None,
+            };
+            if let Some(max) = max {
+                m.entry("maximum").or_insert(max);
+            }
+            for x in m.values_mut() {
+                bound_unsigned_integers(x);
+            }
+        }
+        Value::Array(a) => a.iter_mut().for_each(bound_unsigned_integers),
+        _ => {}
+    }
 }
 
 /// The schema as pretty-printed JSON with a final newline, byte for byte as committed.

@@ -263,7 +263,7 @@ fn validate_bonds(b: &BondSpec) -> Result<(), FieldError> {
 
 fn validate_contact(c: &ContactSpec) -> Result<(), FieldError> {
     match c.dashpot {
-        DashpotSpec::None => {}
+        DashpotSpec::None {} => {}
         DashpotSpec::Critical { beta_n, beta_s } => {
             in_range("contact.dashpot.beta_n", beta_n, 0.0, 10.0, "")?;
             in_range("contact.dashpot.beta_s", beta_s, 0.0, 10.0, "")?;

@@ -59,7 +59,7 @@ pub const MEASURED_FIELDS: [&str; 2] = ["csv", "sidecar"];
 pub const MAX_GRID_VALUES: usize = 20;
 
 /// The most packing seeds of a calibration point or a loop.
-pub const MAX_SEEDS: usize = 10;
+pub const MAX_SEEDS: usize = crate::study::residual_loop::MAX_SEEDS;
 
 /// The most DEM runs a calibration grid may ask for (grid points x seeds).
 pub const MAX_CALIBRATION_RUNS: usize = 1000;

@@ -4,8 +4,8 @@
 
 use super::calibration::{self, CalibrationSpec, ConeTarget};
 use super::dem_simulator::{DemOptions, DemSimulator};
-use super::measured::{self, MeasuredData};
 use super::effects::EffectName;
+use super::measured::{self, MeasuredData};
 use super::residual_loop::{LoopOptions, NumericalKnob, run_loop};
 use super::sweep::set_path;
 use serde_json::{Value, json};
@@ -120,7 +120,7 @@ pub struct LoopArgs {
     pub scenario: PathBuf,
     /// Output folder.
     pub out: PathBuf,
-    /// First packing seed (the loop uses seed, seed+1, seed+2).
+    /// First packing seed (the loop uses seed, seed + 1, ..., `seeds` of them).
     pub seed: u64,
     /// Fidelity.
     pub fidelity: LoopFidelity,
@@ -156,7 +156,7 @@ pub struct LoopStudy {
 }
 
 /// The loop's options for a first packing seed `seed`: seeds `seed`, `seed + 1`, ...
-/// (`count` of them, 3 for the command line) and the null draws seeded from it too; the rest
+/// (`count` of them, 3 by default on the command line) and the null draws seeded from it too; the rest
 /// as [`LoopOptions::default`]. None when the seeds would pass 2^64 - 1.
 pub fn loop_options_for_seed(seed: u64, count: usize) -> Option<LoopOptions> {
     let seeds = (0..count as u64)
@@ -252,9 +252,10 @@ pub fn run_loop_study(study: &LoopStudy, dem: DemOptions, out: &Path) -> Result<
 
 /// The loop's options from the command line's flags (checked by the loop itself too).
 fn cli_loop_options(a: &LoopArgs) -> Result<LoopOptions, String> {
-    if a.seeds < 2 {
+    let max = super::residual_loop::MAX_SEEDS;
+    if !(2..=max).contains(&a.seeds) {
         return Err(format!(
-            "--seeds: {}; at least 2 packing seeds are needed (3 recommended)",
+            "--seeds: {}; must be in 2..={max} (3 recommended)",
             a.seeds
         ));
     }
@@ -300,14 +301,20 @@ fn cli_knobs(names: Option<&[String]>) -> Result<Option<Vec<NumericalKnob>>, Str
         NumericalKnob::ParticleSize,
         NumericalKnob::PassLength,
     ];
+    if names.iter().any(|n| n.trim() == "none") {
+        return if names.len() == 1 {
+            Ok(Some(Vec::new()))
+        } else {
+            Err("--knobs: `none` stands alone (no adequacy check); drop it or the others".into())
+        };
+    }
     let mut v = Vec::new();
     for n in names {
         let n = n.trim();
-        if n == "none" {
-            continue;
-        }
         v.push(all.into_iter().find(|k| k.as_str() == n).ok_or_else(|| {
-            format!("--knobs: unknown knob `{n}`; allowed: bin_width, particle_size, pass_length, none")
+            format!(
+                "--knobs: unknown knob `{n}`; allowed: bin_width, particle_size, pass_length, none"
+            )
         })?);
     }
     Ok(Some(v))

@@ -190,6 +190,10 @@ pub trait Simulator {
     fn progress(&mut self, _progress: &LoopProgress) {}
 }
 
+/// The most packing seeds a loop (or a calibration point) takes from the command line or the
+/// service.
+pub const MAX_SEEDS: usize = 10;
+
 /// The loop's settings. Every one is written into the report.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -198,7 +202,8 @@ pub struct LoopOptions {
     pub seeds: Vec<u64>,
     /// How many of `seeds` (the first ones) the signatures and the fit run on (None: all).
     /// Their responses are differences from the baseline on the same seeds (common random
-    /// numbers); the baseline, the adequacy check and the final rerun use every seed.
+    /// numbers); the baseline and the final rerun use every seed, the adequacy check
+    /// `adequacy_seeds` of them.
     pub trace_seeds: Option<usize>,
     /// How many of `seeds` (the first ones) the adequacy check's halved and doubled knobs run
     /// on (None: all). Fewer seeds make the check cheaper (a halved particle size is 8 times

@@ -132,8 +132,21 @@ pub fn set_path(doc: &mut Value, path: &str, value: Value) -> Result<(), String>
     Ok(())
 }
 
+impl SweepSpec {
+    /// The checks its types cannot make: exactly one of `base` and `base_path`, and an
+    /// inline base that is an object.
+    pub fn check_base(&self) -> Result<(), String> {
+        match (&self.base, &self.base_path) {
+            (Some(Value::Object(_)), None) | (None, Some(_)) => Ok(()),
+            (Some(_), None) => Err("base: must be a scenario object".into()),
+            _ => Err("give exactly one of `base` (inline) and `base_path`".into()),
+        }
+    }
+}
+
 /// Load a sweep's base scenario as JSON.
 pub fn base_document(spec: &SweepSpec, dir: &Path) -> Result<Value, String> {
+    spec.check_base()?;
     match (&spec.base, &spec.base_path) {
         (Some(b), None) => Ok(b.clone()),
         (None, Some(p)) => {
