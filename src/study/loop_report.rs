@@ -145,6 +145,40 @@ pub fn loop_report(o: &LoopReportOptions) -> Result<String, String> {
         seeds.len()
     );
     let (base_draft, rows) = sensitivity(&mut tine_sim, &o.depths_m, &seeds)?;
+
+    // 4. The fidelity against the study's own ball size, at the shallowest and deepest depth.
+    let study_tine = read_scenario(&o.examples.join("study-tine.json"))?;
+    let mut fidelity_runs = 0;
+    let fidelity_cmp = if matches!(o.fidelity, LoopFidelity::Default | LoopFidelity::Study) {
+        Vec::new()
+    } else {
+        let mut pts = vec![0];
+        if o.depths_m.len() > 1 {
+            pts.push(o.depths_m.len() - 1);
+        }
+        let depths: Vec<f64> = pts.iter().map(|&k| o.depths_m[k]).collect();
+        let mut dem = DemOptions::new(&o.cache_dir);
+        dem.threads = o.threads;
+        dem.verbose = true;
+        dem.memo_dir = Some(o.cache_dir.join("loop-report-runs"));
+        let mut study_sim = DemSimulator::new(study_tine.clone(), &o.examples, dem)?;
+        eprintln!(
+            "[loop-report] fidelity: the study's ball size at {} depths x {} seeds",
+            depths.len(),
+            seeds.len()
+        );
+        let study = base_drafts(&mut study_sim, &depths, &seeds)?;
+        fidelity_runs = study_sim.runs_executed();
+        pts.iter()
+            .zip(&depths)
+            .zip(study)
+            .map(|((&k, &d), st)| FidelityPoint {
+                depth_m: d,
+                study: st,
+                coarse: base_draft[k],
+            })
+            .collect()
+    };
     let wall = t0.elapsed().as_secs_f64();
     let table = json!({
         "depths_m": o.depths_m,
@@ -175,8 +209,13 @@ pub fn loop_report(o: &LoopReportOptions) -> Result<String, String> {
         base_draft: &base_draft,
         rows: &rows,
         tine: &tine,
-        runs: cone_sim.runs_executed() + loop_sim.runs_executed() + tine_sim.runs_executed(),
+        runs: cone_sim.runs_executed()
+            + loop_sim.runs_executed()
+            + tine_sim.runs_executed()
+            + fidelity_runs,
         wall_s: wall,
+        fidelity_cmp: &fidelity_cmp,
+        study_tine: &study_tine,
     });
     let rel = stem
         .file_name()
@@ -295,6 +334,51 @@ struct MdInput<'a> {
     tine: &'a Value,
     runs: usize,
     wall_s: f64,
+    fidelity_cmp: &'a [FidelityPoint],
+    study_tine: &'a Value,
+}
+
+/// The base draft at one depth at the report's fidelity and at the study's ball size.
+struct FidelityPoint {
+    depth_m: f64,
+    /// Mean and sd over seeds at the study's ball size [N].
+    study: (f64, f64),
+    /// The same at the report's fidelity [N].
+    coarse: (f64, f64),
+}
+
+/// The base scenario's mean draft (and sd over seeds) at each depth [N].
+fn base_drafts(
+    sim: &mut DemSimulator,
+    depths: &[f64],
+    seeds: &[u64],
+) -> Result<Vec<(f64, f64)>, String> {
+    let mut reqs = Vec::new();
+    for (row, &d) in depths.iter().enumerate() {
+        for &seed in seeds {
+            reqs.push(RunRequest {
+                row,
+                condition: Condition {
+                    depth: Depth::At { depth_m: d },
+                    speed_m_s: None,
+                    offset_deg: None,
+                },
+                observables: vec![Observable::Draft],
+                effect: None,
+                seed,
+                numerics: None,
+            });
+        }
+    }
+    let res = sim.simulate(&reqs);
+    Ok((0..depths.len())
+        .map(|d| {
+            let v: Vec<f64> = (0..seeds.len())
+                .filter_map(|s| res.get(d * seeds.len() + s)?.as_ref().ok()?.draft_n)
+                .collect();
+            mean_sd(&v)
+        })
+        .collect())
 }
 
 fn pct(x: Option<(f64, f64)>) -> String {
@@ -561,12 +645,155 @@ fn markdown(i: &MdInput<'_>) -> String {
          zone (see the runs' sanity warnings), which confines the soil alike in every row.",
         o.fidelity.as_str()
     );
+    s.push_str(&fidelity_markdown(&FidelityInput {
+        fidelity: o.fidelity,
+        seeds: o.seeds,
+        tine: i.tine,
+        study_tine: i.study_tine,
+        runs: i.runs,
+        points: i.fidelity_cmp,
+    }));
+    s
+}
+
+/// What section 4 says.
+struct FidelityInput<'a> {
+    fidelity: LoopFidelity,
+    seeds: u64,
+    tine: &'a Value,
+    study_tine: &'a Value,
+    runs: usize,
+    points: &'a [FidelityPoint],
+}
+
+/// Section 4: the fidelity the runs stood at, against the study's ball size.
+fn fidelity_markdown(i: &FidelityInput<'_>) -> String {
+    let mut s = String::new();
+    let radius = |v: &Value| {
+        let r = |k: &str| v.pointer(&format!("/soil/packing/radius_m/{k}"))?.as_f64();
+        match (r("min"), r("max")) {
+            (Some(a), Some(b)) => format!("{:.1}-{:.1} mm", a * 1e3, b * 1e3),
+            _ => "as given".into(),
+        }
+    };
+    let bin = |v: &Value| {
+        let c = |p: &str| v.pointer(p).and_then(Value::as_f64).unwrap_or(f64::NAN);
+        format!(
+            "{:.2} x {:.2} x {:.2} m",
+            c("/container/hi_m/0") - c("/container/lo_m/0"),
+            c("/container/hi_m/1") - c("/container/lo_m/1"),
+            c("/container/hi_m/2") - c("/container/lo_m/2")
+        )
+    };
+    let travel = i
+        .tine
+        .pointer("/tools/0/preset/travel_m")
+        .and_then(Value::as_f64)
+        .map_or("as given".into(), |t| format!("{t:.2} m"));
+    let _ = writeln!(s, "\n## 4. Fidelity\n");
+    let _ = writeln!(
+        s,
+        "The tine runs above stood at fidelity `{}`: ball radius {} (the study's: {}), bin {}, \
+         {} of measured travel after the first full tine entry, means over whole passes (one \
+         pass: a quarter turn of the wheel). {} DEM runs were executed for this report.\n",
+        i.fidelity.as_str(),
+        radius(i.tine),
+        radius(i.study_tine),
+        bin(i.tine),
+        travel,
+        i.runs
+    );
+    if i.points.is_empty() {
+        let _ = writeln!(
+            s,
+            "This is the study's own ball size: no comparison to make."
+        );
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "The base draft at the shallowest and deepest depth, against the same runs at the study's \
+         ball size (mean ± sd over {} seed(s)):\n",
+        i.seeds
+    );
+    let _ = writeln!(
+        s,
+        "| depth | draft, `{}` [N] | draft, study size [N] | ratio |\n|---|---|---|---|",
+        i.fidelity.as_str()
+    );
+    let ms = |(m, sd): (f64, f64)| {
+        if sd.is_finite() {
+            format!("{m:.1} ± {sd:.1}")
+        } else {
+            format!("{m:.1}")
+        }
+    };
+    for p in i.points {
+        let _ = writeln!(
+            s,
+            "| {:.0} mm | {} | {} | {:.2} |",
+            p.depth_m * 1e3,
+            ms(p.coarse),
+            ms(p.study),
+            p.coarse.0 / p.study.0
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nA ratio far from 1 says the sensitivity table's base drafts are fidelity-bound: its \
+         percentages are this model's at this ball size, not the study-size model's. How long \
+         the loop takes on a tine data set of 6 depths at 2 speeds: `benches/loop_timing.sh` \
+         (figures in the README)."
+    );
     s
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fidelity_section_states_the_ball_sizes_and_the_ratio_to_the_study_size() {
+        let tine = json!({
+            "soil": {"packing": {"radius_m": {"min": 0.015, "max": 0.03}}},
+            "container": {"lo_m": [0, 0, 0], "hi_m": [2, 0.4, 0.4]},
+            "tools": [{"preset": {"travel_m": 1.25}}]
+        });
+        let study = json!({"soil": {"packing": {"radius_m": {"min": 0.01, "max": 0.02}}}});
+        let pts = [FidelityPoint {
+            depth_m: 0.075,
+            study: (2.0, 0.5),
+            coarse: (5.0, f64::NAN),
+        }];
+        let md = fidelity_markdown(&FidelityInput {
+            fidelity: LoopFidelity::Coarse,
+            seeds: 2,
+            tine: &tine,
+            study_tine: &study,
+            runs: 17,
+            points: &pts,
+        });
+        assert!(
+            md.contains("ball radius 15.0-30.0 mm (the study's: 10.0-20.0 mm)"),
+            "{md}"
+        );
+        assert!(md.contains("bin 2.00 x 0.40 x 0.40 m") && md.contains("1.25 m of measured"));
+        assert!(md.contains("| 75 mm | 5.0 | 2.0 ± 0.5 | 2.50 |"), "{md}");
+        assert!(md.contains("17 DEM runs"));
+        let none = fidelity_markdown(&FidelityInput {
+            fidelity: LoopFidelity::Study,
+            points: &[],
+            ..FidelityInput {
+                fidelity: LoopFidelity::Coarse,
+                seeds: 2,
+                tine: &tine,
+                study_tine: &study,
+                runs: 17,
+                points: &pts,
+            }
+        });
+        assert!(none.contains("no comparison to make"));
+    }
 
     #[test]
     fn band_cells_are_classified_by_the_size_of_the_change() {
