@@ -336,6 +336,75 @@ fn rolling_tine_is_placed_at_depth_and_rolls_at_v_over_r_star() {
     assert_eq!(placed.parts.len(), 5);
 }
 
+/// `auto_phase` turns the wheel so that a tine points straight down at the earliest pass
+/// start (the hub a half chord past the bed's front end): the pass begins there, not up to a
+/// tine period later. Tolerance 1e-9 s / 1e-9 of a period: exact placement arithmetic.
+#[test]
+fn auto_phase_starts_the_first_pass_at_the_geometric_entry() {
+    let at = Placement {
+        surface_z: 0.3,
+        bin_lo: [0.0, 0.0],
+        bin_hi: [2.0, 0.4],
+        periodic_x: false,
+    };
+    for (depth, speed) in [(0.12, 0.4), (0.1, 0.8), (0.2, 1.3)] {
+        let place = |auto: bool| {
+            let preset: ToolPreset = serde_json::from_value(json!({
+                "kind": "rolling_tine", "depth_m": depth, "speed_m_s": speed, "auto_phase": auto
+            }))
+            .unwrap();
+            preset.place(&at, 0.03)
+        };
+        let (fixed, auto) = (place(false), place(true));
+        let half_chord = auto.facts["surface_half_chord_m"].as_f64().unwrap();
+        let t_in = (half_chord - auto.motion.pivot.x) / speed;
+        assert!(
+            (auto.pass_start_s - t_in).abs() < 1e-9,
+            "{depth} m, {speed} m/s: pass starts at {} s, entry at {t_in} s",
+            auto.pass_start_s
+        );
+        assert!(fixed.pass_start_s >= t_in - 1e-9);
+        assert!(auto.pass_start_s <= fixed.pass_start_s + 1e-9);
+        // Same wheel, same start, same speed: only the phase differs.
+        assert_eq!(auto.motion.pivot, fixed.motion.pivot);
+        assert_eq!(auto.pass_length_m, fixed.pass_length_m);
+        let phase = auto.facts["phase_deg"].as_f64().unwrap();
+        assert!((0.0..90.0).contains(&phase), "phase {phase}");
+        let w = auto.motion.angular_velocity.length();
+        let k = (phase.to_radians() + w * auto.pass_start_s) / (2.0 * PI / 4.0);
+        assert!(
+            (k - k.round()).abs() < 1e-9,
+            "a tine points down at the pass start: {k}"
+        );
+        // The mesh is built turned by that phase: its lowest point at t = 0 is higher than
+        // the fixed wheel's (tine 0 straight down) unless the phase is a multiple of 90 deg.
+        let lowest = |p: &soilbin::scenario::presets::PlacedTool| {
+            p.parts
+                .iter()
+                .filter_map(|(_, s)| match s {
+                    soilbin::engine::Shape::Mesh(m) => {
+                        Some(m.vertices.iter().map(|v| v.z).fold(f64::INFINITY, f64::min))
+                    }
+                    _ => None,
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        // A tine turned by min(phase, 90 - phase) from the vertical lifts its tip by about
+        // reach (1 - cos); half of that, against the mesh's lean and twist.
+        let off = phase.min(90.0 - phase).to_radians();
+        let reach = auto.facts["reach_radius_m"].as_f64().unwrap();
+        let lift = lowest(&auto) - lowest(&fixed);
+        println!(
+            "{depth} m, {speed} m/s: phase {phase:.2} deg, pass start {:.3} s (fixed {:.3} s), lowest point lifted {lift:.4} m",
+            auto.pass_start_s, fixed.pass_start_s
+        );
+        assert!(
+            lift > 0.5 * reach * (1.0 - off.cos()) - 1e-9,
+            "{depth} m, {speed} m/s: phase {phase} deg lifts the lowest point by {lift} m"
+        );
+    }
+}
+
 /// A blade's offset (yaw) angle turns its mesh about the vertical through the middle of its
 /// tip; it still travels along +x, starts clear of the bed and keeps its working depth.
 /// Tolerance 1e-12: exact rotation of the mesh vertices.
