@@ -10,15 +10,9 @@ OUT=${1:-target/fidelity-compare}
 THREADS=${2:-0}
 BIN=${SOILBIN:-target/release/soilbin}
 [ -x "$BIN" ] || cargo build --release
-# A fresh folder and bed cache: the times include building the beds.
-if [ -e "$OUT" ] && [ ! -f "$OUT/.fidelity-compare" ]; then
-  echo "$OUT exists and is not an earlier output of this script: give another OUT" >&2
-  exit 2
-fi
-rm -rf "$OUT"
-mkdir -p "$OUT"
-touch "$OUT/.fidelity-compare"
-mkdir -p "$OUT"
+# A fresh folder and bed cache: the times include building every bed.
+. "$(dirname "$0")/fresh_out.sh"
+fresh_out "$OUT" .fidelity-compare
 python3 - "$OUT" <<'PY'
 import json, sys
 out = sys.argv[1]

@@ -9,7 +9,7 @@
 #
 # Usage: benches/loop_timing.sh [OUT] [RADIUS_FACTOR] [THREADS] [-- extra soilbin loop flags]
 #   RADIUS_FACTOR scales tine-small's radius range (1: as given, 3,900 balls; 1.5: the
-#   loop's `coarse` fidelity, about 1,150 balls). THREADS: runs at once (2 on 2 cores).
+#   loop's `coarse` fidelity, 770 balls). THREADS: runs at once (2 on 2 cores).
 #   OUT is emptied first, its bed cache with it, so the time includes building the beds.
 set -euo pipefail
 POS=()
@@ -20,14 +20,9 @@ FACTOR=${POS[1]:-1.5}
 THREADS=${POS[2]:-2}
 BIN=${SOILBIN:-target/release/soilbin}
 [ -x "$BIN" ] || cargo build --release
-# A fresh folder and bed cache: the time includes building every bed.
-if [ -e "$OUT" ] && [ ! -f "$OUT/.loop-timing" ]; then
-  echo "$OUT exists and is not an earlier output of this script: give another OUT" >&2
-  exit 2
-fi
-rm -rf "$OUT"
-mkdir -p "$OUT"
-touch "$OUT/.loop-timing"
+# A fresh folder and bed cache: the times include building every bed.
+. "$(dirname "$0")/fresh_out.sh"
+fresh_out "$OUT" .loop-timing
 mkdir -p "$OUT/data"
 CACHE="$OUT/cache"
 

@@ -93,8 +93,8 @@ pub struct RollingTineTool {
     /// pass may begin (the hub a half chord past the bed's front end), instead of waiting
     /// up to one tine period for the next one (default false: `geometry.phase_deg` as
     /// given). Overrides `geometry.phase_deg`; cuts up to a tine period of approach from
-    /// every run (measured: a 100 mm, 0.8 m/s run of examples/tine-small.json simulates
-    /// 0.73 s instead of 1.23 s).
+    /// every run (measured: a 100 mm, 0.8 m/s run of examples/tine-small.json with radii
+    /// x1.5 simulates 0.73 s instead of 1.23 s).
     #[serde(default)]
     pub auto_phase: bool,
 }

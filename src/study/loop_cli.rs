@@ -296,11 +296,6 @@ fn cli_knobs(names: Option<&[String]>) -> Result<Option<Vec<NumericalKnob>>, Str
     let Some(names) = names else {
         return Ok(None);
     };
-    let all = [
-        NumericalKnob::BinWidth,
-        NumericalKnob::ParticleSize,
-        NumericalKnob::PassLength,
-    ];
     if names.iter().any(|n| n.trim() == "none") {
         return if names.len() == 1 {
             Ok(Some(Vec::new()))
@@ -311,7 +306,8 @@ fn cli_knobs(names: Option<&[String]>) -> Result<Option<Vec<NumericalKnob>>, Str
     let mut v = Vec::new();
     for n in names {
         let n = n.trim();
-        v.push(all.into_iter().find(|k| k.as_str() == n).ok_or_else(|| {
+        // The knob names as reports and the service spell them (serde's snake_case names).
+        v.push(serde_json::from_value(json!(n)).map_err(|_| {
             format!(
                 "--knobs: unknown knob `{n}`; allowed: bin_width, particle_size, pass_length, none"
             )
@@ -482,4 +478,38 @@ pub fn calibrate_command(a: &CalibrateArgs) -> Result<ExitCode, String> {
     eprintln!("{}", doc["identifiability"].as_str().unwrap_or(""));
     eprintln!("wrote {}", a.out.join("calibration.json").display());
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn knob_flags_parse_by_their_report_names_and_none_stands_alone() {
+        assert_eq!(cli_knobs(None), Ok(None));
+        assert_eq!(
+            cli_knobs(Some(&names(&["bin_width", " pass_length"]))),
+            Ok(Some(vec![
+                NumericalKnob::BinWidth,
+                NumericalKnob::PassLength
+            ]))
+        );
+        assert_eq!(cli_knobs(Some(&names(&["none"]))), Ok(Some(Vec::new())));
+        let e = cli_knobs(Some(&names(&["none", "bin_width"]))).unwrap_err();
+        assert!(e.contains("stands alone"), "{e}");
+        let e = cli_knobs(Some(&names(&["particle"]))).unwrap_err();
+        assert!(e.contains("unknown knob `particle`"), "{e}");
+        // Every knob parses back from the name reports print.
+        for k in [
+            NumericalKnob::BinWidth,
+            NumericalKnob::ParticleSize,
+            NumericalKnob::PassLength,
+        ] {
+            assert_eq!(cli_knobs(Some(&names(&[k.as_str()]))), Ok(Some(vec![k])));
+        }
+    }
 }

@@ -167,7 +167,12 @@ pub fn loop_report(o: &LoopReportOptions) -> Result<String, String> {
             depths.len(),
             seeds.len()
         );
-        let study = base_drafts(&mut study_sim, &depths, &seeds)?;
+        let study = per_depth(
+            &drafts(&mut study_sim, &[None], &depths, &seeds),
+            0,
+            depths.len(),
+            seeds.len(),
+        );
         fidelity_runs = study_sim.runs_executed();
         pts.iter()
             .zip(&depths)
@@ -251,37 +256,11 @@ fn sensitivity(
             }));
         }
     }
-    let mut reqs = Vec::new();
-    for s in &settings {
-        for (row, &d) in depths.iter().enumerate() {
-            for &seed in seeds {
-                reqs.push(RunRequest {
-                    row,
-                    condition: Condition {
-                        depth: Depth::At { depth_m: d },
-                        speed_m_s: None,
-                        offset_deg: None,
-                    },
-                    observables: vec![Observable::Draft],
-                    effect: *s,
-                    seed,
-                    numerics: None,
-                });
-            }
-        }
-    }
-    let res = sim.simulate(&reqs);
-    let draft = |k: usize| -> Option<f64> { res.get(k)?.as_ref().ok()?.draft_n };
+    let all = drafts(sim, &settings, depths, seeds);
+    let draft = |k: usize| -> Option<f64> { all.get(k).copied().flatten() };
     let per = depths.len() * seeds.len();
     let at = |setting: usize, depth: usize, seed: usize| setting * per + depth * seeds.len() + seed;
-    let base: Vec<(f64, f64)> = (0..depths.len())
-        .map(|d| {
-            let v: Vec<f64> = (0..seeds.len())
-                .filter_map(|s| draft(at(0, d, s)))
-                .collect();
-            mean_sd(&v)
-        })
-        .collect();
+    let base = per_depth(&all, 0, depths.len(), seeds.len());
     let mut rows = Vec::new();
     for (k, s) in settings.iter().enumerate().skip(1) {
         let s = s.expect("effects after the base");
@@ -347,38 +326,50 @@ struct FidelityPoint {
     coarse: (f64, f64),
 }
 
-/// The base scenario's mean draft (and sd over seeds) at each depth [N].
-fn base_drafts(
+/// The draft of every setting at every depth and seed, setting by setting, then depth,
+/// then seed [N] (None where the run failed).
+fn drafts(
     sim: &mut DemSimulator,
+    settings: &[Option<EffectSetting>],
     depths: &[f64],
     seeds: &[u64],
-) -> Result<Vec<(f64, f64)>, String> {
+) -> Vec<Option<f64>> {
     let mut reqs = Vec::new();
-    for (row, &d) in depths.iter().enumerate() {
-        for &seed in seeds {
-            reqs.push(RunRequest {
-                row,
-                condition: Condition {
-                    depth: Depth::At { depth_m: d },
-                    speed_m_s: None,
-                    offset_deg: None,
-                },
-                observables: vec![Observable::Draft],
-                effect: None,
-                seed,
-                numerics: None,
-            });
+    for s in settings {
+        for (row, &d) in depths.iter().enumerate() {
+            for &seed in seeds {
+                reqs.push(RunRequest {
+                    row,
+                    condition: Condition {
+                        depth: Depth::At { depth_m: d },
+                        speed_m_s: None,
+                        offset_deg: None,
+                    },
+                    observables: vec![Observable::Draft],
+                    effect: *s,
+                    seed,
+                    numerics: None,
+                });
+            }
         }
     }
-    let res = sim.simulate(&reqs);
-    Ok((0..depths.len())
+    sim.simulate(&reqs)
+        .iter()
+        .map(|r| r.as_ref().ok().and_then(|o| o.draft_n))
+        .collect()
+}
+
+/// Mean and sd over seeds of setting `k`'s draft at each depth, from [`drafts`] [N].
+fn per_depth(all: &[Option<f64>], k: usize, n_depths: usize, n_seeds: usize) -> Vec<(f64, f64)> {
+    (0..n_depths)
         .map(|d| {
-            let v: Vec<f64> = (0..seeds.len())
-                .filter_map(|s| res.get(d * seeds.len() + s)?.as_ref().ok()?.draft_n)
+            let at = (k * n_depths + d) * n_seeds;
+            let v: Vec<f64> = (at..at + n_seeds)
+                .filter_map(|i| all.get(i).copied().flatten())
                 .collect();
             mean_sd(&v)
         })
-        .collect())
+        .collect()
 }
 
 fn pct(x: Option<(f64, f64)>) -> String {
