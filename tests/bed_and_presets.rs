@@ -527,3 +527,38 @@ fn field_bulk_density_label_does_not_change_the_bed_hash() {
     let c: soilbin::scenario::Scenario = serde_json::from_value(c).unwrap();
     assert_ne!(ha, soilbin::scenario::bed::bed_hash(&c).unwrap());
 }
+
+/// With `auto_phase` on, a stated `geometry.phase_deg` is refused by name rather than
+/// silently replaced; with it off (the default) the phase is taken as given.
+#[test]
+fn a_stated_phase_with_auto_phase_on_is_refused() {
+    let at = Placement {
+        surface_z: 0.3,
+        bin_lo: [0.0, 0.0],
+        bin_hi: [2.0, 0.4],
+        periodic_x: false,
+    };
+    let preset = |auto: Option<bool>| -> ToolPreset {
+        let mut doc = json!({"kind": "rolling_tine", "depth_m": 0.12, "speed_m_s": 0.4,
+                             "geometry": {"phase_deg": 10.0}});
+        if let Some(a) = auto {
+            doc["auto_phase"] = json!(a);
+        }
+        serde_json::from_value(doc).unwrap()
+    };
+    let err = preset(Some(true))
+        .validate("tools.0.preset")
+        .expect_err("a phase with auto_phase on");
+    assert_eq!(err.field, "tools.0.preset.geometry.phase_deg");
+    assert!(
+        err.message.contains("auto_phase") && err.message.contains("10 deg"),
+        "{}",
+        err.message
+    );
+    for auto in [None, Some(false)] {
+        let p = preset(auto);
+        p.validate("tools.0.preset")
+            .expect("a phase with auto_phase off");
+        assert_eq!(p.place(&at, 0.03).facts["phase_deg"], json!(10.0));
+    }
+}

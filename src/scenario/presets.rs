@@ -92,9 +92,10 @@ pub struct RollingTineTool {
     /// Turn the wheel at the start so that a tine points straight down just when the first
     /// pass may begin (the hub a half chord past the bed's front end), instead of waiting
     /// up to one tine period for the next one (default false: `geometry.phase_deg` as
-    /// given). Overrides `geometry.phase_deg`; cuts up to a tine period of approach from
-    /// every run (measured: a 100 mm, 0.8 m/s run of examples/tine-small.json with radii
-    /// x1.5 simulates 0.73 s instead of 1.23 s).
+    /// given; with `auto_phase` true a nonzero `geometry.phase_deg` is refused rather than
+    /// replaced). Cuts up to a tine period of approach from every run (measured: a 100 mm,
+    /// 0.8 m/s run of examples/tine-small.json with radii x1.5 simulates 0.73 s instead of
+    /// 1.23 s; examples/study-tine.json 35,436 steps instead of 42,219).
     #[serde(default)]
     pub auto_phase: bool,
 }
@@ -225,6 +226,17 @@ impl ToolPreset {
         match self {
             ToolPreset::RollingTine(t) => {
                 t.geometry.validate(&format!("{prefix}.geometry"))?;
+                if t.auto_phase && t.geometry.phase_deg != 0.0 {
+                    return Err(super::error::field_err(
+                        format!("{prefix}.geometry.phase_deg"),
+                        format!(
+                            "is {} deg, but auto_phase is true and sets the wheel's phase \
+                             itself: set {prefix}.auto_phase to false to turn the wheel by \
+                             phase_deg, or leave phase_deg at 0",
+                            t.geometry.phase_deg
+                        ),
+                    ));
+                }
                 in_range_open_low(&format!("{prefix}.depth_m"), t.depth_m, 0.0, 10.0, "m")?;
                 if t.depth_m >= t.geometry.tip_radius_m() - t.geometry.hub_radius_m {
                     return Err(super::error::field_err(
