@@ -274,18 +274,23 @@ fn sweep_errors_name_the_parameter() {
     assert!(e.contains("soil.mu") && e.contains("point 1"), "{e}");
 }
 
+/// A walled bin 2 m long and 0.4 m wide with its bed surface at 0.3 m, as tools are placed.
+fn two_metre_bin() -> Placement {
+    Placement {
+        surface_z: 0.3,
+        bin_lo: [0.0, 0.0],
+        bin_hi: [2.0, 0.4],
+        periodic_x: false,
+    }
+}
+
 #[test]
 fn rolling_tine_is_placed_at_depth_and_rolls_at_v_over_r_star() {
     let preset: ToolPreset = serde_json::from_value(json!({
         "kind": "rolling_tine", "depth_m": 0.12, "speed_m_s": 0.4, "offset_deg": 5.0
     }))
     .unwrap();
-    let at = Placement {
-        surface_z: 0.3,
-        bin_lo: [0.0, 0.0],
-        bin_hi: [2.0, 0.4],
-        periodic_x: false,
-    };
+    let at = two_metre_bin();
     let placed = preset.place(&at, 0.03);
     let ToolPreset::RollingTine(t) = &preset else {
         unreachable!()
@@ -341,12 +346,7 @@ fn rolling_tine_is_placed_at_depth_and_rolls_at_v_over_r_star() {
 /// tine period later. Tolerance 1e-9 s / 1e-9 of a period: exact placement arithmetic.
 #[test]
 fn auto_phase_starts_the_first_pass_at_the_geometric_entry() {
-    let at = Placement {
-        surface_z: 0.3,
-        bin_lo: [0.0, 0.0],
-        bin_hi: [2.0, 0.4],
-        periodic_x: false,
-    };
+    let at = two_metre_bin();
     for (depth, speed) in [(0.12, 0.4), (0.1, 0.8), (0.2, 1.3)] {
         let place = |auto: bool| {
             let preset: ToolPreset = serde_json::from_value(json!({
@@ -532,12 +532,7 @@ fn field_bulk_density_label_does_not_change_the_bed_hash() {
 /// silently replaced; with it off (the default) the phase is taken as given.
 #[test]
 fn a_stated_phase_with_auto_phase_on_is_refused() {
-    let at = Placement {
-        surface_z: 0.3,
-        bin_lo: [0.0, 0.0],
-        bin_hi: [2.0, 0.4],
-        periodic_x: false,
-    };
+    let at = two_metre_bin();
     let preset = |auto: Option<bool>| -> ToolPreset {
         let mut doc = json!({"kind": "rolling_tine", "depth_m": 0.12, "speed_m_s": 0.4,
                              "geometry": {"phase_deg": 10.0}});

@@ -257,9 +257,11 @@ fn sensitivity(
         }
     }
     let all = drafts(sim, &settings, depths, seeds);
-    let draft = |k: usize| -> Option<f64> { all.get(k).copied().flatten() };
-    let per = depths.len() * seeds.len();
-    let at = |setting: usize, depth: usize, seed: usize| setting * per + depth * seeds.len() + seed;
+    let draft = |k: usize, d: usize, s: usize| -> Option<f64> {
+        all.get(slot(k, d, s, depths.len(), seeds.len()))
+            .copied()
+            .flatten()
+    };
     let base = per_depth(&all, 0, depths.len(), seeds.len());
     let mut rows = Vec::new();
     for (k, s) in settings.iter().enumerate().skip(1) {
@@ -273,7 +275,7 @@ fn sensitivity(
             .map(|d| {
                 let mut v = Vec::new();
                 for sd in 0..seeds.len() {
-                    let (Some(b), Some(x)) = (draft(at(0, d, sd)), draft(at(k, d, sd))) else {
+                    let (Some(b), Some(x)) = (draft(0, d, sd), draft(k, d, sd)) else {
                         return None;
                     };
                     if b.abs() > 0.0 {
@@ -326,8 +328,13 @@ struct FidelityPoint {
     coarse: (f64, f64),
 }
 
+/// Where [`drafts`] puts setting `k`'s run at depth `d` and seed `s`.
+fn slot(k: usize, d: usize, s: usize, n_depths: usize, n_seeds: usize) -> usize {
+    (k * n_depths + d) * n_seeds + s
+}
+
 /// The draft of every setting at every depth and seed, setting by setting, then depth,
-/// then seed [N] (None where the run failed).
+/// then seed ([`slot`]) [N] (None where the run failed).
 fn drafts(
     sim: &mut DemSimulator,
     settings: &[Option<EffectSetting>],
@@ -363,9 +370,8 @@ fn drafts(
 fn per_depth(all: &[Option<f64>], k: usize, n_depths: usize, n_seeds: usize) -> Vec<(f64, f64)> {
     (0..n_depths)
         .map(|d| {
-            let at = (k * n_depths + d) * n_seeds;
-            let v: Vec<f64> = (at..at + n_seeds)
-                .filter_map(|i| all.get(i).copied().flatten())
+            let v: Vec<f64> = (0..n_seeds)
+                .filter_map(|s| all.get(slot(k, d, s, n_depths, n_seeds)).copied().flatten())
                 .collect();
             mean_sd(&v)
         })
@@ -756,14 +762,15 @@ mod tests {
             study: (2.0, 0.5),
             coarse: (5.0, f64::NAN),
         }];
-        let md = fidelity_markdown(&FidelityInput {
+        let coarse = FidelityInput {
             fidelity: LoopFidelity::Coarse,
             seeds: 2,
             tine: &tine,
             study_tine: &study,
             runs: 17,
             points: &pts,
-        });
+        };
+        let md = fidelity_markdown(&coarse);
         assert!(
             md.contains("ball radius 15.0-30.0 mm (the study's: 10.0-20.0 mm)"),
             "{md}"
@@ -774,14 +781,7 @@ mod tests {
         let none = fidelity_markdown(&FidelityInput {
             fidelity: LoopFidelity::Study,
             points: &[],
-            ..FidelityInput {
-                fidelity: LoopFidelity::Coarse,
-                seeds: 2,
-                tine: &tine,
-                study_tine: &study,
-                runs: 17,
-                points: &pts,
-            }
+            ..coarse
         });
         assert!(none.contains("no comparison to make"));
     }
