@@ -81,12 +81,30 @@ fn worn_tine(c: &Condition, (dr, vt): (f64, f64)) -> (f64, f64) {
 
 /// One run's multiplicative scatter for a packing seed at a condition [-].
 fn seed_factor(seed: u64, c: &Condition, obs: usize) -> f64 {
+    seed_factor_sd(seed, c, obs, SEED_SCATTER)
+}
+
+/// [`seed_factor`] with a relative sd `sd` of one run [-].
+fn seed_factor_sd(seed: u64, c: &Condition, obs: usize, sd: f64) -> f64 {
     let h = seed
         .wrapping_mul(0x9e37_79b9_7f4a_7c15)
         .wrapping_add(c.depth.representative_m().to_bits().rotate_left(17))
         .wrapping_add(c.speed_m_s.unwrap_or(0.0).to_bits().rotate_left(31))
         .wrapping_add(obs as u64 * 0x2545_f491_4f6c_dd1d);
-    1.0 + SEED_SCATTER * gaussian(&mut Rng::new(h))
+    1.0 + sd * gaussian(&mut Rng::new(h))
+}
+
+/// A soil whose between-packing scatter grows with rolling resistance: one run's relative
+/// sd is SEED_SCATTER + BURST_SLOPE mu_r (at mu_r 0.15: 10% against 1% without it).
+const BURST_SLOPE: f64 = 0.6;
+
+fn run_sd(effect: Option<EffectSetting>, bursty: bool) -> f64 {
+    match effect {
+        Some(e) if bursty && e.name == EffectName::RollingResistance => {
+            SEED_SCATTER + BURST_SLOPE * e.magnitude
+        }
+        _ => SEED_SCATTER,
+    }
 }
 
 /// The loop's simulator: the catalogue only, with seed scatter. `knob_bias` makes a
@@ -94,6 +112,8 @@ fn seed_factor(seed: u64, c: &Condition, obs: usize) -> f64 {
 struct AnalyticBin {
     knob_bias: Option<(NumericalKnob, f64)>,
     batches: usize,
+    /// Scatter that grows with rolling resistance (see [`run_sd`]).
+    bursty: bool,
 }
 
 impl AnalyticBin {
@@ -101,6 +121,7 @@ impl AnalyticBin {
         AnalyticBin {
             knob_bias: None,
             batches: 0,
+            bursty: false,
         }
     }
 }
@@ -116,10 +137,11 @@ impl Simulator for AnalyticBin {
                     _ => 1.0,
                 };
                 let mut o = Observed::default();
+                let sd = run_sd(r.effect, self.bursty);
                 for obs in &r.observables {
                     let v = match obs {
-                        Observable::Draft => dr * seed_factor(r.seed, &r.condition, 0),
-                        Observable::Vertical => vt * seed_factor(r.seed, &r.condition, 1),
+                        Observable::Draft => dr * seed_factor_sd(r.seed, &r.condition, 0, sd),
+                        Observable::Vertical => vt * seed_factor_sd(r.seed, &r.condition, 1, sd),
                         _ => return Err(format!("{} not simulated", obs.column())),
                     };
                     o = o.with(*obs, v * k);
@@ -177,6 +199,18 @@ fn synthetic(
     depths: &[f64],
     noise_seed: u64,
 ) -> Synthetic {
+    synthetic_sd(effect, worn, observables, depths, noise_seed, SEED_SCATTER)
+}
+
+/// [`synthetic`] on packings whose one-run relative sd is `seed_sd` [-].
+fn synthetic_sd(
+    effect: Option<EffectSetting>,
+    worn: bool,
+    observables: &[Observable],
+    depths: &[f64],
+    noise_seed: u64,
+    seed_sd: f64,
+) -> Synthetic {
     let mut rng = Rng::new(noise_seed);
     let mut header = vec!["depth_m".to_string(), "speed_m_s".to_string()];
     for o in observables {
@@ -204,7 +238,7 @@ fn synthetic(
                     _ => (1, t.1),
                 };
                 let value = clean
-                    * seed_factor(UNSEEN_SEED_BASE + row, &c, k)
+                    * seed_factor_sd(UNSEEN_SEED_BASE + row, &c, k, seed_sd)
                     * (1.0 + NOISE * gaussian(&mut rng));
                 cells.push(format!("{value}"));
                 cells.push(format!("{}", NOISE * clean));
@@ -817,4 +851,88 @@ fn adequacy_on_one_seed_runs_a_third_of_the_knob_runs() {
         let err = run_loop(&mut AnalyticBin::new(), &s.data, &opts).unwrap_err();
         assert!(err.to_string().contains("adequacy_seeds"), "{err}");
     }
+}
+
+/// The fit's sigma takes the model's scatter at the fitted magnitude, not the baseline's:
+/// on a soil whose packing scatter grows with rolling resistance (1% at mu_r 0 to 10% at
+/// 0.15, see [`run_sd`]) the truth lies within 2 stated sigmas in at least 8 of 10 draws
+/// (magnitudes from 0.1-0.2, each on its own unseen packings and noise), and the sigma from
+/// the chi^2 curvature alone is within a factor 1.5 of the one the true scatter at the fitted
+/// magnitude gives (measured: x0.75 to x0.79; with the baseline's 1% it was x0.21,
+/// and only the chi^2 inflation widened the stated sigma).
+#[test]
+fn the_fit_sigma_uses_the_scatter_at_the_fitted_magnitude() {
+    let mut rng = Rng::new(31_337);
+    let mut inside = 0;
+    for draw in 0..10u64 {
+        let truth = rng.range(0.1, 0.2);
+        let effect = EffectSetting {
+            name: EffectName::RollingResistance,
+            magnitude: truth,
+        };
+        let s = synthetic_sd(
+            Some(effect),
+            false,
+            &BOTH,
+            &DEPTHS,
+            600 + draw,
+            run_sd(Some(effect), true),
+        );
+        let mut sim = AnalyticBin::new();
+        sim.bursty = true;
+        let o = run_loop(&mut sim, &s.data, &LoopOptions::default()).unwrap();
+        let f = o
+            .fit
+            .as_ref()
+            .unwrap_or_else(|| panic!("draw {draw}: no fit ({})", o.reason));
+        assert_eq!(f.effect.name, EffectName::RollingResistance, "draw {draw}");
+        let z = (f.effect.magnitude - truth).abs() / f.effect.std;
+        println!(
+            "draw {draw}: truth {truth:.4}, fitted {:.4} +- {:.4} ({z:.2} sigmas), verdict {}",
+            f.effect.magnitude,
+            f.effect.std,
+            o.verdict.as_str()
+        );
+        assert!(f.effect.std <= 0.3 * truth, "draw {draw}: sigma over 30%");
+        inside += usize::from(z <= 2.0);
+        // The sigma from the curvature alone (before any chi^2 inflation) against the one the
+        // true scatter at the fitted magnitude gives: 1 / sqrt(sum (dmu/dm)^2 / sigma_i^2),
+        // sigma_i^2 = sd_i^2 + (sd_run mu_i)^2 (1 + 1/3) over the fitted points.
+        let m = f.effect.magnitude;
+        let sd_run = run_sd(
+            Some(EffectSetting {
+                magnitude: m,
+                ..effect
+            }),
+            true,
+        );
+        let info: f64 = o
+            .points
+            .iter()
+            .filter(|p| !p.held_out)
+            .map(|p| {
+                let base = response(&p.condition, None);
+                let (mu, slope) = match p.observable {
+                    Observable::Draft => (base.0 * (1.0 + 2.0 * m), 2.0 * base.0),
+                    _ => (base.1 * (1.0 - 0.5 * m), -0.5 * base.1),
+                };
+                let var = p.sd_measured.unwrap().powi(2) + (sd_run * mu).powi(2) * (4.0 / 3.0);
+                slope * slope / var
+            })
+            .sum();
+        let expected = 1.0 / info.sqrt();
+        let ratio = f.effect.std / f.inflation / expected;
+        println!(
+            "  curvature sigma {:.4} against {expected:.4} expected (x{ratio:.2})",
+            f.effect.std / f.inflation
+        );
+        assert!(
+            (0.67..=1.5).contains(&ratio),
+            "draw {draw}: the curvature's sigma is {ratio:.2} times the one the scatter at the fit gives"
+        );
+    }
+    assert!(
+        inside >= 8,
+        "the truth within 2 sigmas in {inside} of 10 draws"
+    );
 }

@@ -352,6 +352,12 @@ fn recover(name: EffectName, range: (f64, f64), salt: u64) {
         v.map(|v| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt())
     };
     let before = rms(&|k| Some(o.points[k].measured - o.points[k].simulated_before));
+    // The noise actually added at the held-out points: measured minus the noise-free means.
+    let noise = rms(&|k| {
+        let p = &o.points[k];
+        let j = OBS.iter().position(|x| *x == p.observable)?;
+        Some(p.measured - c[p.row][j])
+    });
     let after = rms(&|k| {
         o.points[k]
             .simulated_after
@@ -360,7 +366,7 @@ fn recover(name: EffectName, range: (f64, f64), salt: u64) {
     match &o.fit {
         Some(f) => eprintln!(
             "{}: fitted {:.4} +- {:.4} (true {truth:.4}, {:.1} stated sigmas off); verdict {}; \
-             held-out RMSE {before:.4?} N before, {after:.4?} N after",
+             held-out RMSE {before:.4?} N before, {after:.4?} N after, noise RMS {noise:.4?} N",
             name.as_str(),
             f.effect.magnitude,
             f.effect.std,

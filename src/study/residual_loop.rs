@@ -12,7 +12,10 @@
 //! Noise model: for a measured point i with `n` seeds, sigma_i^2 = sd_meas,i^2 +
 //! sd_model,i^2 (1 + 1/n), where sd_model,i is one run's scatter between packing seeds
 //! (pooled per observable, see [`ScatterModel`]): the measurement is one more realisation of
-//! a bed, and the simulated mean over n seeds carries sd_model^2 / n of its own.
+//! a bed, and the simulated mean over n seeds carries sd_model^2 / n of its own. Detection
+//! (the gate, the signatures, the null) takes sd_model from the baseline runs; the fit takes
+//! it from its own runs at the fitted magnitude, since an effect can change the scatter as
+//! well as the mean.
 
 use super::effects::{Applicability, DataShape, Effect, EffectName, catalogue};
 use super::loop_stats::{
@@ -1757,6 +1760,53 @@ impl State<'_> {
         }
     }
 
+    /// Weights 1 / sigma^2 of the fitted points with the model's between-seed scatter pooled
+    /// from the fit runs (`stats`, one map per run) and taken at the surrogate's means at
+    /// `m`; None when the fit ran on fewer than two seeds or left no usable scatter.
+    fn weights_at_fit(
+        &self,
+        observables: &[Observable],
+        stats: &[HashMap<usize, RowStats>],
+        evals: &[(FitEvaluation, Vec<f64>)],
+        m: f64,
+    ) -> Option<Vec<f64>> {
+        if self.trace_seeds.len() < 2 || stats.is_empty() {
+            return None;
+        }
+        let rows = self.fit_rows();
+        let sg = Surrogate::fit(evals, m)?;
+        let model_factor = (1.0 + 1.0 / self.opts.seeds.len() as f64).sqrt();
+        let scatter: Vec<(Observable, ScatterModel)> = observables
+            .iter()
+            .filter_map(|&o| {
+                let (means, sds): (Vec<f64>, Vec<f64>) = stats
+                    .iter()
+                    .flat_map(|st| {
+                        rows.iter()
+                            .filter_map(move |r| st.get(r).and_then(|s| s[obs_index(o)]))
+                    })
+                    .unzip();
+                (!means.is_empty()).then(|| (o, ScatterModel::pool(&means, &sds)))
+            })
+            .collect();
+        let w: Vec<f64> = self
+            .fit_idx
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| {
+                let p = &self.pts[i];
+                let sd = scatter
+                    .iter()
+                    .find(|(o, _)| *o == p.obs)
+                    .map(|(_, s)| s.sd_at(sg.mean(k, m)))
+                    .unwrap_or(0.0)
+                    * model_factor;
+                1.0 / (p.sd.unwrap_or(0.0).powi(2) + sd * sd)
+            })
+            .collect();
+        w.iter().all(|x| x.is_finite() && *x > 0.0).then_some(w)
+    }
+
     /// Step 4: the magnitude minimising chi^2 over the fitted points, by re-simulation.
     ///
     /// Every simulated magnitude (the baseline, the two probes and the fit's own runs) gives
@@ -1766,7 +1816,9 @@ impl State<'_> {
     /// re-simulated packing scatters). The next run goes to the surrogate's minimum, then one
     /// estimated std either side of it, until the budget is spent or the minimum and both
     /// sides are covered. The std comes from the surrogate's curvature (delta chi^2 = 1),
-    /// inflated by sqrt(chi^2/dof) when above 1.
+    /// inflated by sqrt(chi^2/dof) when above 1. The runs are placed with the baseline's
+    /// weights; the final minimum, its chi^2 and its std use the weights at the fit
+    /// ([`State::weights_at_fit`]).
     fn fit<S: Simulator + ?Sized>(
         &self,
         runner: &mut Runner<'_, S>,
@@ -1791,10 +1843,14 @@ impl State<'_> {
             })
             .collect();
         let budget = self.opts.max_fit_evaluations;
+        let observables = runner.observables.clone();
         let mut used = 0usize;
+        // Each fit run's per-row stats over the trace seeds, for the scatter at the fit.
+        let mut fit_stats: Vec<HashMap<usize, RowStats>> = Vec::new();
         let mut eval = |m: f64,
                         evals: &mut Vec<(FitEvaluation, Vec<f64>)>,
-                        used: &mut usize|
+                        used: &mut usize,
+                        fit_stats: &mut Vec<HashMap<usize, RowStats>>|
          -> Result<(), String> {
             let spec = [Spec {
                 rows: rows.clone(),
@@ -1812,6 +1868,7 @@ impl State<'_> {
                 .ok_or("internal: fit bookkeeping")?;
             let stats = collect_rows(&rows, res)?;
             let (c, y) = self.chi2_of(&stats);
+            fit_stats.push(stats);
             *used += 1;
             evals.push((
                 FitEvaluation {
@@ -1823,12 +1880,12 @@ impl State<'_> {
             ));
             Ok(())
         };
-        let estimate = |evals: &[(FitEvaluation, Vec<f64>)], centre: f64| {
-            Surrogate::fit(evals, centre).and_then(|sg| sg.minimum(self, lo, hi))
+        let estimate = |evals: &[(FitEvaluation, Vec<f64>)], centre: f64, w: &[f64]| {
+            Surrogate::fit(evals, centre).and_then(|sg| sg.minimum(self, w, lo, hi))
         };
         let mut centre = guess.clamp(lo, hi);
         while used < budget {
-            let Some((m_hat, _, sd)) = estimate(&evals, centre) else {
+            let Some((m_hat, _, sd)) = estimate(&evals, centre, self.w_fit) else {
                 // No surrogate yet (fewer than two magnitudes): run the linearised guess.
                 if evals
                     .iter()
@@ -1836,7 +1893,7 @@ impl State<'_> {
                 {
                     break;
                 }
-                eval(centre, &mut evals, &mut used)?;
+                eval(centre, &mut evals, &mut used, &mut fit_stats)?;
                 continue;
             };
             centre = m_hat;
@@ -1856,7 +1913,7 @@ impl State<'_> {
                 None
             };
             match next {
-                Some(m) => eval(m.clamp(lo, hi), &mut evals, &mut used)?,
+                Some(m) => eval(m.clamp(lo, hi), &mut evals, &mut used, &mut fit_stats)?,
                 None => break,
             }
         }
@@ -1868,7 +1925,24 @@ impl State<'_> {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        let Some((m_hat, chi2_min, _)) = estimate(&evals, centre) else {
+        // The weights at the fit: the model's scatter where the effect is on can differ from
+        // the baseline's (a rolling resistance that stiffens the soil also makes its failure
+        // burstier), so it is pooled afresh from the fit runs' own between-seed sds.
+        let w_at_fit = match estimate(&evals, centre, self.w_fit) {
+            Some((m0, _, _)) => self.weights_at_fit(&observables, &fit_stats, &evals, m0),
+            None => None,
+        };
+        let w: &[f64] = w_at_fit.as_deref().unwrap_or(self.w_fit);
+        for (e, y) in evals.iter_mut() {
+            e.chi2 = self
+                .fit_idx
+                .iter()
+                .zip(y.iter())
+                .zip(w)
+                .map(|((&i, m), w)| w * (self.pts[i].value - m).powi(2))
+                .sum();
+        }
+        let Some((m_hat, chi2_min, _)) = estimate(&evals, centre, w) else {
             return Err(format!(
                 "chi^2 has no minimum near {centre:.4} [{}] within the valid range [{lo}, {hi}] (magnitude -> chi^2: {})",
                 effect.unit,
@@ -1876,7 +1950,7 @@ impl State<'_> {
             ));
         };
         let sg = Surrogate::fit(&evals, m_hat).ok_or("internal: surrogate lost")?;
-        let curvature = sg.curvature(self, m_hat, width);
+        let curvature = sg.curvature(self, w, m_hat, width);
         if !(curvature.is_finite() && curvature > 0.0) {
             return Err(format!(
                 "chi^2 has no minimum near {m_hat:.4} [{}] within the valid range [{lo}, {hi}] (magnitude -> chi^2: {})",
@@ -1972,22 +2046,22 @@ impl Surrogate {
     }
 
     /// chi^2 of the surrogate's means at magnitude `m` against the fitted points.
-    fn chi2(&self, st: &State<'_>, m: f64) -> f64 {
+    fn chi2(&self, st: &State<'_>, w: &[f64], m: f64) -> f64 {
         st.fit_idx
             .iter()
             .zip(&self.coef)
-            .zip(st.w_fit)
+            .zip(w)
             .map(|((&i, c), w)| w * (st.pts[i].value - (c[0] + c[1] * m + c[2] * m * m)).powi(2))
             .sum()
     }
 
     /// (magnitude, chi^2, std from the curvature) of the surrogate's minimum over the span it
     /// was fitted on, widened by a quarter of it each way, inside the valid range.
-    fn minimum(&self, st: &State<'_>, lo: f64, hi: f64) -> Option<(f64, f64, f64)> {
-        let w = self.span.1 - self.span.0;
+    fn minimum(&self, st: &State<'_>, w: &[f64], lo: f64, hi: f64) -> Option<(f64, f64, f64)> {
+        let span = self.span.1 - self.span.0;
         let (a, b) = (
-            (self.span.0 - 0.25 * w).max(lo),
-            (self.span.1 + 0.25 * w).min(hi),
+            (self.span.0 - 0.25 * span).max(lo),
+            (self.span.1 + 0.25 * span).min(hi),
         );
         if b.partial_cmp(&a) != Some(std::cmp::Ordering::Greater) {
             return None;
@@ -1996,7 +2070,7 @@ impl Surrogate {
         let mut best = (a, f64::INFINITY);
         for k in 0..=GRID {
             let m = a + (b - a) * k as f64 / GRID as f64;
-            let c = self.chi2(st, m);
+            let c = self.chi2(st, w, m);
             if c < best.1 {
                 best = (m, c);
             }
@@ -2007,20 +2081,20 @@ impl Surrogate {
         let g = 0.618_033_988_749_895;
         for _ in 0..60 {
             let (p, q) = (x1 - g * (x1 - x0), x0 + g * (x1 - x0));
-            if self.chi2(st, p) < self.chi2(st, q) {
+            if self.chi2(st, w, p) < self.chi2(st, w, q) {
                 x1 = q;
             } else {
                 x0 = p;
             }
         }
         let golden = 0.5 * (x0 + x1);
-        let at_golden = self.chi2(st, golden);
+        let at_golden = self.chi2(st, w, golden);
         let (m, c) = if at_golden <= best.1 {
             (golden, at_golden)
         } else {
             best
         };
-        let curv = self.curvature(st, m, hi - lo);
+        let curv = self.curvature(st, w, m, hi - lo);
         let sd = if curv > 0.0 {
             1.0 / curv.sqrt()
         } else {
@@ -2031,9 +2105,16 @@ impl Surrogate {
 
     /// Half the second derivative of the surrogate's chi^2 at `m` (the m^2 coefficient of
     /// its local parabola) [1/unit^2].
-    fn curvature(&self, st: &State<'_>, m: f64, width: f64) -> f64 {
+    fn curvature(&self, st: &State<'_>, w: &[f64], m: f64, width: f64) -> f64 {
         let d = 1e-4 * width.max(f64::MIN_POSITIVE);
-        (self.chi2(st, m + d) - 2.0 * self.chi2(st, m) + self.chi2(st, m - d)) / (2.0 * d * d)
+        (self.chi2(st, w, m + d) - 2.0 * self.chi2(st, w, m) + self.chi2(st, w, m - d))
+            / (2.0 * d * d)
+    }
+
+    /// The surrogate's mean of fitted point `k` at magnitude `m`.
+    fn mean(&self, k: usize, m: f64) -> f64 {
+        let c = &self.coef[k];
+        c[0] + c[1] * m + c[2] * m * m
     }
 }
 
