@@ -394,13 +394,15 @@ pub fn report_markdown(o: &LoopOutcome, data: &MeasuredData, plot_names: &[Strin
         Some(f) => {
             let _ = writeln!(
                 s,
-                "`{}` = {:.4} +- {:.4} [{}] (curvature {:.4e}, inflation {:.3}, chi^2 min {:.2} on {} dof{}).\n",
+                "`{}` = {:.4} +- {:.4} [{}] (curvature {:.4e}, inflation {:.3}, bootstrap std {}, chi^2 min {:.2} on {} dof{}).\n",
                 f.effect.name,
                 f.effect.magnitude,
                 f.effect.std,
                 f.effect.unit,
                 f.curvature,
                 f.inflation,
+                f.std_bootstrap
+                    .map_or("none".to_string(), |b| format!("{b:.4}")),
                 f.chi2_min,
                 f.dof,
                 if f.at_bound {

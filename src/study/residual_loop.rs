@@ -20,7 +20,7 @@
 use super::effects::{Applicability, DataShape, Effect, EffectName, catalogue};
 use super::loop_stats::{
     ErrorMetrics, NullDistribution, ScatterModel, chi2, chi2_quantile, chi2_sf, error_metrics,
-    loo_score, mean_sd, weighted_cosine, wls_amplitude,
+    gaussian, loo_score, mean_sd, quantile_sorted, weighted_cosine, wls_amplitude,
 };
 use super::measured::{Condition, MeasuredData, Observable};
 use super::split::{Split, SplitRule, split};
@@ -445,6 +445,10 @@ pub struct FitResult {
     pub curvature: f64,
     /// sqrt(chi2_min / dof) when above 1, else 1: the std's inflation.
     pub inflation: f64,
+    /// The std by parametric bootstrap of the measured values and the simulated means (None:
+    /// too few draws found a minimum); the stated std is the larger of this and the inflated
+    /// curvature's.
+    pub std_bootstrap: Option<f64>,
     /// Whether the minimum sits at the valid range's bound.
     pub at_bound: bool,
 }
@@ -1760,10 +1764,10 @@ impl State<'_> {
         }
     }
 
-    /// Weights 1 / sigma^2 of the fitted points with the model's between-seed scatter pooled
-    /// from the fit runs (`stats`, one map per run) and taken at the surrogate's means at
-    /// `m`; None when the fit ran on fewer than two seeds or left no usable scatter.
-    fn weights_at_fit(
+    /// One run's between-seed sd at each fitted point, pooled from the fit runs (`stats`, one
+    /// map per run) and taken at the surrogate's means at `m`; None when the fit ran on fewer
+    /// than two seeds or left no usable scatter.
+    fn run_sd_at_fit(
         &self,
         observables: &[Observable],
         stats: &[HashMap<usize, RowStats>],
@@ -1775,7 +1779,6 @@ impl State<'_> {
         }
         let rows = self.fit_rows();
         let sg = Surrogate::fit(evals, m)?;
-        let model_factor = (1.0 + 1.0 / self.opts.seeds.len() as f64).sqrt();
         let scatter: Vec<(Observable, ScatterModel)> = observables
             .iter()
             .filter_map(|&o| {
@@ -1789,22 +1792,20 @@ impl State<'_> {
                 (!means.is_empty()).then(|| (o, ScatterModel::pool(&means, &sds)))
             })
             .collect();
-        let w: Vec<f64> = self
+        let sd: Vec<f64> = self
             .fit_idx
             .iter()
             .enumerate()
             .map(|(k, &i)| {
                 let p = &self.pts[i];
-                let sd = scatter
+                scatter
                     .iter()
                     .find(|(o, _)| *o == p.obs)
                     .map(|(_, s)| s.sd_at(sg.mean(k, m)))
                     .unwrap_or(0.0)
-                    * model_factor;
-                1.0 / (p.sd.unwrap_or(0.0).powi(2) + sd * sd)
             })
             .collect();
-        w.iter().all(|x| x.is_finite() && *x > 0.0).then_some(w)
+        sd.iter().all(|x| x.is_finite()).then_some(sd)
     }
 
     /// Step 4: the magnitude minimising chi^2 over the fitted points, by re-simulation.
@@ -1816,9 +1817,10 @@ impl State<'_> {
     /// re-simulated packing scatters). The next run goes to the surrogate's minimum, then one
     /// estimated std either side of it, until the budget is spent or the minimum and both
     /// sides are covered. The std comes from the surrogate's curvature (delta chi^2 = 1),
-    /// inflated by sqrt(chi^2/dof) when above 1. The runs are placed with the baseline's
-    /// weights; the final minimum, its chi^2 and its std use the weights at the fit
-    /// ([`State::weights_at_fit`]).
+    /// inflated by sqrt(chi^2/dof) when above 1, or from a parametric bootstrap of the data
+    /// and the simulated means ([`bootstrap_std`]) when that is larger. The runs are placed
+    /// with the baseline's weights; the final minimum, its chi^2 and its std use the weights
+    /// at the fit ([`State::run_sd_at_fit`]).
     fn fit<S: Simulator + ?Sized>(
         &self,
         runner: &mut Runner<'_, S>,
@@ -1880,8 +1882,9 @@ impl State<'_> {
             ));
             Ok(())
         };
+        let yd: Vec<f64> = self.fit_idx.iter().map(|&i| self.pts[i].value).collect();
         let estimate = |evals: &[(FitEvaluation, Vec<f64>)], centre: f64, w: &[f64]| {
-            Surrogate::fit(evals, centre).and_then(|sg| sg.minimum(self, w, lo, hi))
+            Surrogate::fit(evals, centre).and_then(|sg| sg.minimum(&yd, w, lo, hi))
         };
         let mut centre = guess.clamp(lo, hi);
         while used < budget {
@@ -1928,11 +1931,35 @@ impl State<'_> {
         // The weights at the fit: the model's scatter where the effect is on can differ from
         // the baseline's (a rolling resistance that stiffens the soil also makes its failure
         // burstier), so it is pooled afresh from the fit runs' own between-seed sds.
-        let w_at_fit = match estimate(&evals, centre, self.w_fit) {
-            Some((m0, _, _)) => self.weights_at_fit(&observables, &fit_stats, &evals, m0),
-            None => None,
+        let mf2 = 1.0 + 1.0 / self.opts.seeds.len() as f64;
+        let sd_meas: Vec<f64> = self
+            .fit_idx
+            .iter()
+            .map(|&i| self.pts[i].sd.unwrap_or(0.0))
+            .collect();
+        let w_at_fit: Option<(Vec<f64>, Vec<f64>)> = estimate(&evals, centre, self.w_fit)
+            .and_then(|(m0, _, _)| self.run_sd_at_fit(&observables, &fit_stats, &evals, m0))
+            .map(|sd_run| {
+                let w: Vec<f64> = sd_meas
+                    .iter()
+                    .zip(&sd_run)
+                    .map(|(a, b)| 1.0 / (a * a + b * b * mf2))
+                    .collect();
+                (w, sd_run)
+            })
+            .filter(|(w, _)| w.iter().all(|x: &f64| x.is_finite() && *x > 0.0));
+        let (w, sd_run): (&[f64], Vec<f64>) = match &w_at_fit {
+            Some((w, sd)) => (w, sd.clone()),
+            // The baseline's: sigma^2 = sd_meas^2 + sd_run^2 (1 + 1/n).
+            None => (
+                self.w_fit,
+                self.w_fit
+                    .iter()
+                    .zip(&sd_meas)
+                    .map(|(w, a)| ((1.0 / w - a * a).max(0.0) / mf2).sqrt())
+                    .collect(),
+            ),
         };
-        let w: &[f64] = w_at_fit.as_deref().unwrap_or(self.w_fit);
         for (e, y) in evals.iter_mut() {
             e.chi2 = self
                 .fit_idx
@@ -1950,7 +1977,7 @@ impl State<'_> {
             ));
         };
         let sg = Surrogate::fit(&evals, m_hat).ok_or("internal: surrogate lost")?;
-        let curvature = sg.curvature(self, w, m_hat, width);
+        let curvature = sg.curvature(&yd, w, m_hat, width);
         if !(curvature.is_finite() && curvature > 0.0) {
             return Err(format!(
                 "chi^2 has no minimum near {m_hat:.4} [{}] within the valid range [{lo}, {hi}] (magnitude -> chi^2: {})",
@@ -1961,7 +1988,27 @@ impl State<'_> {
         let dof =
             (self.fit_idx.len() as f64 - 1.0 - self.opts.calibrated_parameters as f64).max(1.0);
         let inflation = (chi2_min / dof).sqrt().max(1.0);
-        let std = inflation / curvature.sqrt();
+        // The measured points scatter by sd_meas and one packing's sd_run; each simulated
+        // magnitude's means (a fresh chaotic realisation on the trace seeds) by
+        // sd_run / sqrt(trace seeds).
+        let n_trace = self.trace_seeds.len().max(1) as f64;
+        let sd_data: Vec<f64> = sd_meas
+            .iter()
+            .zip(&sd_run)
+            .map(|(a, b)| (a * a + b * b).sqrt())
+            .collect();
+        let sd_mean: Vec<f64> = sd_run.iter().map(|b| b / n_trace.sqrt()).collect();
+        let std_bootstrap = bootstrap_std(
+            &evals,
+            &yd,
+            w,
+            &sd_data,
+            &sd_mean,
+            m_hat,
+            (lo, hi),
+            self.opts.null_seed ^ 0xb007,
+        );
+        let std = (inflation / curvature.sqrt()).max(std_bootstrap.unwrap_or(0.0));
         let at_bound = m_hat <= lo + 1e-9 * width || m_hat >= hi - 1e-9 * width;
         let mut evaluations: Vec<FitEvaluation> = evals.into_iter().map(|(e, _)| e).collect();
         evaluations.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
@@ -1978,9 +2025,62 @@ impl State<'_> {
             dof,
             curvature,
             inflation,
+            std_bootstrap,
             at_bound,
         })
     }
+}
+
+/// Draws of the parametric bootstrap of the fit.
+const BOOTSTRAP_DRAWS: usize = 200;
+
+/// The fit's std by parametric bootstrap: the measured values `yd` redrawn with sds
+/// `sd_data` and every evaluation's means with `sd_mean`, the surrogate refitted and its
+/// minimum found again, [`BOOTSTRAP_DRAWS`] times from `seed`; half the central 68% range
+/// of those minima. It widens the std where the chi^2 is flat against the noise of the
+/// simulated means, which a curvature read off one noisy surrogate can miss. None when
+/// fewer than half the draws find a minimum.
+#[allow(clippy::too_many_arguments)]
+fn bootstrap_std(
+    evals: &[(FitEvaluation, Vec<f64>)],
+    yd: &[f64],
+    w: &[f64],
+    sd_data: &[f64],
+    sd_mean: &[f64],
+    centre: f64,
+    (lo, hi): (f64, f64),
+    seed: u64,
+) -> Option<f64> {
+    let mut rng = crate::scenario::rng::Rng::new(seed);
+    let mut found = Vec::with_capacity(BOOTSTRAP_DRAWS);
+    for _ in 0..BOOTSTRAP_DRAWS {
+        let y: Vec<f64> = yd
+            .iter()
+            .zip(sd_data)
+            .map(|(v, s)| v + s * gaussian(&mut rng))
+            .collect();
+        let ev: Vec<(FitEvaluation, Vec<f64>)> = evals
+            .iter()
+            .map(|(e, means)| {
+                let m = means
+                    .iter()
+                    .zip(sd_mean)
+                    .map(|(x, s)| x + s * gaussian(&mut rng))
+                    .collect();
+                (*e, m)
+            })
+            .collect();
+        if let Some((m, _, _)) =
+            Surrogate::fit(&ev, centre).and_then(|sg| sg.minimum(&y, w, lo, hi))
+        {
+            found.push(m);
+        }
+    }
+    if found.len() * 2 < BOOTSTRAP_DRAWS {
+        return None;
+    }
+    found.sort_by(f64::total_cmp);
+    Some(0.5 * (quantile_sorted(&found, 0.841_344_7) - quantile_sorted(&found, 0.158_655_3)))
 }
 
 /// The fit's surrogate: per fitted point, the simulated mean as a polynomial in the magnitude
@@ -2046,18 +2146,17 @@ impl Surrogate {
     }
 
     /// chi^2 of the surrogate's means at magnitude `m` against the fitted points.
-    fn chi2(&self, st: &State<'_>, w: &[f64], m: f64) -> f64 {
-        st.fit_idx
-            .iter()
+    fn chi2(&self, yd: &[f64], w: &[f64], m: f64) -> f64 {
+        yd.iter()
             .zip(&self.coef)
             .zip(w)
-            .map(|((&i, c), w)| w * (st.pts[i].value - (c[0] + c[1] * m + c[2] * m * m)).powi(2))
+            .map(|((v, c), w)| w * (v - (c[0] + c[1] * m + c[2] * m * m)).powi(2))
             .sum()
     }
 
     /// (magnitude, chi^2, std from the curvature) of the surrogate's minimum over the span it
     /// was fitted on, widened by a quarter of it each way, inside the valid range.
-    fn minimum(&self, st: &State<'_>, w: &[f64], lo: f64, hi: f64) -> Option<(f64, f64, f64)> {
+    fn minimum(&self, yd: &[f64], w: &[f64], lo: f64, hi: f64) -> Option<(f64, f64, f64)> {
         let span = self.span.1 - self.span.0;
         let (a, b) = (
             (self.span.0 - 0.25 * span).max(lo),
@@ -2070,7 +2169,7 @@ impl Surrogate {
         let mut best = (a, f64::INFINITY);
         for k in 0..=GRID {
             let m = a + (b - a) * k as f64 / GRID as f64;
-            let c = self.chi2(st, w, m);
+            let c = self.chi2(yd, w, m);
             if c < best.1 {
                 best = (m, c);
             }
@@ -2081,20 +2180,20 @@ impl Surrogate {
         let g = 0.618_033_988_749_895;
         for _ in 0..60 {
             let (p, q) = (x1 - g * (x1 - x0), x0 + g * (x1 - x0));
-            if self.chi2(st, w, p) < self.chi2(st, w, q) {
+            if self.chi2(yd, w, p) < self.chi2(yd, w, q) {
                 x1 = q;
             } else {
                 x0 = p;
             }
         }
         let golden = 0.5 * (x0 + x1);
-        let at_golden = self.chi2(st, w, golden);
+        let at_golden = self.chi2(yd, w, golden);
         let (m, c) = if at_golden <= best.1 {
             (golden, at_golden)
         } else {
             best
         };
-        let curv = self.curvature(st, w, m, hi - lo);
+        let curv = self.curvature(yd, w, m, hi - lo);
         let sd = if curv > 0.0 {
             1.0 / curv.sqrt()
         } else {
@@ -2105,9 +2204,9 @@ impl Surrogate {
 
     /// Half the second derivative of the surrogate's chi^2 at `m` (the m^2 coefficient of
     /// its local parabola) [1/unit^2].
-    fn curvature(&self, st: &State<'_>, w: &[f64], m: f64, width: f64) -> f64 {
+    fn curvature(&self, yd: &[f64], w: &[f64], m: f64, width: f64) -> f64 {
         let d = 1e-4 * width.max(f64::MIN_POSITIVE);
-        (self.chi2(st, w, m + d) - 2.0 * self.chi2(st, w, m) + self.chi2(st, w, m - d))
+        (self.chi2(yd, w, m + d) - 2.0 * self.chi2(yd, w, m) + self.chi2(yd, w, m - d))
             / (2.0 * d * d)
     }
 
@@ -2164,4 +2263,75 @@ pub fn confidence(ranking: &[RankedEffect], null_threshold: Option<f64>) -> f64 
     let mx = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let sum: f64 = logits.iter().map(|l| (l - mx).exp()).sum();
     (0.5 * top.score - mx).exp() / sum
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Simulated magnitudes with the means of the fitted points.
+    type Evals = Vec<(FitEvaluation, Vec<f64>)>;
+
+    /// Points whose mean is a_i + b_i m exactly, simulated at `ms`, measured at m = 1 with
+    /// sd 0.5 each: (evaluations, measured values, weights, slopes).
+    fn linear_case(ms: &[f64]) -> (Evals, Vec<f64>, Vec<f64>, Vec<f64>) {
+        let n = 12;
+        let a: Vec<f64> = (0..n).map(|i| 10.0 + i as f64).collect();
+        let b: Vec<f64> = (0..n).map(|i| 2.0 + 0.1 * i as f64).collect();
+        let evals = ms
+            .iter()
+            .map(|&m| {
+                (
+                    FitEvaluation {
+                        magnitude: m,
+                        chi2: 0.0,
+                        fit_run: true,
+                    },
+                    a.iter().zip(&b).map(|(a, b)| a + b * m).collect(),
+                )
+            })
+            .collect();
+        let y = a.iter().zip(&b).map(|(a, b)| a + b).collect();
+        (evals, y, vec![4.0; n], b)
+    }
+
+    /// A linear response with exact simulated means: the bootstrap std equals the
+    /// least-squares one, 1 / sqrt(sum b_i^2 / sd^2), within 15% (200 draws estimate a sd
+    /// to about 6%).
+    #[test]
+    fn bootstrap_std_matches_least_squares_on_a_linear_response() {
+        let (evals, y, w, b) = linear_case(&[0.0, 0.5, 1.0, 1.5, 2.0]);
+        let sd = vec![0.5; y.len()];
+        let exact = 1.0 / b.iter().map(|b| b * b / 0.25).sum::<f64>().sqrt();
+        let got = bootstrap_std(
+            &evals,
+            &y,
+            &w,
+            &sd,
+            &vec![0.0; y.len()],
+            1.0,
+            (-10.0, 10.0),
+            7,
+        )
+        .unwrap();
+        assert!(
+            (got / exact - 1.0).abs() < 0.15,
+            "bootstrap {got} against {exact}"
+        );
+    }
+
+    /// Noisy simulated means widen it: two magnitudes (0 and 2, a straight-line surrogate)
+    /// whose means scatter by the data's sd put the prediction at m = 1 off by sd / sqrt(2),
+    /// so the std grows by sqrt(1 + 1/2) over the exact-means one (within 15%).
+    #[test]
+    fn bootstrap_std_counts_the_noise_of_the_simulated_means() {
+        let (evals, y, w, b) = linear_case(&[0.0, 2.0]);
+        let sd = vec![0.5; y.len()];
+        let exact = 1.5f64.sqrt() / b.iter().map(|b| b * b / 0.25).sum::<f64>().sqrt();
+        let got = bootstrap_std(&evals, &y, &w, &sd, &sd, 1.0, (-10.0, 10.0), 11).unwrap();
+        assert!(
+            (got / exact - 1.0).abs() < 0.15,
+            "bootstrap {got} against {exact}"
+        );
+    }
 }
