@@ -308,8 +308,10 @@ fn cli_knobs(names: Option<&[String]>) -> Result<Option<Vec<NumericalKnob>>, Str
         let n = n.trim();
         // The knob names as reports and the service spell them (serde's snake_case names).
         v.push(serde_json::from_value(json!(n)).map_err(|_| {
+            let allowed: Vec<&str> = NumericalKnob::ALL.iter().map(|k| k.as_str()).collect();
             format!(
-                "--knobs: unknown knob `{n}`; allowed: bin_width, particle_size, pass_length, none"
+                "--knobs: unknown knob `{n}`; allowed: {}, none",
+                allowed.join(", ")
             )
         })?);
     }
@@ -503,13 +505,10 @@ mod tests {
         assert!(e.contains("stands alone"), "{e}");
         let e = cli_knobs(Some(&names(&["particle"]))).unwrap_err();
         assert!(e.contains("unknown knob `particle`"), "{e}");
-        // Every knob parses back from the name reports print.
-        for k in [
-            NumericalKnob::BinWidth,
-            NumericalKnob::ParticleSize,
-            NumericalKnob::PassLength,
-        ] {
+        // Every knob parses back from the name reports print, and the message lists it.
+        for k in NumericalKnob::ALL {
             assert_eq!(cli_knobs(Some(&names(&[k.as_str()]))), Ok(Some(vec![k])));
+            assert!(e.contains(k.as_str()), "{e}");
         }
     }
 }

@@ -42,6 +42,13 @@ pub enum NumericalKnob {
 }
 
 impl NumericalKnob {
+    /// Every knob, in declaration order.
+    pub const ALL: [NumericalKnob; 3] = [
+        NumericalKnob::BinWidth,
+        NumericalKnob::ParticleSize,
+        NumericalKnob::PassLength,
+    ];
+
     /// Name as reports print it.
     pub fn as_str(self) -> &'static str {
         match self {
