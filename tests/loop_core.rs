@@ -921,10 +921,10 @@ fn the_fit_sigma_uses_the_scatter_at_the_fitted_magnitude() {
             })
             .sum();
         let expected = 1.0 / info.sqrt();
-        let ratio = f.effect.std / f.inflation / expected;
+        let curvature_sd = 1.0 / f.curvature.sqrt();
+        let ratio = curvature_sd / expected;
         println!(
-            "  curvature sigma {:.4} against {expected:.4} expected (x{ratio:.2})",
-            f.effect.std / f.inflation
+            "  curvature sigma {curvature_sd:.4} against {expected:.4} expected (x{ratio:.2})"
         );
         assert!(
             (0.67..=1.5).contains(&ratio),

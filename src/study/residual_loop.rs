@@ -420,7 +420,8 @@ pub struct FittedEffect {
     pub magnitude: f64,
     /// Unit.
     pub unit: &'static str,
-    /// Standard uncertainty of the magnitude (delta chi^2 = 1, inflated), in `unit`.
+    /// Standard uncertainty of the magnitude, in `unit`: sqrt(chi^2/dof) (when above 1)
+    /// times the larger of the curvature's (delta chi^2 = 1) and the bootstrap's.
     pub std: f64,
     /// Relative likelihood of this effect among the candidates and the null [0, 1].
     pub confidence: f64,
@@ -431,7 +432,8 @@ pub struct FittedEffect {
 pub struct FitEvaluation {
     /// Magnitude.
     pub magnitude: f64,
-    /// chi^2 over the fitted points at that magnitude (baseline weights).
+    /// chi^2 over the fitted points at that magnitude (the weights at the fit, see
+    /// [`FitResult`]).
     pub chi2: f64,
     /// Whether it was run for the fit (false: the baseline or a signature probe).
     pub fit_run: bool,
@@ -818,18 +820,21 @@ fn collect_rows(
     Ok(m)
 }
 
-/// The between-seed scatter of each observable pooled over `rows` of `stats`
+/// The between-seed scatter of each observable pooled over `rows` of every map in `stats`
 /// ([`ScatterModel::pool`]); an observable without values there is left out.
 fn pool_scatter(
     observables: &[Observable],
     rows: &[usize],
-    stats: &HashMap<usize, RowStats>,
+    stats: &[&HashMap<usize, RowStats>],
 ) -> Vec<(Observable, ScatterModel)> {
     let mut out = Vec::new();
     for &o in observables {
-        let (means, sds): (Vec<f64>, Vec<f64>) = rows
+        let (means, sds): (Vec<f64>, Vec<f64>) = stats
             .iter()
-            .filter_map(|r| stats.get(r).and_then(|s| s[obs_index(o)]))
+            .flat_map(|st| {
+                rows.iter()
+                    .filter_map(|r| st.get(r).and_then(|s| s[obs_index(o)]))
+            })
             .unzip();
         if !means.is_empty() {
             out.push((o, ScatterModel::pool(&means, &sds)));
@@ -938,7 +943,7 @@ pub fn run_loop<S: Simulator + ?Sized>(
         .map_err(|m| LoopError::Simulator(format!("baseline run failed: {m}")))?;
 
     // Pooled scatter per observable, from the fitted rows only.
-    let scatter = pool_scatter(&observables, &fit_rows, &base_fit);
+    let scatter = pool_scatter(&observables, &fit_rows, &[&base_fit]);
     let sd_model = |o: Observable, mean: f64| -> f64 {
         scatter
             .iter()
@@ -1276,7 +1281,7 @@ pub fn run_loop<S: Simulator + ?Sized>(
     // the fitted rows of the rerun only: the held-out rows take no part in it.
     let scatter_after = after_all
         .as_ref()
-        .map(|a| pool_scatter(&observables, &fit_rows, a))
+        .map(|a| pool_scatter(&observables, &fit_rows, &[a]))
         .unwrap_or_default();
     let sigma_after_of = |p: &Pt, mean: f64| -> f64 {
         let m = scatter_after
@@ -1771,9 +1776,10 @@ impl State<'_> {
         }
     }
 
-    /// One run's between-seed sd at each fitted point, pooled from the fit runs (`stats`, one
-    /// map per run) and taken at the surrogate's means at `m`; None when the fit ran on fewer
-    /// than two seeds or left no usable scatter.
+    /// One run's between-seed sd at each fitted point, pooled over all the fit's own runs
+    /// (`stats`, one map per run; they lie around the fitted magnitude) and taken at the
+    /// surrogate's means at `m`; None when the fit ran on fewer than two seeds or left no
+    /// usable scatter.
     fn run_sd_at_fit(
         &self,
         observables: &[Observable],
@@ -1784,21 +1790,9 @@ impl State<'_> {
         if self.trace_seeds.len() < 2 || stats.is_empty() {
             return None;
         }
-        let rows = self.fit_rows();
         let sg = Surrogate::fit(evals, m)?;
-        let scatter: Vec<(Observable, ScatterModel)> = observables
-            .iter()
-            .filter_map(|&o| {
-                let (means, sds): (Vec<f64>, Vec<f64>) = stats
-                    .iter()
-                    .flat_map(|st| {
-                        rows.iter()
-                            .filter_map(move |r| st.get(r).and_then(|s| s[obs_index(o)]))
-                    })
-                    .unzip();
-                (!means.is_empty()).then(|| (o, ScatterModel::pool(&means, &sds)))
-            })
-            .collect();
+        let maps: Vec<&HashMap<usize, RowStats>> = stats.iter().collect();
+        let scatter = pool_scatter(observables, &self.fit_rows(), &maps);
         let sd: Vec<f64> = self
             .fit_idx
             .iter()
@@ -1967,14 +1961,11 @@ impl State<'_> {
                     .collect(),
             ),
         };
-        for (e, y) in evals.iter_mut() {
-            e.chi2 = self
-                .fit_idx
-                .iter()
-                .zip(y.iter())
-                .zip(w)
-                .map(|((&i, m), w)| w * (self.pts[i].value - m).powi(2))
-                .sum();
+        if w_at_fit.is_some() {
+            for (e, y) in evals.iter_mut() {
+                let r: Vec<f64> = yd.iter().zip(y.iter()).map(|(v, m)| v - m).collect();
+                e.chi2 = chi2(&r, w);
+            }
         }
         let Some((m_hat, chi2_min, _)) = estimate(&evals, centre, w) else {
             return Err(format!(
@@ -2015,7 +2006,7 @@ impl State<'_> {
             (lo, hi),
             self.opts.null_seed ^ 0xb007,
         );
-        let std = (inflation / curvature.sqrt()).max(std_bootstrap.unwrap_or(0.0));
+        let std = inflation * (1.0 / curvature.sqrt()).max(std_bootstrap.unwrap_or(0.0));
         let at_bound = m_hat <= lo + 1e-9 * width || m_hat >= hi - 1e-9 * width;
         let mut evaluations: Vec<FitEvaluation> = evals.into_iter().map(|(e, _)| e).collect();
         evaluations.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
@@ -2045,8 +2036,10 @@ const BOOTSTRAP_DRAWS: usize = 200;
 /// `sd_data` and every evaluation's means with `sd_mean`, the surrogate refitted and its
 /// minimum found again, [`BOOTSTRAP_DRAWS`] times from `seed`; half the central 68% range
 /// of those minima. It widens the std where the chi^2 is flat against the noise of the
-/// simulated means, which a curvature read off one noisy surrogate can miss. None when
-/// fewer than half the draws find a minimum.
+/// simulated means, which a curvature read off one noisy surrogate can miss. Each minimum is
+/// sought where the surrogate holds (its span widened by a quarter each way, inside the
+/// valid range), so where many draws end on that window's edge the figure is a lower
+/// bound. None when fewer than half the draws find a minimum.
 #[allow(clippy::too_many_arguments)]
 fn bootstrap_std(
     evals: &[(FitEvaluation, Vec<f64>)],
@@ -2155,9 +2148,9 @@ impl Surrogate {
     /// chi^2 of the surrogate's means at magnitude `m` against the fitted points.
     fn chi2(&self, yd: &[f64], w: &[f64], m: f64) -> f64 {
         yd.iter()
-            .zip(&self.coef)
             .zip(w)
-            .map(|((v, c), w)| w * (v - (c[0] + c[1] * m + c[2] * m * m)).powi(2))
+            .enumerate()
+            .map(|(k, (v, w))| w * (v - self.mean(k, m)).powi(2))
             .sum()
     }
 
@@ -2329,16 +2322,20 @@ mod tests {
 
     /// Noisy simulated means widen it: two magnitudes (0 and 2, a straight-line surrogate)
     /// whose means scatter by the data's sd put the prediction at m = 1 off by sd / sqrt(2),
-    /// so the std grows by sqrt(1 + 1/2) over the exact-means one (within 15%).
+    /// so the std grows by sqrt(1 + 1/2) over the one with exact means on the same draws
+    /// (within 10%).
     #[test]
     fn bootstrap_std_counts_the_noise_of_the_simulated_means() {
-        let (evals, y, w, b) = linear_case(&[0.0, 2.0]);
+        let (evals, y, w, _) = linear_case(&[0.0, 2.0]);
         let sd = vec![0.5; y.len()];
-        let exact = 1.5f64.sqrt() / b.iter().map(|b| b * b / 0.25).sum::<f64>().sqrt();
-        let got = bootstrap_std(&evals, &y, &w, &sd, &sd, 1.0, (-10.0, 10.0), 11).unwrap();
+        let zero = vec![0.0; y.len()];
+        let exact = bootstrap_std(&evals, &y, &w, &sd, &zero, 1.0, (-10.0, 10.0), 11).unwrap();
+        let noisy = bootstrap_std(&evals, &y, &w, &sd, &sd, 1.0, (-10.0, 10.0), 11).unwrap();
+        let ratio = noisy / exact / 1.5f64.sqrt();
         assert!(
-            (got / exact - 1.0).abs() < 0.15,
-            "bootstrap {got} against {exact}"
+            (ratio - 1.0).abs() < 0.1,
+            "noisy / exact = {} x sqrt(1.5)",
+            ratio
         );
     }
 }

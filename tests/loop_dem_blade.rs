@@ -1,0 +1,166 @@
+//! The measured-data loop on real DEM runs, on a flat-blade bin: a 60 deg rake blade as wide
+//! as a bin periodic across travel (0.3 x 0.06 m, balls of radius 4-6 mm, 50 mm deep, about
+//! 880 balls, 0.15 m of travel after a 40 mm entry, passes of 50 mm); 4 depths of 15-36 mm x
+//! 0.3 and 0.9 m/s, draft and vertical force. One run's draft scatters by 4-6% between
+//! packings here, against about 70% on the small tine of `tests/loop_dem.rs`.
+//!
+//! Measurements, not part of the suite (about 9 minutes on 2 cores for the four loop cases):
+//! `cargo test --release --test loop_dem_blade -- --ignored --nocapture --test-threads 1`.
+//! The README quotes what they printed. The data and the loop: see `tests/loop_harness`.
+
+mod loop_harness;
+
+use loop_harness::Bin;
+use serde_json::{Value, json};
+use soilbin::study::dem_simulator::DemSimulator;
+use soilbin::study::effects::EffectName;
+use soilbin::study::measured::Observable;
+use soilbin::study::residual_loop::{EffectSetting, RunRequest, Simulator, Verdict};
+use std::sync::{Mutex, MutexGuard, OnceLock};
+
+/// The effects the loop is told to try: those a blade can show (`rolling_slip` needs a
+/// rolling tool; `cohesion` and `depth_gradient` need bonds, which this bed has not).
+const BLADE: Bin = Bin {
+    name: "blade",
+    base,
+    depths: &[0.015, 0.022, 0.029, 0.036],
+    speeds: &[0.3, 0.9],
+    observables: &[Observable::Draft, Observable::Vertical],
+    tried: &[
+        EffectName::OffsetAngle,
+        EffectName::ContactDamping,
+        EffectName::RollingResistance,
+        EffectName::ToolAdhesion,
+    ],
+    tool: "flat blade 60 mm wide, rake 60 deg (test)",
+};
+
+fn base() -> Value {
+    json!({
+        "name": "loop test: blade bin",
+        "seed": 1,
+        "soil": {"packing": {"kind": "bed", "radius_m": {"min": 0.004, "max": 0.006}, "depth_m": 0.05},
+                 "kn_n_m": 1e4, "ks_n_m": 1e4, "mu": 0.5},
+        "contact": {"dashpot": {"kind": "critical", "beta_n": 0.3}},
+        "container": {"lo_m": [0, 0, 0], "hi_m": [0.3, 0.06, 0.3],
+                      "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.42}},
+        "periodic": {"y": true, "lo_m": [0, 0, 0], "hi_m": [0.3, 0.06, 0.3]},
+        "tools": [{"name": "blade", "preset": {"kind": "blade",
+            "blade": {"width_m": 0.06, "rake_deg": 60, "thickness_m": 0.01, "length_m": 0.1},
+            "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.04, "pass_length_m": 0.05, "travel_m": 0.15}}],
+        "run": {}
+    })
+}
+
+fn sim() -> MutexGuard<'static, DemSimulator> {
+    static SIM: OnceLock<Mutex<DemSimulator>> = OnceLock::new();
+    BLADE.sim(&SIM)
+}
+
+/// Null data (noise only, on unseen seeds): `nothing_to_explain` on 5 of 5 noise draws.
+#[test]
+#[ignore = "a measurement: about 2 minutes"]
+fn blade_null_data_have_nothing_to_explain() {
+    let mut sim = sim();
+    let c = BLADE.clean(&mut sim, None, None);
+    let verdicts: Vec<Verdict> = (0..5u64)
+        .map(|draw| BLADE.run(&mut sim, &BLADE.data(&c, 500 + draw)).verdict)
+        .collect();
+    assert!(
+        verdicts.iter().all(|v| *v == Verdict::NothingToExplain),
+        "null verdicts {verdicts:?}"
+    );
+}
+
+/// One undeclared effect, its noise drawn afresh with the magnitude.
+fn recover(name: EffectName, range: (f64, f64), salt: u64) {
+    let mut sim = sim();
+    BLADE.recover(&mut sim, name, range, salt, |s| {
+        100 + salt + 1000 * (s % 1000)
+    });
+}
+
+#[test]
+#[ignore = "a measurement: about 2 minutes"]
+fn blade_undeclared_offset_angle_is_named() {
+    recover(EffectName::OffsetAngle, (8.0, 14.0), 11);
+}
+
+#[test]
+#[ignore = "a measurement: about 2 minutes"]
+fn blade_undeclared_rolling_resistance_is_named() {
+    recover(EffectName::RollingResistance, (0.1, 0.16), 37);
+}
+
+/// Named at 2-5 kPa (its fit is loose there: see the README); at 8-14 kPa contact damping
+/// was ranked first instead (one trial).
+#[test]
+#[ignore = "a measurement: about 2 minutes"]
+fn blade_undeclared_tool_adhesion_is_named() {
+    recover(EffectName::ToolAdhesion, (2000.0, 5000.0), 23);
+}
+
+/// The scatter between packings against the magnitude of rolling resistance: per magnitude,
+/// one run's relative sd of the draft and the sd of the vertical force over 6 packings a row
+/// (the loop's seeds 1-3 and 3 unseen ones), root mean square over the rows; and the mean
+/// draft over the baseline's. Prints only.
+#[test]
+#[ignore = "a measurement: about 4 minutes"]
+fn blade_scatter_against_rolling_resistance() {
+    let mut sim = sim();
+    let conds = BLADE.conditions();
+    for m in [0.0, 0.07, 0.147, 0.22] {
+        let effect = (m > 0.0).then_some(EffectSetting {
+            name: EffectName::RollingResistance,
+            magnitude: m,
+        });
+        let reqs: Vec<RunRequest> = conds
+            .iter()
+            .enumerate()
+            .flat_map(|(row, c)| {
+                [1, 2, 3, 7000, 7001, 7002]
+                    .into_iter()
+                    .map(move |s| RunRequest {
+                        row,
+                        condition: *c,
+                        observables: BLADE.observables.to_vec(),
+                        effect,
+                        seed: s + if s >= 7000 { 3 * row as u64 } else { 0 },
+                        numerics: None,
+                    })
+            })
+            .collect();
+        let runs = sim.simulate(&reqs);
+        let (mut rel2, mut vert2, mut mean) = (0.0, 0.0, 0.0);
+        for row in runs.chunks(6) {
+            let d: Vec<f64> = row
+                .iter()
+                .map(|r| r.as_ref().expect("run").get(Observable::Draft).unwrap())
+                .collect();
+            let v: Vec<f64> = row
+                .iter()
+                .map(|r| r.as_ref().expect("run").get(Observable::Vertical).unwrap())
+                .collect();
+            let (md, sd) = mean_sd(&d);
+            rel2 += (sd / md).powi(2);
+            vert2 += mean_sd(&v).1.powi(2);
+            mean += md;
+        }
+        let n = conds.len() as f64;
+        eprintln!(
+            "mu_r {m}: draft sd {:.1}% of the mean, vertical sd {:.2} N, mean draft {:.3} N",
+            100.0 * (rel2 / n).sqrt(),
+            (vert2 / n).sqrt(),
+            mean / n
+        );
+    }
+}
+
+fn mean_sd(x: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    let m = x.iter().sum::<f64>() / n;
+    (
+        m,
+        (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt(),
+    )
+}

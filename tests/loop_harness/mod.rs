@@ -1,0 +1,383 @@
+//! The harness of the loop-on-DEM tests (`tests/loop_dem.rs`, `tests/loop_dem_blade.rs`):
+//! a small bin ([`Bin`]), synthetic measured data made by the engine with an effect switched
+//! on at a magnitude drawn at test time from a stated range, on packing seeds the loop never
+//! sees (7000+; each measured row the mean of [`REPLICATES`] beds), plus 3% noise, and the
+//! loop run on them. One [`DemSimulator`] (and its memo) per bin is shared by every case of a
+//! test binary, so the base runs and the signatures are computed once.
+//!
+//! The magnitude draws: `SOILBIN_TEST_DRAW_SEED` fixes them (the seed in use is printed);
+//! without it they come from the clock.
+
+#![allow(dead_code)] // each test binary uses its own part of the harness
+
+use serde_json::Value;
+use soilbin::scenario::rng::Rng;
+use soilbin::study::dem_simulator::{DemOptions, DemSimulator, observed_from_summary};
+use soilbin::study::effects::EffectName;
+use soilbin::study::measured::{self, Condition, Depth, MeasuredData, Observable};
+use soilbin::study::residual_loop::{
+    EffectSetting, LoopOptions, LoopOutcome, Observed, RunRequest, Simulator, run_loop,
+};
+use soilbin::study::sweep::set_path;
+use std::sync::{Mutex, MutexGuard};
+
+/// Relative noise added to the synthetic measurements [-].
+pub const NOISE: f64 = 0.03;
+/// First packing seed of the synthetic measurements (the loop uses 1, 2, 3).
+pub const UNSEEN_SEED_BASE: u64 = 7000;
+/// Replicate beds per measured row: a soil bin's measured force is the mean of replicate
+/// runs, each on its own unseen packing seed.
+pub const REPLICATES: u64 = 3;
+
+/// A small soil bin the loop is tested on.
+pub struct Bin {
+    /// Short name (cache folder, messages).
+    pub name: &'static str,
+    /// The base scenario.
+    pub base: fn() -> Value,
+    /// Working depths [m].
+    pub depths: &'static [f64],
+    /// Travel speeds [m/s].
+    pub speeds: &'static [f64],
+    /// Forces measured, in column order.
+    pub observables: &'static [Observable],
+    /// The effects the loop is told to try.
+    pub tried: &'static [EffectName],
+    /// The tool, for the data's sidecar.
+    pub tool: &'static str,
+}
+
+impl Bin {
+    /// The bin's shared simulator (built on first use, knobs off: no adequacy check).
+    pub fn sim(
+        &self,
+        cell: &'static std::sync::OnceLock<Mutex<DemSimulator>>,
+    ) -> MutexGuard<'static, DemSimulator> {
+        cell.get_or_init(|| {
+            let cache = std::env::temp_dir().join(format!(
+                "soilbin-loop-{}-{}",
+                self.name,
+                std::process::id()
+            ));
+            let mut o = DemOptions::new(cache);
+            o.threads = 0;
+            o.knobs = Some(Vec::new());
+            o.verbose = std::env::var_os("SOILBIN_TEST_VERBOSE").is_some();
+            Mutex::new(
+                DemSimulator::new((self.base)(), std::path::Path::new("."), o).expect("valid base"),
+            )
+        })
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The measured rows' conditions: every depth at every speed.
+    pub fn conditions(&self) -> Vec<Condition> {
+        self.depths
+            .iter()
+            .flat_map(|&d| {
+                self.speeds.iter().map(move |&v| Condition {
+                    depth: Depth::At { depth_m: d },
+                    speed_m_s: Some(v),
+                    offset_deg: None,
+                })
+            })
+            .collect()
+    }
+
+    /// The forces of a run, in `observables` order [N].
+    fn forces(&self, o: &Observed) -> Vec<f64> {
+        self.observables
+            .iter()
+            .map(|&ob| o.get(ob).expect("every force is observed"))
+            .collect()
+    }
+
+    /// Clean synthetic forces per row, each the mean over [`REPLICATES`] unseen seeds: with
+    /// `effect`, or with the base's tool changed by `worn` (a path and value).
+    pub fn clean(
+        &self,
+        sim: &mut DemSimulator,
+        effect: Option<EffectSetting>,
+        worn: Option<(&str, Value)>,
+    ) -> Vec<Vec<f64>> {
+        let reqs: Vec<RunRequest> = self
+            .conditions()
+            .into_iter()
+            .enumerate()
+            .flat_map(|(row, condition)| {
+                (0..REPLICATES).map(move |k| RunRequest {
+                    row,
+                    condition,
+                    observables: self.observables.to_vec(),
+                    effect,
+                    seed: UNSEEN_SEED_BASE + REPLICATES * row as u64 + k,
+                    numerics: None,
+                })
+            })
+            .collect();
+        let runs: Vec<Vec<f64>> = match worn {
+            None => sim
+                .simulate(&reqs)
+                .into_iter()
+                .map(|r| self.forces(&r.expect("synthetic run")))
+                .collect(),
+            Some((path, v)) => {
+                let jobs: Vec<(Value, Value)> = reqs
+                    .iter()
+                    .map(|r| {
+                        let (mut a, mut b) = sim.scenarios_for(r).expect("scenario");
+                        set_path(&mut a, path, v.clone()).expect("worn path");
+                        set_path(&mut b, path, v.clone()).expect("worn path");
+                        (a, b)
+                    })
+                    .collect();
+                sim.run_scenarios(&jobs)
+                    .into_iter()
+                    .zip(&reqs)
+                    .map(|(s, r)| {
+                        self.forces(
+                            &observed_from_summary(
+                                &s.expect("worn run"),
+                                &r.condition,
+                                self.observables,
+                            )
+                            .expect("forces"),
+                        )
+                    })
+                    .collect()
+            }
+        };
+        runs.chunks(REPLICATES as usize)
+            .map(|rs| {
+                let mut m = vec![0.0; self.observables.len()];
+                for f in rs {
+                    for (k, x) in f.iter().enumerate() {
+                        m[k] += x / REPLICATES as f64;
+                    }
+                }
+                m
+            })
+            .collect()
+    }
+
+    /// Measured data: `clean` plus 3% noise from `noise_seed`. The vertical and lateral
+    /// forces can be near zero, so every force of a row gets noise (and an sd column) of 3%
+    /// of the row's largest force, rather than an sd of almost nothing.
+    pub fn data(&self, clean: &[Vec<f64>], noise_seed: u64) -> MeasuredData {
+        let mut rng = Rng::new(noise_seed);
+        let mut header = vec!["depth_m".to_string(), "speed_m_s".to_string()];
+        let mut units = vec![
+            "\"depth_m\": \"m\"".to_string(),
+            "\"speed_m_s\": \"m/s\"".to_string(),
+        ];
+        let mut sds = Vec::new();
+        let sd_text = r#"{"method": "synthetic", "text": "3% of the row's largest noise-free force: the generator's own noise sd"}"#;
+        for o in self.observables {
+            header.push(o.column().into());
+            header.push(o.sd_column().into());
+            units.push(format!(
+                "\"{}\": \"N\", \"{}\": \"N\"",
+                o.column(),
+                o.sd_column()
+            ));
+            sds.push(format!("\"{}\": {sd_text}", o.sd_column()));
+        }
+        let mut csv = header.join(",") + "\n";
+        for (c, f) in self.conditions().iter().zip(clean) {
+            let sd = NOISE * f.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            csv += &format!(
+                "{},{}",
+                c.depth.representative_m(),
+                c.speed_m_s.unwrap_or(0.0)
+            );
+            for x in f {
+                csv += &format!(",{},{sd}", x + sd * gaussian(&mut rng));
+            }
+            csv += "\n";
+        }
+        let sidecar = format!(
+            r#"{{"tool": "{}", "soil": "DEM bin (test)", "units": {{{}}},
+            "source": "tests/loop_harness: means of 3 DEM runs per row on packing seeds 7000+, plus 3% noise",
+            "sd": {{{}}}}}"#,
+            self.tool,
+            units.join(", "),
+            sds.join(", ")
+        );
+        measured::parse("synthetic.csv", &csv, "synthetic.json", &sidecar)
+            .unwrap_or_else(|e| panic!("synthetic data invalid: {e}"))
+    }
+
+    /// The loop's options: seeds 1-3, a fit of at most 6 runs, this bin's effects.
+    pub fn options(&self) -> LoopOptions {
+        LoopOptions {
+            seeds: vec![1, 2, 3],
+            trace_seeds: None,
+            max_fit_evaluations: 6,
+            effects: Some(self.tried.to_vec()),
+            ..LoopOptions::default()
+        }
+    }
+
+    /// The loop on `d`, its verdict, ranking and skips printed.
+    pub fn run(&self, sim: &mut DemSimulator, d: &MeasuredData) -> LoopOutcome {
+        let t = std::time::Instant::now();
+        let o = run_loop(sim, d, &self.options()).unwrap_or_else(|e| panic!("loop failed: {e}"));
+        eprintln!(
+            "loop: verdict {} ({}), effect {:?}, {} runs requested, {} DEM runs so far, {:.1} s",
+            o.verdict.as_str(),
+            o.reason,
+            o.effect,
+            o.runs,
+            sim.runs_executed(),
+            t.elapsed().as_secs_f64()
+        );
+        for r in &o.ranking {
+            eprintln!(
+                "  ranked {}: score {:.2}, amplitude {:.3}, p_null {:.3}, response {:.1} sd, \
+                 nonlinearity {:.2}, cos with the top {:.3}",
+                r.name,
+                r.score,
+                r.amplitude,
+                r.p_null,
+                r.response_ratio,
+                r.nonlinearity,
+                r.cos_with_top
+            );
+        }
+        for s in &o.skipped {
+            eprintln!("  skipped {}: {:?}", s.name, s.why);
+        }
+        o
+    }
+}
+
+/// A standard normal deviate (Box-Muller from two uniforms in (0, 1]).
+pub fn gaussian(rng: &mut Rng) -> f64 {
+    let u1 = 1.0 - rng.uniform();
+    let u2 = rng.uniform();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+/// The seed of this run's magnitude draws: `SOILBIN_TEST_DRAW_SEED`, or the clock.
+pub fn draw_seed() -> u64 {
+    std::env::var("SOILBIN_TEST_DRAW_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as u64)
+                .unwrap_or(1)
+        })
+}
+
+/// What one recovery case found.
+pub struct Recovery {
+    /// The magnitude drawn.
+    pub truth: f64,
+    /// The loop's outcome.
+    pub outcome: LoopOutcome,
+    /// (fitted magnitude, stated std) when something was fitted.
+    pub fit: Option<(f64, f64)>,
+}
+
+impl Bin {
+    /// One undeclared effect at a magnitude drawn from `range` (draw seed xor `salt`), data
+    /// noise from `noise_seed(draw seed)`: asserts that the loop ranks it first among the effects tried,
+    /// beating the 99th percentile of the best-of-K null, with no other candidate doing so
+    /// (the runner-up margin), and prints the fit against the truth and the held-out RMSE
+    /// against the noise actually added there.
+    pub fn recover(
+        &self,
+        sim: &mut DemSimulator,
+        name: EffectName,
+        range: (f64, f64),
+        salt: u64,
+        noise_seed: impl Fn(u64) -> u64,
+    ) -> Recovery {
+        let seed = draw_seed();
+        let mut rng = Rng::new(seed ^ salt);
+        let truth = range.0 + (range.1 - range.0) * rng.uniform();
+        eprintln!(
+            "{}: true magnitude {truth:.4} drawn from {range:?} (SOILBIN_TEST_DRAW_SEED={seed} repeats it)",
+            name.as_str(),
+        );
+        let setting = EffectSetting {
+            name,
+            magnitude: truth,
+        };
+        let c = self.clean(sim, Some(setting), None);
+        let o = self.run(sim, &self.data(&c, noise_seed(seed)));
+        let top = o.ranking.first().unwrap_or_else(|| {
+            panic!(
+                "{}: nothing ranked: verdict {} ({})",
+                name.as_str(),
+                o.verdict.as_str(),
+                o.reason
+            )
+        });
+        assert_eq!(top.name, name, "the wrong effect was ranked first");
+        assert!(
+            top.passes_null,
+            "{} does not beat the best-of-K null (p = {})",
+            name.as_str(),
+            top.p_null
+        );
+        assert!(
+            o.ranking.iter().skip(1).all(|r| !r.passes_null)
+                || o.margin.observed.is_some_and(|m| m >= o.margin.required),
+            "another candidate ties with {}: {:?}",
+            name.as_str(),
+            o.ranking
+                .iter()
+                .map(|r| (r.name.as_str(), r.score))
+                .collect::<Vec<_>>()
+        );
+        let held: Vec<usize> = (0..o.points.len())
+            .filter(|&k| o.points[k].held_out)
+            .collect();
+        let rms = |f: &dyn Fn(usize) -> Option<f64>| -> Option<f64> {
+            let v: Option<Vec<f64>> = held.iter().map(|&k| f(k)).collect();
+            v.map(|v| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt())
+        };
+        let before = rms(&|k| Some(o.points[k].measured - o.points[k].simulated_before));
+        let after = rms(&|k| {
+            o.points[k]
+                .simulated_after
+                .map(|a| o.points[k].measured - a)
+        });
+        // The noise actually added at the held-out points: measured minus the noise-free means.
+        let noise = rms(&|k| {
+            let p = &o.points[k];
+            let j = self.observables.iter().position(|x| *x == p.observable)?;
+            Some(p.measured - c[p.row][j])
+        });
+        let fit = o.fit.as_ref().map(|f| (f.effect.magnitude, f.effect.std));
+        match &o.fit {
+            Some(f) => eprintln!(
+                "{}: fitted {:.4} +- {:.4} (true {truth:.4}, {:.1} stated sigmas off; curvature \
+                 std {:.4}, bootstrap {:?}); verdict {}; held-out RMSE {before:.4?} N before, \
+                 {after:.4?} N after, noise RMS {noise:.4?} N",
+                name.as_str(),
+                f.effect.magnitude,
+                f.effect.std,
+                (f.effect.magnitude - truth).abs() / f.effect.std,
+                f.inflation / f.curvature.sqrt(),
+                f.std_bootstrap,
+                o.verdict.as_str()
+            ),
+            None => eprintln!(
+                "{}: no fit: verdict {} ({})",
+                name.as_str(),
+                o.verdict.as_str(),
+                o.reason
+            ),
+        }
+        Recovery {
+            truth,
+            outcome: o,
+            fit,
+        }
+    }
+}
