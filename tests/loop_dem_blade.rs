@@ -4,9 +4,10 @@
 //! 0.3 and 0.9 m/s, draft and vertical force. One run's draft scatters by 4-6% between
 //! packings here, against about 70% on the small tine of `tests/loop_dem.rs`.
 //!
-//! Measurements, not part of the suite (about 9 minutes on 2 cores for the four loop cases):
+//! Measurements, not part of the suite (about 9 minutes on 2 cores for the four loop cases,
+//! about 3 more for the scatter table):
 //! `cargo test --release --test loop_dem_blade -- --ignored --nocapture --test-threads 1`.
-//! The README quotes what they printed. The data and the loop: see `tests/loop_harness`.
+//! The README quotes what these cases printed. The data and the loop: see `tests/loop_harness`.
 
 mod loop_harness;
 
@@ -14,6 +15,7 @@ use loop_harness::Bin;
 use serde_json::{Value, json};
 use soilbin::study::dem_simulator::DemSimulator;
 use soilbin::study::effects::EffectName;
+use soilbin::study::loop_stats::mean_sd;
 use soilbin::study::measured::Observable;
 use soilbin::study::residual_loop::{EffectSetting, RunRequest, Simulator, Verdict};
 use std::sync::{Mutex, MutexGuard, OnceLock};
@@ -102,13 +104,15 @@ fn blade_undeclared_tool_adhesion_is_named() {
 
 /// The scatter between packings against the magnitude of rolling resistance: per magnitude,
 /// one run's relative sd of the draft and the sd of the vertical force over 6 packings a row
-/// (the loop's seeds 1-3 and 3 unseen ones), root mean square over the rows; and the mean
-/// draft over the baseline's. Prints only.
+/// (the loop's seeds 1-3 and 3 unseen ones), root mean square over the rows, and the mean
+/// draft. Asserts what the README states: both sds grow with the magnitude, by at least 1.3
+/// times from mu_r 0 to 0.147 (measured: 4.0% to 6.7%, 0.34 to 0.83 N).
 #[test]
 #[ignore = "a measurement: about 4 minutes"]
 fn blade_scatter_against_rolling_resistance() {
     let mut sim = sim();
     let conds = BLADE.conditions();
+    let mut table = Vec::new();
     for m in [0.0, 0.07, 0.147, 0.22] {
         let effect = (m > 0.0).then_some(EffectSetting {
             name: EffectName::RollingResistance,
@@ -147,20 +151,14 @@ fn blade_scatter_against_rolling_resistance() {
             mean += md;
         }
         let n = conds.len() as f64;
+        let (rel, vert) = ((rel2 / n).sqrt(), (vert2 / n).sqrt());
         eprintln!(
-            "mu_r {m}: draft sd {:.1}% of the mean, vertical sd {:.2} N, mean draft {:.3} N",
-            100.0 * (rel2 / n).sqrt(),
-            (vert2 / n).sqrt(),
+            "mu_r {m}: draft sd {:.1}% of the mean, vertical sd {vert:.2} N, mean draft {:.3} N",
+            100.0 * rel,
             mean / n
         );
+        table.push((rel, vert));
     }
-}
-
-fn mean_sd(x: &[f64]) -> (f64, f64) {
-    let n = x.len() as f64;
-    let m = x.iter().sum::<f64>() / n;
-    (
-        m,
-        (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt(),
-    )
+    assert!(table[2].0 >= 1.3 * table[0].0, "draft scatter {table:?}");
+    assert!(table[2].1 >= 1.3 * table[0].1, "vertical scatter {table:?}");
 }

@@ -57,7 +57,7 @@ fn calibration_body() -> Value {
     })
 }
 
-/// The loop tests' blade bin (tests/loop_dem.rs): 0.25 x 0.1 m, radius 5-8 mm, about 600
+/// A small walled blade bin: 0.25 x 0.1 m, radius 5-8 mm, about 600
 /// balls, 80 mm of travel.
 fn tiny_blade_bin(travel_m: f64) -> Value {
     json!({

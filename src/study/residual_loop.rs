@@ -14,8 +14,8 @@
 //! (pooled per observable, see [`ScatterModel`]): the measurement is one more realisation of
 //! a bed, and the simulated mean over n seeds carries sd_model^2 / n of its own. Detection
 //! (the gate, the signatures, the null) takes sd_model from the baseline runs; the fit takes
-//! it from its own runs at the fitted magnitude, since an effect can change the scatter as
-//! well as the mean.
+//! it from its own runs around the fitted magnitude, since an effect can change the scatter
+//! as well as the mean.
 
 use super::effects::{Applicability, DataShape, Effect, EffectName, catalogue};
 use super::loop_stats::{
@@ -455,8 +455,8 @@ pub struct FitResult {
     /// sqrt(chi2_min / dof) when above 1, else 1: the std's inflation.
     pub inflation: f64,
     /// The std by parametric bootstrap of the measured values and the simulated means (None:
-    /// too few draws found a minimum); the stated std is the larger of this and the inflated
-    /// curvature's.
+    /// too few draws found a minimum); the stated std is `inflation` times the larger of this
+    /// and the curvature's.
     pub std_bootstrap: Option<f64>,
     /// Whether the minimum sits at the valid range's bound.
     pub at_bound: bool,
@@ -1938,7 +1938,7 @@ impl State<'_> {
             .iter()
             .map(|&i| self.pts[i].sd.unwrap_or(0.0))
             .collect();
-        let w_at_fit: Option<(Vec<f64>, Vec<f64>)> = estimate(&evals, centre, self.w_fit)
+        let at_fit: Option<(Vec<f64>, Vec<f64>)> = estimate(&evals, centre, self.w_fit)
             .and_then(|(m0, _, _)| self.run_sd_at_fit(&observables, &fit_stats, &evals, m0))
             .map(|sd_run| {
                 let w: Vec<f64> = sd_meas
@@ -1949,18 +1949,19 @@ impl State<'_> {
                 (w, sd_run)
             })
             .filter(|(w, _)| w.iter().all(|x: &f64| x.is_finite() && *x > 0.0));
-        let (w, sd_run): (&[f64], Vec<f64>) = match &w_at_fit {
-            Some((w, sd)) => (w, sd.clone()),
+        let (w_at_fit, sd_run) = match at_fit {
+            Some((w, sd)) => (Some(w), sd),
             // The baseline's: sigma^2 = sd_meas^2 + sd_run^2 (1 + 1/n).
             None => (
-                self.w_fit,
+                None,
                 self.w_fit
                     .iter()
                     .zip(&sd_meas)
                     .map(|(w, a)| ((1.0 / w - a * a).max(0.0) / mf2).sqrt())
-                    .collect(),
+                    .collect::<Vec<f64>>(),
             ),
         };
+        let w: &[f64] = w_at_fit.as_deref().unwrap_or(self.w_fit);
         if w_at_fit.is_some() {
             for (e, y) in evals.iter_mut() {
                 let r: Vec<f64> = yd.iter().zip(y.iter()).map(|(v, m)| v - m).collect();
@@ -2297,7 +2298,7 @@ mod tests {
 
     /// A linear response with exact simulated means: the bootstrap std equals the
     /// least-squares one, 1 / sqrt(sum b_i^2 / sd^2), within 15% (200 draws estimate a sd
-    /// to about 6%).
+    /// to about 7%).
     #[test]
     fn bootstrap_std_matches_least_squares_on_a_linear_response() {
         let (evals, y, w, b) = linear_case(&[0.0, 0.5, 1.0, 1.5, 2.0]);

@@ -14,6 +14,7 @@ use serde_json::Value;
 use soilbin::scenario::rng::Rng;
 use soilbin::study::dem_simulator::{DemOptions, DemSimulator, observed_from_summary};
 use soilbin::study::effects::EffectName;
+use soilbin::study::loop_stats::gaussian;
 use soilbin::study::measured::{self, Condition, Depth, MeasuredData, Observable};
 use soilbin::study::residual_loop::{
     EffectSetting, LoopOptions, LoopOutcome, Observed, RunRequest, Simulator, run_loop,
@@ -250,13 +251,6 @@ impl Bin {
         }
         o
     }
-}
-
-/// A standard normal deviate (Box-Muller from two uniforms in (0, 1]).
-pub fn gaussian(rng: &mut Rng) -> f64 {
-    let u1 = 1.0 - rng.uniform();
-    let u2 = rng.uniform();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
 /// The seed of this run's magnitude draws: `SOILBIN_TEST_DRAW_SEED`, or the clock.
