@@ -250,9 +250,10 @@ pub fn bench_command(
         world.balls.len()
     );
     println!(
-        "step0_ball_ball_contacts={contacts} pairs_listed={} bonds={}",
+        "step0_ball_ball_contacts={contacts} pairs_listed={} bonds={} wall_candidates={}",
         world.pairs.len(),
-        world.bonds.len()
+        world.bonds.len(),
+        world.tool_list.cands.len()
     );
     // The first build and force evaluation stay outside the timer.
     pool.install(|| world.prime());
@@ -262,6 +263,8 @@ pub fn bench_command(
     let secs = t0.elapsed().as_secs_f64();
     let ke = world.balls.kinetic_energy();
     println!("kinetic_energy_j={ke:.6e} (after {steps} steps)");
+    // The full state, bit for bit: the same on any thread count.
+    println!("state_hash={:016x}", world.state_hash());
     println!(
         "neighbour_builds={} tool_candidate_builds={} loop_time_s={secs:.4}",
         world.rebuilds, world.tool_rebuilds

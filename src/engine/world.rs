@@ -647,15 +647,16 @@ impl World {
                     // The sums start afresh for this step's force evaluation.
                     fo[k] = DVec3::ZERO;
                     to[k] = DVec3::ZERO;
-                    pos[k] += v * dt;
+                    let x = pos[k] + v * dt;
+                    pos[k] = x;
                     vel[k] = v;
                     if E {
                         wg += iv.mass * g.dot(v) * dt;
                     }
-                    let d2 = (pos[k] - xb[i]).length_squared();
+                    let d2 = (x - xb[i]).length_squared();
                     maxd2 = maxd2.max(d2);
                     if tools_move {
-                        maxt2 = maxt2.max((pos[k] - xt[i]).length_squared());
+                        maxt2 = maxt2.max((x - xt[i]).length_squared());
                     }
                     bad |= !d2.is_finite();
                 }
@@ -900,17 +901,21 @@ impl World {
                     }
                     fo[k] = f;
                     to[k] = t;
+                    // Work on registers and store once (no reload of a value just stored).
+                    let (mut v, mut w) = (vel[k], om[k]);
                     if kick {
-                        vel[k] += f * (h * iv.inv_mass);
-                        om[k] += t * (h * iv.inv_inertia);
+                        v += f * (h * iv.inv_mass);
+                        w += t * (h * iv.inv_inertia);
+                        vel[k] = v;
+                        om[k] = w;
                     }
                     if E && alpha > 0.0 {
                         // SAFETY: ball i is this task's.
-                        unsafe { *damp.at(i) = -(fd.dot(vel[k]) + td.dot(om[k])) * dt };
+                        unsafe { *damp.at(i) = -(fd.dot(v) + td.dot(w)) * dt };
                     }
-                    let v2 = vel[k].length_squared();
+                    let v2 = v.length_squared();
                     vmax2 = vmax2.max(v2);
-                    bad |= !(v2.is_finite() && om[k].is_finite());
+                    bad |= !(v2.is_finite() && w.is_finite());
                 }
                 (vmax2, bad)
             })
