@@ -6,7 +6,7 @@ use super::contact::{ContactConstants, ContactHistory, ContactMotion, linear_con
 use super::geometry::{MAX_PART_CONTACTS, PointSet, SurfacePoint, select_contacts};
 use super::math::PlaneRotation;
 use super::params::ContactLaw;
-use super::tool::{Pose, Shape, Tool};
+use super::tool::{Pose, Shape, Tool, ToolPart};
 use glam::DVec3;
 use rayon::prelude::*;
 
@@ -251,19 +251,52 @@ pub fn tool_interaction<const ENERGY: bool>(
     let gap = part.material.adhesion.map(|a| a.rupture_gap).unwrap_or(0.0);
     let reach = r + gap;
     let y = pose.to_body(x);
+    if let Shape::Plane(p) = &part.shape {
+        // A plane touches at one point at most: no point sets, no copies of the history.
+        let hit = p.closest(y, reach);
+        if ENERGY {
+            *energy = ToolEnergy::default();
+        }
+        let mut slot = ToolSlot::default();
+        let Some(sp) = hit else {
+            if st.len != 0 {
+                st.len = 0;
+            }
+            return slot;
+        };
+        let k = part_constants(part, ball, law);
+        let ctx = ContactContext {
+            ball,
+            pose,
+            reference,
+            law,
+            k: &k,
+            extra: adhesion_pull(part, r),
+            dt,
+        };
+        let n = pose.dir_to_world(sp.n);
+        // The old contact with the closest normal, as the general path matches.
+        let mut best = None;
+        let mut best_dot = 0.5;
+        for (kk, c) in st.c.iter().enumerate().take(st.len as usize) {
+            let dd = c.n_prev.dot(n);
+            if dd > best_dot {
+                best_dot = dd;
+                best = Some(kk);
+            }
+        }
+        let prev = best.map(|kk| st.c[kk]);
+        st.c[0] = ctx.evaluate::<ENERGY>(&sp, n, prev, &mut slot, energy);
+        st.len = 1;
+        return slot;
+    }
     let mut found = [SurfacePoint {
         p: DVec3::ZERO,
         n: DVec3::Z,
         dist: 0.0,
     }; MAX_PART_CONTACTS];
     let count = match &part.shape {
-        Shape::Plane(p) => match p.closest(y, reach) {
-            Some(sp) => {
-                found[0] = sp;
-                1
-            }
-            None => 0,
-        },
+        Shape::Plane(_) => unreachable!("planes take the path above"),
         Shape::Revolved(rv) => {
             let mut ps = PointSet::default();
             rv.closest(y, reach, &mut ps);
@@ -290,28 +323,14 @@ pub fn tool_interaction<const ENERGY: bool>(
         }
         return slot;
     }
-    let mat = ball.mat;
-    let k = ContactConstants::resolve(
-        law,
-        part.material.kn,
-        mat.kn,
-        part.material.ks,
-        mat.ks,
-        part.material.mu.min(mat.mu),
-        || mat.mass,
-        || r,
-    );
-    let extra = match part.material.adhesion {
-        Some(a) => -a.stress * std::f64::consts::PI * r * r,
-        None => 0.0,
-    };
+    let k = part_constants(part, ball, law);
     let ctx = ContactContext {
         ball,
         pose,
         reference,
         law,
         k: &k,
-        extra,
+        extra: adhesion_pull(part, r),
         dt,
     };
     let old_len = st.len as usize;
@@ -341,6 +360,32 @@ pub fn tool_interaction<const ENERGY: bool>(
     }
     st.len = len as u8;
     slot
+}
+
+/// The contact constants of a ball with a tool part (the part is side A).
+#[inline(always)]
+fn part_constants(part: &ToolPart, ball: &BallState, law: &ContactLaw) -> ContactConstants {
+    let mat = ball.mat;
+    ContactConstants::resolve(
+        law,
+        part.material.kn,
+        mat.kn,
+        part.material.ks,
+        mat.ks,
+        part.material.mu.min(mat.mu),
+        || mat.mass,
+        || ball.radius,
+    )
+}
+
+/// Adhesion's pull on a ball of radius `r` [m], as a normal force added to the spring's [N]
+/// (0 without adhesion).
+#[inline(always)]
+fn adhesion_pull(part: &ToolPart, r: f64) -> f64 {
+    match part.material.adhesion {
+        Some(a) => -a.stress * std::f64::consts::PI * r * r,
+        None => 0.0,
+    }
 }
 
 /// What every contact of one ball with one part shares.
