@@ -499,3 +499,37 @@ fn benchmark_bed_kinetic_energy_matches_liggghts() {
         "KE after 1000 steps {ke1000:.4e} J vs 1.42e-4 J"
     );
 }
+
+/// The canonical bed's whole state after 300 steps, bit for bit, plain and with every contact
+/// bonded, as this physics version computes it. A speed-up must leave these unchanged; a
+/// deliberate change of the physics bumps `PHYSICS_VERSION` (which also keys the bed cache)
+/// and records the new hashes here.
+#[test]
+fn the_canonical_bed_state_is_pinned_bit_for_bit_for_this_physics_version() {
+    assert_eq!(
+        soilbin::engine::PHYSICS_VERSION,
+        2,
+        "the physics changed: record the new hashes below"
+    );
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/bed.data");
+    for (bonded, want) in [
+        (false, 0x0b14_ba4b_df8d_3917u64),
+        (true, 0x8725_f8b1_3fac_77e8),
+    ] {
+        let sc = soilbin::cli::bench_scenario(&path, 300, bonded);
+        let built = soilbin::scenario::build_world(&sc, std::path::Path::new("."))
+            .expect("bench scenario builds");
+        let mut world = built.world;
+        if let Some(b) = &built.bonds {
+            soilbin::scenario::build::install_bonds(&mut world, b);
+        }
+        world.prime();
+        world.run(300).unwrap();
+        assert_eq!(
+            world.state_hash(),
+            want,
+            "bonded = {bonded}: the state after 300 steps is {:016x}",
+            world.state_hash()
+        );
+    }
+}
