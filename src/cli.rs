@@ -250,7 +250,7 @@ pub fn bench_command(
         world.balls.len()
     );
     println!(
-        "step0_ball_ball_contacts={contacts} pairs_listed={} bonds={} wall_candidates={}",
+        "step0_ball_ball_contacts={contacts} pairs_listed={} bonds={} tool_candidates={}",
         world.pairs.len(),
         world.bonds.len(),
         world.tool_list.cands.len()

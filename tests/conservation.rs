@@ -500,7 +500,7 @@ fn benchmark_bed_kinetic_energy_matches_liggghts() {
     );
 }
 
-/// The canonical bed's whole state after 300 steps, bit for bit, plain and with every contact
+/// The canonical bed's state after 300 steps, bit for bit, plain and with every contact
 /// bonded, as this physics version computes it. A speed-up must leave these unchanged; a
 /// deliberate change of the physics bumps `PHYSICS_VERSION` (which also keys the bed cache)
 /// and records the new hashes here.
@@ -532,4 +532,160 @@ fn the_canonical_bed_state_is_pinned_bit_for_bit_for_this_physics_version() {
             world.state_hash()
         );
     }
+}
+
+/// FNV-1a over 64-bit words: the bits of the figures a pinned run compares.
+fn fnv(words: impl IntoIterator<Item = u64>) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for w in words {
+        for b in w.to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// The paths the canonical bed does not take, pinned bit for bit the same way: energy
+/// tracking, local damping, critical-ratio dashpots, rolling resistance, adhesive plane walls
+/// and a moving mesh blade (1500 steps). Besides the state hash, the energy ledger and every
+/// ball's moment sum, which the state hash leaves out.
+#[test]
+fn a_damped_adhesive_tool_run_is_pinned_bit_for_bit_for_this_physics_version() {
+    assert_eq!(
+        soilbin::engine::PHYSICS_VERSION,
+        2,
+        "the physics changed: record the new hashes below"
+    );
+    let mut rng = Rng(21);
+    let r = 0.01;
+    let (lx, ly) = (0.3, 0.2);
+    let specs = lattice(
+        &mut rng,
+        [14, 9, 3],
+        DVec3::splat(r + 5e-4),
+        2.1 * r,
+        (0.9 * r, r),
+        1e-4,
+        1e4,
+        0.5,
+    );
+    let (bv, bt) = soilbin::scenario::build::box_mesh(
+        DVec3::new(-0.011, 0.5 * ly, 0.045),
+        DVec3::new(0.02, 0.1, 0.1),
+        DQuat::IDENTITY,
+    );
+    let blade = tool(
+        "blade",
+        vec![part(
+            "blade",
+            Shape::Mesh(TriMesh::new(bv, bt, 0.02)),
+            TOOL_K,
+            TOOL_K,
+            0.4,
+        )],
+        Motion {
+            velocity: DVec3::new(0.8, 0.0, 0.0),
+            ..Motion::fixed()
+        },
+    );
+    let mut walls = container(lx, ly, TOOL_K, 0.4);
+    for p in walls.parts.iter_mut() {
+        p.material.adhesion = Some(Adhesion {
+            stress: 3000.0,
+            rupture_gap: 2e-4,
+        });
+    }
+    let mut w = World::new(
+        SimParams {
+            local_damping: 0.3,
+            law: ContactLaw {
+                dashpot: Dashpot::Critical {
+                    beta_n: 0.3,
+                    beta_s: 0.1,
+                },
+                mode: DashpotMode::NoTension,
+                rolling_mu: 0.05,
+            },
+            track_energy: true,
+            ..Default::default()
+        },
+        &specs,
+        vec![walls, blade],
+        None,
+    )
+    .unwrap();
+    w.run(1500).unwrap();
+    let e = w.energy;
+    let ledger = fnv([
+        e.work_tools,
+        e.work_gravity,
+        e.slip,
+        e.dashpot,
+        e.local_damping,
+    ]
+    .map(f64::to_bits));
+    let torques = fnv(w
+        .balls
+        .torque
+        .iter()
+        .flat_map(|t| t.to_array().map(f64::to_bits)));
+    let got = (w.state_hash(), ledger, torques);
+    // Every path it pins is in use at the end: the blade and the adhesive walls touch, and
+    // slip, dashpots and local damping have dissipated.
+    let wall_contacts: u32 = w.part_loads[0].iter().map(|l| l.contacts).sum();
+    assert!(
+        w.part_loads[1][0].contacts > 0 && wall_contacts > 0,
+        "blade {} and wall {wall_contacts} contacts",
+        w.part_loads[1][0].contacts
+    );
+    assert!(
+        e.slip > 0.0 && e.dashpot > 0.0 && e.local_damping > 0.0,
+        "{e:?}"
+    );
+    assert_eq!(
+        got,
+        (
+            0x892f_7c50_2977_ccd1,
+            0xcead_5975_3fbf_6d0e,
+            0x0f4f_484b_28fd_08d1
+        ),
+        "state, ledger and moments after 1500 steps: {:016x} {:016x} {:016x}",
+        got.0,
+        got.1,
+        got.2
+    );
+}
+
+/// Bug: on a processor without AVX2 (or not x86-64) the pair pass evaluated a bed's pairs one
+/// by one in list order, while the SIMD lanes take touching and bonded pairs in separate groups
+/// of four, so once new unbonded contacts mixed with bonded ones the sums were added in another
+/// order and a bonded bed's state differed in its last bits from one machine to the other.
+/// Both paths now fill the same groups; the canonical bed, every contact bonded, 300 steps
+/// (new contacts form meanwhile), gives the same state either way.
+#[test]
+fn a_bonded_bed_without_simd_lanes_gets_the_same_state_bit_for_bit() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/bed.data");
+    let sc = soilbin::cli::bench_scenario(&path, 300, true);
+    let built = soilbin::scenario::build_world(&sc, std::path::Path::new("."))
+        .expect("bench scenario builds");
+    let mut lanes = built.world;
+    soilbin::scenario::build::install_bonds(&mut lanes, built.bonds.as_ref().expect("bonds"));
+    let mut general = lanes.clone();
+    general.set_simd_lanes(false);
+    for w in [&mut lanes, &mut general] {
+        w.prime();
+        w.run(300).unwrap();
+    }
+    let unbonded = (0..lanes.pairs.len())
+        .filter(|&k| {
+            lanes.pair_overlap(k) > 0.0 && lanes.pairs.bond[k] == soilbin::engine::neighbor::NO_BOND
+        })
+        .count();
+    assert!(unbonded > 0, "no unbonded contact formed");
+    println!("{unbonded} touching pairs without a bond after 300 steps");
+    assert_eq!(
+        general.state_hash(),
+        lanes.state_hash(),
+        "the general pair path departs from the lanes"
+    );
 }

@@ -177,6 +177,8 @@ pub struct World {
     pub tool_rebuilds: u64,
     primed: bool,
     needs_build: bool,
+    /// Whether the pair pass may use the SIMD lanes (where the processor has them).
+    lanes: bool,
     /// Largest squared ball speed and whether any velocity or spin was not finite, from
     /// the last force evaluation.
     last_speed: (f64, bool),
@@ -284,6 +286,7 @@ impl World {
             tool_rebuilds: 0,
             primed: false,
             needs_build: true,
+            lanes: true,
             last_speed: (0.0, false),
         };
         w.tool_reach = w.compute_tool_reach();
@@ -318,6 +321,12 @@ impl World {
                 r
             })
             .collect()
+    }
+
+    /// Allow (the default) or forbid the pair pass's SIMD lanes. The lanes compute the same
+    /// numbers as the general path, bit for bit; forbidding them is for checking that.
+    pub fn set_simd_lanes(&mut self, allowed: bool) {
+        self.lanes = allowed;
     }
 
     /// Force a neighbour build before the next force evaluation (after moving balls or
@@ -777,7 +786,7 @@ impl World {
             uniform: self.uniform_material,
             has_bonds: !self.bonds.is_empty(),
         };
-        let simd = cpu_has_avx2();
+        let simd = self.lanes && cpu_has_avx2();
         let block = self.block.max(1);
         let nblocks = nb.div_ceil(block);
         let mut broken: Vec<Vec<(u32, BreakMode, u32)>> = Vec::new();
@@ -1029,8 +1038,11 @@ impl World {
         }
     }
 
-    /// A hash of the full state: positions, velocities, spins, contact and bond history,
-    /// broken bonds, tool forces and time. Equal hashes mean bitwise-equal states.
+    /// A hash (FNV-1a, 64 bits) of the state: time and step, positions, velocities, spins and
+    /// force sums, the pairs with their contact history, the bonds with their loads and
+    /// breaks, the tool contacts' shear and normals, and the tool loads. The moment sums and
+    /// the energy ledger are not in it. Different hashes mean different states; equal hashes
+    /// mean equal states but for a collision (about 2^-64).
     pub fn state_hash(&self) -> u64 {
         let mut h = Fnv::new();
         h.f(self.time);
@@ -1211,20 +1223,44 @@ impl PairPass<'_> {
         }
     }
 
-    /// Four pairs through the general path (no lane path on this architecture).
-    #[cfg(not(target_arch = "x86_64"))]
+    /// Four pairs, one after the other, through the general path.
     #[inline(always)]
-    fn group(&self, ks: &[u32; LANE_W], _bonded: bool, out: &mut Vec<(u32, BreakMode, u32)>) {
+    fn group_general(&self, ks: &[u32; LANE_W], out: &mut Vec<(u32, BreakMode, u32)>) {
         for &k in ks {
             self.scalar_pair::<false>(k as usize, out);
         }
     }
 
-    /// Four pairs through the lane path (the general path when a lane needs it). Only
-    /// called from code compiled with AVX2, on a processor that has it.
+    /// Four pairs: through the lane path with `LANES` (the general path when a lane needs
+    /// it), otherwise through the general path. Either way their sums are added in lane order,
+    /// so both give the same state bit for bit.
+    #[cfg(not(target_arch = "x86_64"))]
+    #[inline(always)]
+    fn group<const LANES: bool>(
+        &self,
+        ks: &[u32; LANE_W],
+        _bonded: bool,
+        out: &mut Vec<(u32, BreakMode, u32)>,
+    ) {
+        self.group_general(ks, out);
+    }
+
+    /// Four pairs: through the lane path with `LANES` (the general path when a lane needs
+    /// it), otherwise through the general path. Either way their sums are added in lane order,
+    /// so both give the same state bit for bit. `LANES` only in code compiled with AVX2, on a
+    /// processor that has it.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    fn group(&self, ks: &[u32; LANE_W], bonded: bool, out: &mut Vec<(u32, BreakMode, u32)>) {
+    fn group<const LANES: bool>(
+        &self,
+        ks: &[u32; LANE_W],
+        bonded: bool,
+        out: &mut Vec<(u32, BreakMode, u32)>,
+    ) {
+        if !LANES {
+            self.group_general(ks, out);
+            return;
+        }
         let b = self.balls;
         // Build each lane vector from its four values at once (no store-to-load stalls).
         let kk = ks.map(|k| k as usize);
@@ -1345,9 +1381,7 @@ impl PairPass<'_> {
             BondIn::default()
         };
         let Some(o) = pairs4(&inp, bonded.then_some(&bin), &self.law, self.dt) else {
-            for &k in ks {
-                self.scalar_pair::<false>(k as usize, out);
-            }
+            self.group_general(ks, out);
             return;
         };
         let g3 = |v: &V| {
@@ -1403,12 +1437,11 @@ impl PairPass<'_> {
         let mut out = Vec::new();
         let p0 = self.pairs.start[b0] as usize;
         let p1 = self.pairs.start[b1] as usize;
-        let lanes_ok = LANES
-            && cfg!(target_arch = "x86_64")
-            && !E
-            && self.law.rolling_mu == 0.0
-            && self.contact_bond.is_none();
-        if !lanes_ok {
+        // The pairs the lanes can take go in groups of four, in the order the groups fill up,
+        // whether or not the lanes are used, so that the sums come out the same on processors
+        // with and without them.
+        let grouped = !E && self.law.rolling_mu == 0.0 && self.contact_bond.is_none();
+        if !grouped {
             for k in p0..p1 {
                 self.scalar_pair::<E>(k, &mut out);
             }
@@ -1448,14 +1481,14 @@ impl PairPass<'_> {
                     bonded[nbd] = k as u32;
                     nbd += 1;
                     if nbd == LANE_W {
-                        self.group(&bonded, true, &mut out);
+                        self.group::<LANES>(&bonded, true, &mut out);
                         nbd = 0;
                     }
                 } else if d2 < sum_r * sum_r {
                     plain[np] = k as u32;
                     np += 1;
                     if np == LANE_W {
-                        self.group(&plain, false, &mut out);
+                        self.group::<LANES>(&plain, false, &mut out);
                         np = 0;
                     }
                 } else {
