@@ -154,10 +154,11 @@ impl CellGrid {
         }
     }
 
-    /// Calls `f(j, centre_j, radius_j, shift)` for every ball in the 27 cells around ball
-    /// `b`'s cell.
+    /// Calls `f(j, centre_j, radius_j, shift)` for every ball j > b in the 27 cells around
+    /// ball `b`'s cell. A cell holds its balls in ascending order, so it is read from the top
+    /// down to the first ball at or below b.
     #[inline]
-    fn for_neighbours(&self, b: usize, mut f: impl FnMut(u32, DVec3, f64, DVec3)) {
+    fn for_later_neighbours(&self, b: usize, mut f: impl FnMut(u32, DVec3, f64, DVec3)) {
         let c = self.cell_of[b] as usize;
         let cx = (c % self.dims[0]) as isize;
         let cy = ((c / self.dims[0]) % self.dims[1]) as isize;
@@ -180,7 +181,10 @@ impl CellGrid {
                     let cell = (z as usize * self.dims[1] + y) * self.dims[0] + x;
                     let shift = DVec3::new(sx, sy, 0.0);
                     let (a, e) = (self.start[cell] as usize, self.start[cell + 1] as usize);
-                    for (&j, &(xj, rj)) in self.items[a..e].iter().zip(&self.packed[a..e]) {
+                    for (&j, &(xj, rj)) in self.items[a..e].iter().zip(&self.packed[a..e]).rev() {
+                        if j as usize <= b {
+                            break;
+                        }
                         f(j, xj, rj, shift);
                     }
                 }
@@ -255,13 +259,11 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
                 cand.clear();
                 let xi = inp.pos[i];
                 let ri = inp.radius[i];
-                grid.for_neighbours(i, |j, xj, rj, shift| {
-                    if (j as usize) > i {
-                        let d = xj + shift - xi;
-                        let cut = ri + rj + inp.skin;
-                        if d.length_squared() < cut * cut {
-                            cand.push((j, shift));
-                        }
+                grid.for_later_neighbours(i, |j, xj, rj, shift| {
+                    let d = xj + shift - xi;
+                    let cut = ri + rj + inp.skin;
+                    if d.length_squared() < cut * cut {
+                        cand.push((j, shift));
                     }
                 });
                 cand.sort_unstable_by_key(|c| c.0);
