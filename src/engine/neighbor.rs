@@ -234,11 +234,14 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
     let grid = CellGrid::build(inp.pos, inp.radius, 2.0 * rmax + inp.skin, inp.pbc);
     let periodic = inp.pbc.is_some();
 
+    /// Marks a pair new to the list in `Chunk::from`.
+    const NEW: u32 = u32::MAX;
     struct Chunk {
         counts: Vec<u32>,
         j: Vec<u32>,
         shift: Vec<DVec3>,
-        state: Vec<PairState>,
+        /// The pair's index in the old list (its history is carried over), or NEW.
+        from: Vec<u32>,
         bond: Vec<u32>,
     }
     let chunks: Vec<Chunk> = (0..n.div_ceil(BUILD_CHUNK))
@@ -250,7 +253,7 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
                 counts: Vec::with_capacity(hi - lo),
                 j: Vec::new(),
                 shift: Vec::new(),
-                state: Vec::new(),
+                from: Vec::new(),
                 bond: Vec::new(),
             };
             let mut cand: Vec<(u32, DVec3)> = Vec::new();
@@ -301,10 +304,10 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
                     while o < o1 && old.j[o] < j {
                         o += 1;
                     }
-                    let st = if o < o1 && old.j[o] == j {
-                        old.state[o]
+                    let from = if o < o1 && old.j[o] == j {
+                        o as u32
                     } else {
-                        PairState::default()
+                        NEW
                     };
                     while bk < bonds_here.len() && bonds_here[bk].0 < j {
                         bk += 1;
@@ -318,7 +321,7 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
                     if periodic {
                         out.shift.push(shift);
                     }
-                    out.state.push(st);
+                    out.from.push(from);
                     out.bond.push(bond);
                 }
                 out.counts.push(cand.len() as u32);
@@ -349,10 +352,20 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
         }
         pl.j.extend_from_slice(&c.j);
         pl.shift.extend_from_slice(&c.shift);
-        pl.state.extend_from_slice(&c.state);
+        // The history is copied once, from the old list.
+        pl.state.extend(c.from.iter().map(|&o| {
+            if o == NEW {
+                PairState::default()
+            } else {
+                old.state[o as usize]
+            }
+        }));
+        pl.active.extend(
+            c.from
+                .iter()
+                .map(|&o| u8::from(o != NEW && old.state[o as usize].n_prev != DVec3::ZERO)),
+        );
         pl.bond.extend_from_slice(&c.bond);
-        pl.active
-            .extend(c.state.iter().map(|s| u8::from(s.n_prev != DVec3::ZERO)));
     }
     pl
 }
