@@ -275,17 +275,8 @@ pub fn tool_interaction<const ENERGY: bool>(
             dt,
         };
         let n = pose.dir_to_world(sp.n);
-        // The old contact with the closest normal, as the general path matches.
-        let mut best = None;
-        let mut best_dot = 0.5;
-        for (kk, c) in st.c.iter().enumerate().take(st.len as usize) {
-            let dd = c.n_prev.dot(n);
-            if dd > best_dot {
-                best_dot = dd;
-                best = Some(kk);
-            }
-        }
-        let prev = best.map(|kk| st.c[kk]);
+        let prev = closest_old(&st.c[..st.len as usize], &[false; MAX_PART_CONTACTS], n)
+            .map(|kk| st.c[kk]);
         st.c[0] = ctx.evaluate::<ENERGY>(&sp, n, prev, &mut slot, energy);
         st.len = 1;
         return slot;
@@ -341,17 +332,7 @@ pub fn tool_interaction<const ENERGY: bool>(
     let mut len = 0usize;
     for sp in &found[..count] {
         let n = pose.dir_to_world(sp.n);
-        // Match to the old contact with the closest normal (carries shear across triangles).
-        let mut best = None;
-        let mut best_dot = 0.5;
-        for (kk, was_used) in used.iter().enumerate().take(old_len) {
-            let dd = old[kk].n_prev.dot(n);
-            if !*was_used && dd > best_dot {
-                best_dot = dd;
-                best = Some(kk);
-            }
-        }
-        let prev = best.map(|kk| {
+        let prev = closest_old(&old[..old_len], &used, n).map(|kk| {
             used[kk] = true;
             old[kk]
         });
@@ -360,6 +341,23 @@ pub fn tool_interaction<const ENERGY: bool>(
     }
     st.len = len as u8;
     slot
+}
+
+/// The old contact to continue at a point with world normal `n`: the one not yet `taken` whose
+/// normal is closest to `n`, if their dot product exceeds 0.5 (the first of equals). This is
+/// what carries the shear history from triangle to triangle.
+#[inline(always)]
+fn closest_old(old: &[PartContact], taken: &[bool], n: DVec3) -> Option<usize> {
+    let mut best = None;
+    let mut best_dot = 0.5;
+    for (kk, (c, &was_taken)) in old.iter().zip(taken).enumerate() {
+        let dd = c.n_prev.dot(n);
+        if !was_taken && dd > best_dot {
+            best_dot = dd;
+            best = Some(kk);
+        }
+    }
+    best
 }
 
 /// The contact constants of a ball with a tool part (the part is side A).

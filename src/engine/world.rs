@@ -1233,23 +1233,8 @@ impl PairPass<'_> {
 
     /// Four pairs: through the lane path with `LANES` (the general path when a lane needs
     /// it), otherwise through the general path. Either way their sums are added in lane order,
-    /// so both give the same state bit for bit.
-    #[cfg(not(target_arch = "x86_64"))]
-    #[inline(always)]
-    fn group<const LANES: bool>(
-        &self,
-        ks: &[u32; LANE_W],
-        _bonded: bool,
-        out: &mut Vec<(u32, BreakMode, u32)>,
-    ) {
-        self.group_general(ks, out);
-    }
-
-    /// Four pairs: through the lane path with `LANES` (the general path when a lane needs
-    /// it), otherwise through the general path. Either way their sums are added in lane order,
     /// so both give the same state bit for bit. `LANES` only in code compiled with AVX2, on a
     /// processor that has it.
-    #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     fn group<const LANES: bool>(
         &self,
@@ -1257,10 +1242,19 @@ impl PairPass<'_> {
         bonded: bool,
         out: &mut Vec<(u32, BreakMode, u32)>,
     ) {
-        if !LANES {
-            self.group_general(ks, out);
+        #[cfg(target_arch = "x86_64")]
+        if LANES {
+            self.group_lanes(ks, bonded, out);
             return;
         }
+        let _ = bonded;
+        self.group_general(ks, out);
+    }
+
+    /// Four pairs through the lane path (the general path when a lane needs it).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn group_lanes(&self, ks: &[u32; LANE_W], bonded: bool, out: &mut Vec<(u32, BreakMode, u32)>) {
         let b = self.balls;
         // Build each lane vector from its four values at once (no store-to-load stalls).
         let kk = ks.map(|k| k as usize);
