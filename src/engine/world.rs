@@ -38,6 +38,7 @@ use super::tool_contacts::{
 };
 use glam::DVec3;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Balls per parallel work unit.
 const BALL_CHUNK: usize = 1024;
@@ -106,6 +107,43 @@ impl std::fmt::Display for ConfigError {
 }
 
 impl std::error::Error for ConfigError {}
+
+/// A barrier for the threads of one broadcast: it spins a little, then yields, so that a
+/// machine with more busy threads than cores still makes progress.
+struct SpinBarrier {
+    threads: usize,
+    arrived: AtomicUsize,
+    generation: AtomicUsize,
+}
+
+impl SpinBarrier {
+    fn new(threads: usize) -> Self {
+        Self {
+            threads,
+            arrived: AtomicUsize::new(0),
+            generation: AtomicUsize::new(0),
+        }
+    }
+
+    /// Wait until all threads have arrived; what each wrote before is then seen by all.
+    fn wait(&self) {
+        let start = self.generation.load(Ordering::Acquire);
+        if self.arrived.fetch_add(1, Ordering::AcqRel) + 1 == self.threads {
+            self.arrived.store(0, Ordering::Relaxed);
+            self.generation.fetch_add(1, Ordering::Release);
+            return;
+        }
+        let mut spins = 0u32;
+        while self.generation.load(Ordering::Acquire) == start {
+            if spins < 256 {
+                std::hint::spin_loop();
+                spins += 1;
+            } else {
+                std::thread::yield_now();
+            }
+        }
+    }
+}
 
 #[derive(Clone, Copy)]
 struct SyncPtr<T>(*mut T);
@@ -745,6 +783,10 @@ impl World {
         if E && self.diss.len() != np {
             self.diss.resize(np, PairDissipation::default());
         }
+        if E && self.tool_energy.len() != self.tool_list.cands.len() {
+            self.tool_energy
+                .resize(self.tool_list.cands.len(), ToolEnergy::default());
+        }
         // 4. Pairs.
         // Pair forces are added straight into the balls' sums. Blocks of `block` balls are
         // done in PHASES phases, block b in phase b % PHASES: a pair's second ball lies at
@@ -766,6 +808,8 @@ impl World {
         let dp = SyncPtr(self.diss.as_mut_ptr());
         let fo = SyncPtr(self.balls.force.as_mut_ptr());
         let to = SyncPtr(self.balls.torque.as_mut_ptr());
+        let vel = SyncPtr(self.balls.vel.as_mut_ptr());
+        let om = SyncPtr(self.balls.omega.as_mut_ptr());
         let pairs = &self.pairs;
         let balls = &self.balls;
         let periodic = !pairs.shift.is_empty();
@@ -789,20 +833,168 @@ impl World {
         let simd = self.lanes && cpu_has_avx2();
         let block = self.block.max(1);
         let nblocks = nb.div_ceil(block);
-        let mut broken: Vec<Vec<(u32, BreakMode, u32)>> = Vec::new();
-        for phase in 0..PHASES {
-            let blocks: Vec<usize> = (phase..nblocks).step_by(PHASES).collect();
-            let part: Vec<Vec<(u32, BreakMode, u32)>> = blocks
-                .into_par_iter()
-                .map(|blk| {
-                    let b0 = blk * block;
-                    let b1 = (b0 + block).min(nb);
-                    pass.run::<E>(b0, b1, simd)
-                })
-                .collect();
-            broken.extend(part);
+        // Each block's broken bonds and each ball chunk's (largest v^2, non-finite) go to
+        // their own slots, read afterwards in a fixed order.
+        let mut broken: Vec<Vec<(u32, BreakMode, u32)>> = vec![Vec::new(); nblocks];
+        let nchunks = nb.div_ceil(BALL_CHUNK);
+        let mut speeds: Vec<(f64, bool)> = vec![(0.0, false); nchunks];
+        let broken_at = SyncPtr(broken.as_mut_ptr());
+        let speed_at = SyncPtr(speeds.as_mut_ptr());
+        let pair_block = |blk: usize| {
+            let b0 = blk * block;
+            let b1 = (b0 + block).min(nb);
+            let out = pass.run::<E>(b0, b1, simd);
+            // SAFETY: block blk's slot is written by its task only.
+            unsafe { *broken_at.at(blk) = out };
+        };
+        // 5. Tools (inside 6).
+        let tl = &mut self.tool_list;
+        let tools = &self.tools;
+        let poses = &self.poses;
+        let refs: Vec<DVec3> = tools
+            .iter()
+            .zip(poses)
+            .map(|(t, p)| p.to_world(t.reference))
+            .collect();
+        let tris = &tl.tris;
+        let cands = &tl.cands;
+        let te = SyncPtr(self.tool_energy.as_mut_ptr());
+        let tstate = SyncPtr(tl.state.as_mut_ptr());
+        let tslot = SyncPtr(self.tool_slots.as_mut_ptr());
+        // 6. Sums, gravity, damping, second half-kick.
+        let g = self.params.gravity;
+        let alpha = self.params.local_damping;
+        let h = 0.5 * dt;
+        let tstart = &tl.ball_start;
+        let b = &self.balls;
+        let inv = &b.inv;
+        let (bpos, brad, bmat) = (&b.pos, &b.radius, &b.mat);
+        let damp = SyncPtr(self.damp_diss.as_mut_ptr());
+        let ball_chunk = |c: usize| {
+            let base = c * BALL_CHUNK;
+            let end = (base + BALL_CHUNK).min(nb);
+            let mut vmax2: f64 = 0.0;
+            let mut bad = false;
+            // Stands in for the ledger outside energy mode (never read there).
+            let mut scratch = ToolEnergy::default();
+            for i in base..end {
+                let iv = &inv[i];
+                // SAFETY: ball i belongs to chunk c, which is this task's alone; the pair
+                // pass that also wrote its sums has finished.
+                let (vel, om, fo, to) = unsafe { (vel.at(i), om.at(i), fo.at(i), to.at(i)) };
+                let mut f = *fo + g * iv.mass;
+                let mut t = *to;
+                // 5. The ball's tool contacts, with its half-step velocity.
+                let ball = BallState {
+                    pos: bpos[i],
+                    vel: *vel,
+                    omega: *om,
+                    radius: brad[i],
+                    mat: &bmat[i],
+                };
+                let c0 = tstart[i] as usize;
+                let c1 = tstart[i + 1] as usize;
+                for (off, cand) in cands[c0..c1].iter().enumerate() {
+                    let c = c0 + off;
+                    let ti = cand.tool as usize;
+                    // SAFETY: candidate c belongs to ball i, which is this task's; the
+                    // ledger exists in energy mode.
+                    let (st, energy) =
+                        unsafe { (tstate.at(c), if E { te.at(c) } else { &mut scratch }) };
+                    let s = tool_interaction::<E>(
+                        cand, st, tris, &ball, &tools[ti], &poses[ti], refs[ti], &law, dt, energy,
+                    );
+                    f += s.f;
+                    t += s.t;
+                    // SAFETY: as above.
+                    unsafe { *tslot.at(c) = s };
+                }
+                let mut fd = DVec3::ZERO;
+                let mut td = DVec3::ZERO;
+                if alpha > 0.0 {
+                    let v = *vel;
+                    let w = *om;
+                    fd = DVec3::new(
+                        -alpha * f.x.abs() * sgn0(v.x),
+                        -alpha * f.y.abs() * sgn0(v.y),
+                        -alpha * f.z.abs() * sgn0(v.z),
+                    );
+                    td = DVec3::new(
+                        -alpha * t.x.abs() * sgn0(w.x),
+                        -alpha * t.y.abs() * sgn0(w.y),
+                        -alpha * t.z.abs() * sgn0(w.z),
+                    );
+                    f += fd;
+                    t += td;
+                }
+                *fo = f;
+                *to = t;
+                // Work on registers and store once (no reload of a value just stored).
+                let (mut v, mut w) = (*vel, *om);
+                if kick {
+                    v += f * (h * iv.inv_mass);
+                    w += t * (h * iv.inv_inertia);
+                    *vel = v;
+                    *om = w;
+                }
+                if E && alpha > 0.0 {
+                    // SAFETY: ball i is this task's.
+                    unsafe { *damp.at(i) = -(fd.dot(v) + td.dot(w)) * dt };
+                }
+                let v2 = v.length_squared();
+                vmax2 = vmax2.max(v2);
+                bad |= !(v2.is_finite() && w.is_finite());
+            }
+            // SAFETY: chunk c's slot is written by its task only.
+            unsafe { *speed_at.at(c) = (vmax2, bad) };
+        };
+        let threads = rayon::current_num_threads();
+        if threads <= 1 {
+            for phase in 0..PHASES {
+                (phase..nblocks).step_by(PHASES).for_each(pair_block);
+            }
+            (0..nchunks).for_each(ball_chunk);
+        } else if rayon::current_thread_index().is_some() {
+            // Inside a pool of its own (as every run is): one region for the whole pass, its
+            // threads taking the blocks of a phase, then the ball chunks, in turn, with a
+            // barrier between the stages (the work per block is the same whoever does it).
+            let next: [AtomicUsize; PHASES + 1] = std::array::from_fn(|_| AtomicUsize::new(0));
+            let barrier = SpinBarrier::new(threads);
+            rayon::broadcast(|_| {
+                for (phase, n) in next[..PHASES].iter().enumerate() {
+                    loop {
+                        let blk = phase + PHASES * n.fetch_add(1, Ordering::Relaxed);
+                        if blk >= nblocks {
+                            break;
+                        }
+                        pair_block(blk);
+                    }
+                    barrier.wait();
+                }
+                loop {
+                    let c = next[PHASES].fetch_add(1, Ordering::Relaxed);
+                    if c >= nchunks {
+                        break;
+                    }
+                    ball_chunk(c);
+                }
+            });
+        } else {
+            for phase in 0..PHASES {
+                let blocks: Vec<usize> = (phase..nblocks).step_by(PHASES).collect();
+                blocks.into_par_iter().for_each(pair_block);
+            }
+            (0..nchunks).into_par_iter().for_each(ball_chunk);
         }
-        for (bidx, mode, k) in broken.into_iter().flatten() {
+        self.last_speed = speeds
+            .into_iter()
+            .fold((0.0, false), |a, x| (a.0.max(x.0), a.1 | x.1));
+        // Bond breaks, in block order within each phase, phase by phase.
+        let order = (0..PHASES).flat_map(|p| (p..nblocks).step_by(PHASES));
+        let broken: Vec<(u32, BreakMode, u32)> = order
+            .flat_map(|blk| std::mem::take(&mut broken[blk]))
+            .collect();
+        for (bidx, mode, k) in broken {
             let shift = self.pair_shift(k as usize);
             let bd = &mut self.bonds[bidx as usize];
             let mid = 0.5 * (self.balls.pos[bd.i as usize] + self.balls.pos[bd.j as usize] + shift);
@@ -820,118 +1012,6 @@ impl World {
             bd.mn = 0.0;
             bd.ms = DVec3::ZERO;
         }
-        // 5. Tools.
-        let tl = &mut self.tool_list;
-        let tools = &self.tools;
-        let poses = &self.poses;
-        let refs: Vec<DVec3> = tools
-            .iter()
-            .zip(poses)
-            .map(|(t, p)| p.to_world(t.reference))
-            .collect();
-        let tris = &tl.tris;
-        let cands = &tl.cands;
-        if E && self.tool_energy.len() != cands.len() {
-            self.tool_energy.resize(cands.len(), ToolEnergy::default());
-        }
-        let te = SyncPtr(self.tool_energy.as_mut_ptr());
-        let tstate = SyncPtr(tl.state.as_mut_ptr());
-        let tslot = SyncPtr(self.tool_slots.as_mut_ptr());
-        // 6. Sums, gravity, damping, second half-kick.
-        let g = self.params.gravity;
-        let alpha = self.params.local_damping;
-        let h = 0.5 * dt;
-        let tstart = &tl.ball_start;
-        let b = &mut self.balls;
-        let inv = &b.inv;
-        let (bpos, brad, bmat) = (&b.pos, &b.radius, &b.mat);
-        let damp = SyncPtr(self.damp_diss.as_mut_ptr());
-        let speeds = b
-            .vel
-            .par_chunks_mut(BALL_CHUNK)
-            .zip(b.omega.par_chunks_mut(BALL_CHUNK))
-            .zip(b.force.par_chunks_mut(BALL_CHUNK))
-            .zip(b.torque.par_chunks_mut(BALL_CHUNK))
-            .enumerate()
-            .map(|(c, (((vel, om), fo), to))| {
-                let base = c * BALL_CHUNK;
-                let mut vmax2: f64 = 0.0;
-                let mut bad = false;
-                // Stands in for the ledger outside energy mode (never read there).
-                let mut scratch = ToolEnergy::default();
-                for k in 0..vel.len() {
-                    let i = base + k;
-                    let iv = &inv[i];
-                    let mut f = fo[k] + g * iv.mass;
-                    let mut t = to[k];
-                    // 5. The ball's tool contacts, with its half-step velocity.
-                    let ball = BallState {
-                        pos: bpos[i],
-                        vel: vel[k],
-                        omega: om[k],
-                        radius: brad[i],
-                        mat: &bmat[i],
-                    };
-                    let c0 = tstart[i] as usize;
-                    let c1 = tstart[i + 1] as usize;
-                    for (off, cand) in cands[c0..c1].iter().enumerate() {
-                        let c = c0 + off;
-                        let ti = cand.tool as usize;
-                        // SAFETY: candidate c belongs to ball i, which is this task's; the
-                        // ledger exists in energy mode.
-                        let (st, energy) =
-                            unsafe { (tstate.at(c), if E { te.at(c) } else { &mut scratch }) };
-                        let s = tool_interaction::<E>(
-                            cand, st, tris, &ball, &tools[ti], &poses[ti], refs[ti], &law, dt,
-                            energy,
-                        );
-                        f += s.f;
-                        t += s.t;
-                        // SAFETY: as above.
-                        unsafe { *tslot.at(c) = s };
-                    }
-                    let mut fd = DVec3::ZERO;
-                    let mut td = DVec3::ZERO;
-                    if alpha > 0.0 {
-                        let v = vel[k];
-                        let w = om[k];
-                        fd = DVec3::new(
-                            -alpha * f.x.abs() * sgn0(v.x),
-                            -alpha * f.y.abs() * sgn0(v.y),
-                            -alpha * f.z.abs() * sgn0(v.z),
-                        );
-                        td = DVec3::new(
-                            -alpha * t.x.abs() * sgn0(w.x),
-                            -alpha * t.y.abs() * sgn0(w.y),
-                            -alpha * t.z.abs() * sgn0(w.z),
-                        );
-                        f += fd;
-                        t += td;
-                    }
-                    fo[k] = f;
-                    to[k] = t;
-                    // Work on registers and store once (no reload of a value just stored).
-                    let (mut v, mut w) = (vel[k], om[k]);
-                    if kick {
-                        v += f * (h * iv.inv_mass);
-                        w += t * (h * iv.inv_inertia);
-                        vel[k] = v;
-                        om[k] = w;
-                    }
-                    if E && alpha > 0.0 {
-                        // SAFETY: ball i is this task's.
-                        unsafe { *damp.at(i) = -(fd.dot(v) + td.dot(w)) * dt };
-                    }
-                    let v2 = v.length_squared();
-                    vmax2 = vmax2.max(v2);
-                    bad |= !(v2.is_finite() && w.is_finite());
-                }
-                (vmax2, bad)
-            })
-            .collect::<Vec<_>>();
-        self.last_speed = speeds
-            .into_iter()
-            .fold((0.0, false), |a, x| (a.0.max(x.0), a.1 | x.1));
         // 7. Tool loads and the ledger, in fixed order.
         for loads in self.part_loads.iter_mut() {
             for l in loads.iter_mut() {
