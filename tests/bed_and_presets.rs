@@ -557,3 +557,60 @@ fn a_stated_phase_with_auto_phase_on_is_refused() {
         assert_eq!(p.place(&at, 0.03).facts["phase_deg"], json!(10.0));
     }
 }
+
+/// Pinned bug: a bed poured with rolling resistance stood in the columns of the lattice it
+/// was poured from (examples/tine-small.json with `contact.rolling_mu` 0.1: coordination
+/// 2.0 and porosity 0.63, against 5.1 and 0.42 without), so a run's rolling resistance also
+/// changed its soil's packing. The bed now settles without it unless `settle_rolling_mu`
+/// asks, and a bed left that loose is reported.
+#[test]
+fn a_bed_with_rolling_resistance_no_longer_stands_in_its_pour_columns() {
+    let dir = tmp("rolling");
+    let plain = run_cli(&small_bed(5), &dir, "plain", &["--no-cache"]);
+    let mut v = small_bed(5);
+    v["contact"]["rolling_mu"] = json!(0.1);
+    let rolling = run_cli(&v, &dir, "rolling", &["--no-cache"]);
+    let (a, b) = (&plain["summary"]["bed"], &rolling["summary"]["bed"]);
+    // The same bed, bit for bit: the same balls and measures, and one cache key.
+    for key in [
+        "balls",
+        "interior_porosity",
+        "coordination_number",
+        "surface_z_m",
+    ] {
+        assert_eq!(a[key], b[key], "{key}");
+    }
+    let z = b["coordination_number"].as_f64().unwrap();
+    assert!((3.5..=6.5).contains(&z), "coordination {z}");
+    let sc =
+        |v: &Value| -> soilbin::scenario::Scenario { serde_json::from_value(v.clone()).unwrap() };
+    let key = soilbin::scenario::bed::bed_hash(&sc(&v)).unwrap();
+    assert_eq!(
+        key,
+        soilbin::scenario::bed::bed_hash(&sc(&small_bed(5))).unwrap()
+    );
+    // Asked to settle with it, the bed keeps its columns and says so.
+    let mut w = v.clone();
+    w["soil"]["packing"]["settle_rolling_mu"] = json!(0.1);
+    assert_ne!(key, soilbin::scenario::bed::bed_hash(&sc(&w)).unwrap());
+    let loose = run_cli(&w, &dir, "loose", &["--no-cache"]);
+    let z = loose["summary"]["bed"]["coordination_number"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        z < 3.0,
+        "coordination {z} with rolling resistance while settling"
+    );
+    let warned = loose["sanity"]["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().unwrap().contains("coordination number"));
+    assert!(warned, "{}", loose["sanity"]["warnings"]);
+    // Out of range, by name.
+    w["soil"]["packing"]["settle_rolling_mu"] = json!(-0.1);
+    let e = soilbin::scenario::validate::validate(&sc(&w))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("settle_rolling_mu"), "{e}");
+}

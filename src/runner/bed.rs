@@ -34,6 +34,10 @@ pub fn unbalanced_ratio(world: &World) -> f64 {
     }
 }
 
+/// A settled bed whose interior balls touch fewer others than this on average [-] is
+/// reported as loose (a random sphere packing at rest has about 4 to 6).
+pub const LOOSE_COORDINATION: f64 = 3.0;
+
 /// Pour, settle, level and measure the bed of `s` (its `soil.packing` must be `bed`).
 /// `fraction_span` is the share of the whole job the bed stands for in progress reports.
 pub fn generate_bed(
@@ -156,6 +160,14 @@ pub fn generate_bed(
                 .unwrap_or_else(|| "as the soil".into()),
             m.porosity,
             spec.porosity_tolerance
+        ));
+    }
+    if m.coordination < LOOSE_COORDINATION {
+        warnings.push(format!(
+            "the settled bed's coordination number is {:.2}, below {LOOSE_COORDINATION} (a \
+             random packing of spheres has about 4 to 6): the balls may still stand in the \
+             columns of the lattice they were poured from; lower settle_rolling_mu or settle_mu",
+            m.coordination
         ));
     }
     let report = BedReport {

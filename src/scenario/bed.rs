@@ -106,7 +106,7 @@ pub struct BedSnapshot {
 
 /// The canonical description of what defines the bed of `s` (None: not a generated bed).
 pub fn bed_definition(s: &Scenario) -> Option<serde_json::Value> {
-    let super::Packing::Bed(_) = &s.soil.packing else {
+    let super::Packing::Bed(bed) = &s.soil.packing else {
         return None;
     };
     Some(serde_json::json!({
@@ -119,7 +119,12 @@ pub fn bed_definition(s: &Scenario) -> Option<serde_json::Value> {
             field_bulk_density_kg_m3: None,
             ..s.soil.clone()
         },
-        "contact": s.contact,
+        // The bed settles with its own rolling resistance (none by default), so the run's
+        // does not define it: beds that differ only in that are one bed.
+        "contact": super::ContactSpec {
+            rolling_mu: bed.settle_rolling_mu.unwrap_or(0.0),
+            ..s.contact
+        },
         "container": s.container,
         "periodic": s.periodic,
         "time_step": s.run.time_step,

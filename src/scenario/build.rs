@@ -233,7 +233,8 @@ pub fn bed_world(s: &Scenario) -> Result<World, FieldError> {
     );
     let specs = ball_specs(s, &raw, b.settle_mu)?;
     let mean_r = 0.5 * (b.radius_m.min + b.radius_m.max);
-    let params = sim_params(s, mean_r, b.local_damping);
+    let mut params = sim_params(s, mean_r, b.local_damping);
+    params.law.rolling_mu = b.settle_rolling_mu.unwrap_or(0.0);
     let c = s
         .container
         .as_ref()

@@ -222,6 +222,12 @@ pub struct BedSpec {
     /// higher looser; the run uses the soil's own friction.
     #[serde(default)]
     pub settle_mu: Option<f64>,
+    /// Rolling-resistance coefficient while the bed settles [-] (default 0: off; the run
+    /// uses `contact.rolling_mu`). Balls poured from a lattice with rolling resistance can
+    /// stay stacked in the lattice's columns (a loose packing that remembers its pour, each
+    /// ball touching about two others); without it they topple into a random packing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settle_rolling_mu: Option<f64>,
     /// Longest settling time [s] (default 3).
     #[serde(default = "default_bed_settle_s")]
     pub max_settle_s: f64,

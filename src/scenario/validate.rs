@@ -663,6 +663,9 @@ fn validate_bed(s: &Scenario, b: &BedSpec) -> Result<(), FieldError> {
     if let Some(m) = b.settle_mu {
         in_range(&format!("{f}.settle_mu"), m, 0.0, 10.0, "")?;
     }
+    if let Some(m) = b.settle_rolling_mu {
+        in_range(&format!("{f}.settle_rolling_mu"), m, 0.0, 10.0, "")?;
+    }
     in_range_open_low(&format!("{f}.max_settle_s"), b.max_settle_s, 0.0, 1e3, "s")?;
     in_range(
         &format!("{f}.ke_per_ball_j"),
