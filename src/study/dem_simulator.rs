@@ -13,10 +13,11 @@
 //! (the baseline's own bed for that seed: common random numbers), so that a signature is the
 //! effect's response and not a new packing. The knobs that enter the bed's hash are the soil
 //! (`soil.*`: stiffness fields of `depth_gradient`, the radius range of `particle_size`),
-//! the contact law (`contact.*`: `rolling_resistance`, `contact_damping`) and the bin
-//! (`bin_width`); tool knobs (`tool_adhesion`, `rolling_slip`, `offset_angle`, the
-//! condition, `pass_length`) and bond knobs (`cohesion`) do not. With [`BedReuse::Own`] each
-//! run settles its own bed with its own contact law (a new packing per effect).
+//! the contact law as the bed settles (`contact.*`: `contact_damping`; not
+//! `rolling_resistance`, which a bed settles without) and the bin (`bin_width`); tool knobs
+//! (`tool_adhesion`, `rolling_slip`, `offset_angle`, the condition, `pass_length`) and bond
+//! knobs (`cohesion`) do not. With [`BedReuse::Own`] each run settles its own bed with its
+//! own contact law (a new packing per effect).
 //!
 //! A batch runs `threads` requests at once, each on a one-thread pool; identical scenarios
 //! (within a batch and across calls) are run once: a memo keyed by the canonical JSON of
