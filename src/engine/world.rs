@@ -641,7 +641,10 @@ impl World {
         self.update_time_step();
     }
 
-    /// Advance one step.
+    /// Advance one step. Run from a worker of a rayon pool (`ThreadPool::install`), the
+    /// step uses that pool's threads and expects the pool to run nothing else meanwhile (its
+    /// force pass waits for every thread of the pool at a barrier); run from any other
+    /// thread, it uses rayon's global pool through ordinary parallel loops.
     pub fn step(&mut self) -> Result<(), Unstable> {
         if !self.primed {
             self.prime();
@@ -955,30 +958,54 @@ impl World {
             }
             (0..nchunks).for_each(ball_chunk);
         } else if rayon::current_thread_index().is_some() {
-            // Inside a pool of its own (as every run is): one region for the whole pass, its
-            // threads taking the blocks of a phase, then the ball chunks, in turn, with a
-            // barrier between the stages (the work per block is the same whoever does it).
+            // Inside a pool that runs only this world (as every run does: see `step`): one
+            // region for the whole pass, its threads taking the blocks of a phase, then the
+            // ball chunks, in turn, with a barrier between the stages (the work per block is
+            // the same whoever does it).
             let next: [AtomicUsize; PHASES + 1] = std::array::from_fn(|_| AtomicUsize::new(0));
             let barrier = SpinBarrier::new(threads);
+            // A panic in a task must not leave the others waiting at the barrier: it is
+            // caught, the remaining work is skipped, and it is raised again once all are out.
+            let failed = std::sync::atomic::AtomicBool::new(false);
+            let panic: std::sync::Mutex<Option<Box<dyn std::any::Any + Send>>> =
+                std::sync::Mutex::new(None);
+            let guarded = |work: &dyn Fn()| {
+                if failed.load(Ordering::Relaxed) {
+                    return;
+                }
+                if let Err(p) = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)) {
+                    failed.store(true, Ordering::Relaxed);
+                    if let Ok(mut slot) = panic.lock() {
+                        slot.get_or_insert(p);
+                    }
+                }
+            };
             rayon::broadcast(|_| {
                 for (phase, n) in next[..PHASES].iter().enumerate() {
-                    loop {
-                        let blk = phase + PHASES * n.fetch_add(1, Ordering::Relaxed);
-                        if blk >= nblocks {
-                            break;
+                    guarded(&|| {
+                        loop {
+                            let blk = phase + PHASES * n.fetch_add(1, Ordering::Relaxed);
+                            if blk >= nblocks {
+                                break;
+                            }
+                            pair_block(blk);
                         }
-                        pair_block(blk);
-                    }
+                    });
                     barrier.wait();
                 }
-                loop {
-                    let c = next[PHASES].fetch_add(1, Ordering::Relaxed);
-                    if c >= nchunks {
-                        break;
+                guarded(&|| {
+                    loop {
+                        let c = next[PHASES].fetch_add(1, Ordering::Relaxed);
+                        if c >= nchunks {
+                            break;
+                        }
+                        ball_chunk(c);
                     }
-                    ball_chunk(c);
-                }
+                });
             });
+            if let Some(p) = panic.into_inner().ok().flatten() {
+                std::panic::resume_unwind(p);
+            }
         } else {
             for phase in 0..PHASES {
                 let blocks: Vec<usize> = (phase..nblocks).step_by(PHASES).collect();
