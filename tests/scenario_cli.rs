@@ -358,3 +358,32 @@ fn vtk_frames_and_pvd_series_for_paraview() {
     let tools = std::fs::read_to_string(vtk.join("tools_00000.vtp")).unwrap();
     assert!(tools.contains("<Polys>"));
 }
+
+/// Pinned bug (the `box` packing's settling stage, as for generated beds): the balls settled
+/// from their lattice with the run's rolling resistance on, and could stay stacked in the
+/// lattice's columns. Settling now runs without it unless `settle.rolling_mu` asks, so the
+/// settled state is the same with or without the run's rolling resistance.
+#[test]
+fn box_settling_ignores_the_runs_rolling_resistance_unless_asked() {
+    let settle = |v: Value| {
+        let sc = parse(v).expect("parses");
+        let built = scenario::build_world(&sc, Path::new(".")).expect("builds");
+        let out = soilbin::runner::run(built, &mut soilbin::runner::Quiet);
+        let st = out.settle.expect("a settling stage");
+        (st.steps, st.ke_per_ball_j.to_bits())
+    };
+    let mut v = small_blade();
+    v["run"] = json!({"steps": 1});
+    let plain = settle(v.clone());
+    v["contact"]["rolling_mu"] = json!(0.1);
+    assert_eq!(
+        settle(v.clone()),
+        plain,
+        "the run's rolling resistance changed the settling"
+    );
+    v["settle"]["rolling_mu"] = json!(0.1);
+    assert_ne!(settle(v.clone()), plain, "settle.rolling_mu had no effect");
+    v["settle"]["rolling_mu"] = json!(-1.0);
+    let e = build_err(v);
+    assert!(e.contains("settle.rolling_mu"), "{e}");
+}

@@ -166,7 +166,8 @@ pub fn generate_bed(
         warnings.push(format!(
             "the settled bed's coordination number is {:.2}, below {LOOSE_COORDINATION} (a \
              random packing of spheres has about 4 to 6): the balls may still stand in the \
-             columns of the lattice they were poured from; lower settle_rolling_mu or settle_mu",
+             columns of the lattice they were poured from; lower settle_mu, or \
+             settle_rolling_mu if set",
             m.coordination
         ));
     }

@@ -154,7 +154,17 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
     let est_settle_steps = settle.map(|s| (s.max_s / dt0).ceil() as u64).unwrap_or(0);
     let total = (est_run_steps + est_settle_steps).max(1) as f64;
 
+    // Settling runs with its own rolling resistance (none by default); a change of the
+    // law is picked up, with the time step, at the next neighbour build.
+    let run_rolling_mu = world.params.law.rolling_mu;
+    let set_rolling_mu = |world: &mut World, mu: f64| {
+        if world.params.law.rolling_mu != mu {
+            world.params.law.rolling_mu = mu;
+            world.invalidate_neighbours();
+        }
+    };
     if let Some(st) = settle {
+        set_rolling_mu(&mut world, st.rolling_mu.unwrap_or(0.0));
         let check_every = 100u64;
         let mut steps = 0u64;
         let mut converged = false;
@@ -202,6 +212,7 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
             ke_per_ball_j: ke / n,
             converged,
         });
+        set_rolling_mu(&mut world, run_rolling_mu);
         // The run starts from rest in time, with the tools' motions restored.
         world.time = 0.0;
         for (t, m) in world.tools.iter_mut().zip(&tools) {

@@ -538,6 +538,11 @@ pub struct SettleSpec {
     /// Local damping while settling [-].
     #[serde(default)]
     pub local_damping: f64,
+    /// Rolling-resistance coefficient while settling [-] (default 0: off; the run uses
+    /// `contact.rolling_mu`). Balls settled from a lattice with it on can stay stacked in
+    /// the lattice's columns.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rolling_mu: Option<f64>,
 }
 
 /// Time-step rule.

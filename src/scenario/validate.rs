@@ -66,6 +66,9 @@ pub fn validate(s: &Scenario) -> Result<(), FieldError> {
         if let Some(k) = st.ke_per_ball_j {
             in_range_open_low("settle.ke_per_ball_j", k, 0.0, 1e6, "J")?;
         }
+        if let Some(m) = st.rolling_mu {
+            in_range("settle.rolling_mu", m, 0.0, 10.0, "")?;
+        }
         if !(0.0..1.0).contains(&st.local_damping) {
             return Err(field_err(
                 "settle.local_damping",

@@ -17,7 +17,7 @@
 //! `rolling_resistance`, which a bed settles without) and the bin (`bin_width`); tool knobs
 //! (`tool_adhesion`, `rolling_slip`, `offset_angle`, the condition, `pass_length`) and bond
 //! knobs (`cohesion`) do not. With [`BedReuse::Own`] each run settles its own bed with its
-//! own contact law (a new packing per effect).
+//! own contact law (a new packing for each effect that enters the bed's hash).
 //!
 //! A batch runs `threads` requests at once, each on a one-thread pool; identical scenarios
 //! (within a batch and across calls) are run once: a memo keyed by the canonical JSON of
@@ -69,7 +69,8 @@ pub enum BedReuse {
     /// The bed of the same scenario without the effect (common random numbers).
     #[default]
     Base,
-    /// Its own bed, settled with its own soil and contact law.
+    /// Its own bed, settled with its own soil and contact law (as the bed settles: without
+    /// rolling resistance unless `settle_rolling_mu` is set).
     Own,
 }
 
