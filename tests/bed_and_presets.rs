@@ -559,8 +559,8 @@ fn a_stated_phase_with_auto_phase_on_is_refused() {
 }
 
 /// Pinned bug: a bed poured with rolling resistance stood in the columns of the lattice it
-/// was poured from (examples/tine-small.json with `contact.rolling_mu` 0.1: coordination
-/// 2.0 and porosity 0.63, against 5.1 and 0.42 without), so a run's rolling resistance also
+/// was poured from (examples/tine-small.json on packing seed 9007 with `contact.rolling_mu`
+/// 0.1: coordination 2.0 and porosity 0.63, against 5.1 and 0.42 without), so a run's rolling resistance also
 /// changed its soil's packing. The bed now settles without it unless `settle_rolling_mu`
 /// asks, and a bed left that loose is reported.
 #[test]

@@ -47,6 +47,24 @@ fn tool(name: &str, parts: Vec<ToolPart>, motion: Motion) -> Tool {
 }
 
 /// A box of plane walls, open at the top: floor z = 0, sides at x = 0, lx and y = 0, ly.
+/// A steel blade: a 0.02 x 0.1 x 0.1 m box mesh centred at `centre` (its triangles in cells
+/// of `cell` m), friction 0.4, moving by `motion`.
+fn box_blade(centre: DVec3, cell: f64, motion: Motion) -> Tool {
+    let (bv, bt) =
+        soilbin::scenario::build::box_mesh(centre, DVec3::new(0.02, 0.1, 0.1), DQuat::IDENTITY);
+    tool(
+        "blade",
+        vec![part(
+            "blade",
+            Shape::Mesh(TriMesh::new(bv, bt, cell)),
+            TOOL_K,
+            TOOL_K,
+            0.4,
+        )],
+        motion,
+    )
+}
+
 fn container(lx: f64, ly: f64, kn: f64, mu: f64) -> Tool {
     let wall =
         |p: DVec3, n: DVec3, name: &str| part(name, Shape::Plane(Plane::new(p, n)), kn, kn, mu);
@@ -285,20 +303,9 @@ fn energy_balance_over_a_tool_run() {
         0.5,
     );
     let settle_s = 0.3;
-    let (bv, bt) = soilbin::scenario::build::box_mesh(
+    let blade = box_blade(
         DVec3::new(-0.011, 0.5 * ly, 0.02 + 0.05),
-        DVec3::new(0.02, 0.1, 0.1),
-        DQuat::IDENTITY,
-    );
-    let blade = tool(
-        "blade",
-        vec![part(
-            "blade",
-            Shape::Mesh(TriMesh::new(bv, bt, 0.02)),
-            TOOL_K,
-            TOOL_K,
-            0.4,
-        )],
+        0.02,
         Motion {
             velocity: DVec3::new(0.5, 0.0, 0.0),
             start_s: settle_s,
@@ -377,20 +384,9 @@ fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize) {
         1e4,
         0.5,
     );
-    let (bv, bt) = soilbin::scenario::build::box_mesh(
+    let blade = box_blade(
         DVec3::new(-0.0005 - 0.01, 0.1, 0.02 + 0.05),
-        DVec3::new(0.02, 0.1, 0.1),
-        DQuat::IDENTITY,
-    );
-    let blade = tool(
-        "blade",
-        vec![part(
-            "blade",
-            Shape::Mesh(TriMesh::new(bv, bt, 0.01)),
-            TOOL_K,
-            TOOL_K,
-            0.4,
-        )],
+        0.01,
         Motion::translation(DVec3::new(1.0, 0.0, 0.0)),
     );
     let floor = tool(
@@ -569,20 +565,9 @@ fn a_damped_adhesive_tool_run_is_pinned_bit_for_bit_for_this_physics_version() {
         1e4,
         0.5,
     );
-    let (bv, bt) = soilbin::scenario::build::box_mesh(
+    let blade = box_blade(
         DVec3::new(-0.011, 0.5 * ly, 0.045),
-        DVec3::new(0.02, 0.1, 0.1),
-        DQuat::IDENTITY,
-    );
-    let blade = tool(
-        "blade",
-        vec![part(
-            "blade",
-            Shape::Mesh(TriMesh::new(bv, bt, 0.02)),
-            TOOL_K,
-            TOOL_K,
-            0.4,
-        )],
+        0.02,
         Motion {
             velocity: DVec3::new(0.8, 0.0, 0.0),
             ..Motion::fixed()

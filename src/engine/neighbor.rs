@@ -353,6 +353,7 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
         pl.j.extend_from_slice(&c.j);
         pl.shift.extend_from_slice(&c.shift);
         // The history is copied once, from the old list.
+        let s0 = pl.state.len();
         pl.state.extend(c.from.iter().map(|&o| {
             if o == NEW {
                 PairState::default()
@@ -361,9 +362,9 @@ pub fn build_pairs(inp: &BuildInput, old: &PairList) -> PairList {
             }
         }));
         pl.active.extend(
-            c.from
+            pl.state[s0..]
                 .iter()
-                .map(|&o| u8::from(o != NEW && old.state[o as usize].n_prev != DVec3::ZERO)),
+                .map(|s| u8::from(s.n_prev != DVec3::ZERO)),
         );
         pl.bond.extend_from_slice(&c.bond);
     }

@@ -1018,10 +1018,7 @@ impl World {
             .fold((0.0, false), |a, x| (a.0.max(x.0), a.1 | x.1));
         // Bond breaks, in block order within each phase, phase by phase.
         let order = (0..PHASES).flat_map(|p| (p..nblocks).step_by(PHASES));
-        let broken: Vec<(u32, BreakMode, u32)> = order
-            .flat_map(|blk| std::mem::take(&mut broken[blk]))
-            .collect();
-        for (bidx, mode, k) in broken {
+        for (bidx, mode, k) in order.flat_map(|blk| std::mem::take(&mut broken[blk])) {
             let shift = self.pair_shift(k as usize);
             let bd = &mut self.bonds[bidx as usize];
             let mid = 0.5 * (self.balls.pos[bd.i as usize] + self.balls.pos[bd.j as usize] + shift);
