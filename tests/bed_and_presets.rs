@@ -614,3 +614,19 @@ fn a_bed_with_rolling_resistance_no_longer_stands_in_its_pour_columns() {
         .to_string();
     assert!(e.contains("settle_rolling_mu"), "{e}");
 }
+
+/// A settling rolling resistance stated as 0 is the default, so it is the same bed under the
+/// same cache key (it was a second key, and a needless rebuild).
+#[test]
+fn a_settling_rolling_resistance_stated_as_zero_reuses_the_default_bed() {
+    let sc =
+        |v: &Value| -> soilbin::scenario::Scenario { serde_json::from_value(v.clone()).unwrap() };
+    let absent = small_bed(5);
+    let mut zero = absent.clone();
+    zero["soil"]["packing"]["settle_rolling_mu"] = json!(0.0);
+    let mut some = absent.clone();
+    some["soil"]["packing"]["settle_rolling_mu"] = json!(0.05);
+    let key = |v: &Value| soilbin::scenario::bed::bed_hash(&sc(v)).unwrap();
+    assert_eq!(key(&absent), key(&zero));
+    assert_ne!(key(&absent), key(&some));
+}

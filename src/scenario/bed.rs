@@ -109,16 +109,23 @@ pub fn bed_definition(s: &Scenario) -> Option<serde_json::Value> {
     let super::Packing::Bed(bed) = &s.soil.packing else {
         return None;
     };
+    // The field's bulk density only labels the soil for the sanity report; a settling
+    // rolling resistance stated as 0 is the default's bed (and its key).
+    let mut soil = super::Soil {
+        field_bulk_density_kg_m3: None,
+        ..s.soil.clone()
+    };
+    if let super::Packing::Bed(b) = &mut soil.packing
+        && b.settle_rolling_mu == Some(0.0)
+    {
+        b.settle_rolling_mu = None;
+    }
     Some(serde_json::json!({
         "physics_version": crate::engine::PHYSICS_VERSION,
         "bed_format": BED_FORMAT_VERSION,
         "seed": s.seed,
         "gravity_m_s2": s.gravity_m_s2,
-        // The field's bulk density only labels the soil for the sanity report.
-        "soil": super::Soil {
-            field_bulk_density_kg_m3: None,
-            ..s.soil.clone()
-        },
+        "soil": soil,
         // The bed settles with its own rolling resistance (none by default), so the run's
         // does not define it: beds that differ only in that are one bed.
         "contact": super::ContactSpec {
