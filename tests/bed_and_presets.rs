@@ -630,3 +630,57 @@ fn a_settling_rolling_resistance_stated_as_zero_reuses_the_default_bed() {
     assert_eq!(key(&absent), key(&zero));
     assert_ne!(key(&absent), key(&some));
 }
+
+/// With no pass complete (a travel shorter than one pass), the reported means are over the
+/// travel after the first pass's start, not over the whole run: they were diluted by the
+/// lead-in, when the tool is still outside the soil or entering it.
+#[test]
+fn a_run_shorter_than_a_pass_reports_means_after_entry_not_over_the_lead_in() {
+    let dir = tmp("short-pass");
+    let mut v = small_bed(3);
+    v["run"] = json!({});
+    v["tools"] = json!([{"name": "blade", "preset": {"kind": "blade",
+        "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.008, "length_m": 0.08},
+        "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.03, "pass_length_m": 0.1, "travel_m": 0.04}}]);
+    let r = run_cli(&v, &dir, "short", &["--no-cache"]);
+    let s = &r["summary"];
+    assert_eq!(s["draft_n"]["passes"], 0);
+    assert_eq!(s["draft_n"]["over"], "after_entry", "{}", s["draft_n"]);
+    let start = s["pass_start_s"].as_f64().unwrap();
+    let csv = std::fs::read_to_string(dir.join("short").join("timeseries.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = head.iter().position(|h| *h == "draft_n").unwrap();
+    let rows: Vec<(f64, f64)> = lines
+        .map(|l| {
+            let c: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            (c[0], c[col])
+        })
+        .collect();
+    // Rows are means over equal numbers of steps; those wholly after the start stand for
+    // the steps after it (the one across the start is left out: a few percent of them).
+    let row_dt = rows[1].0 - rows[0].0;
+    let after: Vec<f64> = rows
+        .iter()
+        .filter(|(t, _)| *t - row_dt >= start)
+        .map(|(_, d)| *d)
+        .collect();
+    assert!(after.len() >= 10, "{} rows after the start", after.len());
+    let after_mean = after.iter().sum::<f64>() / after.len() as f64;
+    let whole_mean = rows.iter().map(|(_, d)| d).sum::<f64>() / rows.len() as f64;
+    let mean = s["draft_n"]["mean"].as_f64().unwrap();
+    assert!(
+        after_mean > 0.0 && whole_mean < 0.8 * after_mean,
+        "{whole_mean} {after_mean}"
+    );
+    assert!(
+        (mean - after_mean).abs() <= 0.1 * after_mean,
+        "reported {mean}, rows after entry {after_mean}, whole run {whole_mean}"
+    );
+    let warned = r["sanity"]["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().unwrap().contains("after the first pass's start"));
+    assert!(warned, "{}", r["sanity"]["warnings"]);
+}

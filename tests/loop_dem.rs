@@ -1,8 +1,9 @@
 //! The measured-data loop on real DEM runs (issue 5), on a small rolling-tine bin: a tine
 //! scaled down to 80 mm tines, 25 mm blades and a 15 mm hub that stays clear of the heaved
 //! soil, in a 0.38 x 0.1 m bin of balls of radius 5-8 mm, 65 mm deep, about 1,040 balls,
-//! 0.2 m of travel; 4 depths x 2 speeds, draft, vertical and lateral force. The data and the
-//! loop: see the harness (`tests/loop_harness`).
+//! 0.25 m of travel (one whole pass, a quarter turn of the wheel, is 0.149 m without slip and
+//! 0.199 m at the largest slip drawn, 0.25); 4 depths x 2 speeds, draft, vertical and lateral
+//! force. The data and the loop: see the harness (`tests/loop_harness`).
 
 mod loop_harness;
 
@@ -48,7 +49,7 @@ fn base() -> Value {
         "tools": [{"name": "tine", "preset": {"kind": "rolling_tine",
             "geometry": {"tine_length_m": 0.08, "hub_radius_m": 0.015, "hub_width_m": 0.02,
                          "blade_width_m": 0.025, "blade_thickness_m": 0.006, "root_inset_m": 0.01},
-            "depth_m": 0.04, "speed_m_s": 1.0, "start_clearance_m": 0.005, "travel_m": 0.2}}],
+            "depth_m": 0.04, "speed_m_s": 1.0, "start_clearance_m": 0.005, "travel_m": 0.25}}],
         "run": {}
     })
 }

@@ -6,7 +6,7 @@ pub mod svg;
 pub mod sweep_plots;
 pub mod vtk;
 
-use crate::runner::{RunOutput, Status, sanity::sanity};
+use crate::runner::{MeanWindow, RunOutput, Status, sanity::sanity};
 use crate::scenario::Scenario;
 use serde_json::{Map, Value, json};
 use std::path::Path;
@@ -66,10 +66,21 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
     if let Some(k) = out.series.primary {
         for (idx, key) in ["draft_n", "vertical_n", "lateral_n"].iter().enumerate() {
             let s = out.series.pass_stats(idx);
-            summary[*key] = json!({"mean": s.mean, "std": s.std, "passes": s.passes});
+            summary[*key] =
+                json!({"mean": s.mean, "std": s.std, "passes": s.passes, "over": s.over.as_str()});
             if idx == 0 && s.passes < 3 {
+                let over = match s.over {
+                    MeanWindow::WholePasses => "",
+                    MeanWindow::AfterEntry => {
+                        "; the means are over the travel after the first pass's start"
+                    }
+                    MeanWindow::WholeRun => {
+                        "; the run ended before the first pass began: the means are over the \
+                         whole run, lead-in included"
+                    }
+                };
                 warnings.push(format!(
-                    "only {} complete passes of {} m: the pass std is not reliable",
+                    "only {} complete passes of {} m: the pass std is not reliable{over}",
                     s.passes, out.tools[k].pass_length_m
                 ));
             }
@@ -80,7 +91,7 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
         summary["pass_start_s"] = json!(out.tools[k].pass_start_s);
         let meta = &out.tools[k];
         let d = out.series.pass_stats(0);
-        let scale = |f: f64| json!({"mean": d.mean * f, "std": d.std * f, "passes": d.passes});
+        let scale = |f: f64| json!({"mean": d.mean * f, "std": d.std * f, "passes": d.passes, "over": d.over.as_str()});
         summary["draft_power_kw"] = scale(meta.speed_m_s / 1000.0);
         if let Some(sp) = meta.spacing_m {
             summary["draft_per_m_n_m"] = scale(1.0 / sp);
@@ -88,7 +99,8 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
         }
         if out.series.has_shaft_torque() {
             let t = out.series.pass_stats(crate::runner::series::SHAFT_TORQUE);
-            summary["torque_nm"] = json!({"mean": t.mean, "std": t.std, "passes": t.passes});
+            summary["torque_nm"] =
+                json!({"mean": t.mean, "std": t.std, "passes": t.passes, "over": t.over.as_str()});
         }
         let mut per = Map::new();
         for (p, name) in out.series.primary_part_names().iter().enumerate() {
@@ -97,7 +109,7 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
                 let s = out.series.part_pass_stats(p, idx);
                 e.insert(
                     key.to_string(),
-                    json!({"mean": s.mean, "std": s.std, "passes": s.passes}),
+                    json!({"mean": s.mean, "std": s.std, "passes": s.passes, "over": s.over.as_str()}),
                 );
             }
             per.insert(name.to_string(), Value::Object(e));

@@ -6,7 +6,7 @@ pub mod bed_metrics;
 pub mod sanity;
 pub mod series;
 
-pub use series::{PassStats, TimeSeries};
+pub use series::{MeanWindow, PassStats, TimeSeries};
 
 use crate::engine::World;
 use crate::scenario::build::{BuiltScenario, ToolMeta, install_bonds};

@@ -28,15 +28,40 @@ pub struct Row {
 /// Index of the shaft torque in the pass statistics (after draft, vertical, lateral).
 pub const SHAFT_TORQUE: usize = 3;
 
+/// What a [`PassStats`] mean is taken over.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MeanWindow {
+    /// The complete passes.
+    WholePasses,
+    /// No pass is complete: every step from the first pass's start to the end of the run
+    /// (the travel after the tool's entry, without its lead-in).
+    AfterEntry,
+    /// The run ended before the first pass began: every step of the run.
+    WholeRun,
+}
+
+impl MeanWindow {
+    /// The name written to `result.json` (`over`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MeanWindow::WholePasses => "whole_passes",
+            MeanWindow::AfterEntry => "after_entry",
+            MeanWindow::WholeRun => "whole_run",
+        }
+    }
+}
+
 /// Mean, between-pass std and number of complete passes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PassStats {
-    /// Mean over complete passes (the whole run when there is none).
+    /// Mean over complete passes; with none, over the travel after entry (see `over`).
     pub mean: f64,
     /// Sample std between pass means (0 with fewer than 2 passes).
     pub std: f64,
     /// Complete passes.
     pub passes: usize,
+    /// What the mean is taken over.
+    pub over: MeanWindow,
 }
 
 /// Accumulates loads every step and keeps rows.
@@ -260,10 +285,23 @@ impl TimeSeries {
             .map(|k| self.pass_sums[k][which] / self.pass_counts[k] as f64)
             .collect();
         if means.is_empty() {
+            // No pass is complete: the steps after the first pass's start, if any, rather
+            // than a mean diluted by the lead-in (a tine outside the soil, or entering it).
+            let n: u64 = self.pass_counts.iter().sum();
+            if n > 0 {
+                let sum: f64 = self.pass_sums.iter().map(|p| p[which]).sum();
+                return PassStats {
+                    mean: sum / n as f64,
+                    std: 0.0,
+                    passes: 0,
+                    over: MeanWindow::AfterEntry,
+                };
+            }
             return PassStats {
                 mean: self.sum_dvl[which] / self.total_n.max(1) as f64,
                 std: 0.0,
                 passes: 0,
+                over: MeanWindow::WholeRun,
             };
         }
         let m = means.iter().sum::<f64>() / means.len() as f64;
@@ -276,6 +314,7 @@ impl TimeSeries {
             mean: m,
             std,
             passes: means.len(),
+            over: MeanWindow::WholePasses,
         }
     }
 

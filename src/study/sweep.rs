@@ -323,6 +323,11 @@ pub fn combine_replicates(docs: &[&Value]) -> (Value, Value) {
             json!(stds.iter().sum::<f64>() / stds.len() as f64)
         };
         summary[key] = json!({"mean": m, "std": pass_std, "passes": passes});
+        // What the means are over, when every replicate says the same.
+        let over = &docs[0]["summary"][key]["over"];
+        if over.is_string() && docs.iter().all(|d| &d["summary"][key]["over"] == over) {
+            summary[key]["over"] = over.clone();
+        }
         reps.insert(key.into(), json!({"between_seed_std": s, "means": means}));
     }
     if let Some(ci) = first.get("cone_index").and_then(Value::as_array) {
