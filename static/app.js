@@ -268,7 +268,11 @@ function passStats(prefix, ps) {
   setNum(prefix + "-mean", ps ? ps.mean : null);
   setNum(prefix + "-std", ps ? ps.std : null, 3);
   const p = $(prefix + "-passes");
-  if (p) p.textContent = ps ? "(" + ps.passes + " passes)" : "";
+  const over = {
+    after_entry: ", mean over the travel after entry",
+    whole_run: ", mean over the whole run",
+  };
+  if (p) p.textContent = ps ? "(" + ps.passes + " passes" + (over[ps.over] || "") + ")" : "";
 }
 
 async function showResult(id) {
