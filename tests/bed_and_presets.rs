@@ -16,6 +16,17 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+/// Asserts that one of a result's sanity warnings contains `text`.
+fn assert_warns(result: &Value, text: &str) {
+    let warnings = &result["sanity"]["warnings"];
+    let found = warnings
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().unwrap().contains(text));
+    assert!(found, "no warning with {text:?} in {warnings}");
+}
+
 /// A small bed: 0.12 x 0.12 m bin, radii 5-7.5 mm, levelled at 0.08 m.
 fn small_bed(seed: u64) -> Value {
     json!({
@@ -119,12 +130,7 @@ fn unreachable_target_porosity_is_reported_not_faked() {
     assert_eq!(b["target_met"], json!(false));
     let n = b["interior_porosity"].as_f64().unwrap();
     assert!((n - 0.6).abs() > 0.02, "porosity {n} claims to meet 0.6");
-    let warned = doc["sanity"]["warnings"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|w| w.as_str().unwrap().contains("unreachable"));
-    assert!(warned, "{}", doc["sanity"]["warnings"]);
+    assert_warns(&doc, "unreachable");
 }
 
 #[test]
@@ -601,12 +607,7 @@ fn a_bed_with_rolling_resistance_no_longer_stands_in_its_pour_columns() {
         z < 3.0,
         "coordination {z} with rolling resistance while settling"
     );
-    let warned = loose["sanity"]["warnings"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|w| w.as_str().unwrap().contains("coordination number"));
-    assert!(warned, "{}", loose["sanity"]["warnings"]);
+    assert_warns(&loose, "coordination number");
     // Out of range, by name.
     w["soil"]["packing"]["settle_rolling_mu"] = json!(-0.1);
     let e = soilbin::scenario::validate::validate(&sc(&w))
@@ -677,10 +678,5 @@ fn a_run_shorter_than_a_pass_reports_means_after_entry_not_over_the_lead_in() {
         (mean - after_mean).abs() <= 0.1 * after_mean,
         "reported {mean}, rows after entry {after_mean}, whole run {whole_mean}"
     );
-    let warned = r["sanity"]["warnings"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|w| w.as_str().unwrap().contains("after the first pass's start"));
-    assert!(warned, "{}", r["sanity"]["warnings"]);
+    assert_warns(&r, "after the first pass's start");
 }

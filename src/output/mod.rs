@@ -6,7 +6,7 @@ pub mod svg;
 pub mod sweep_plots;
 pub mod vtk;
 
-use crate::runner::{MeanWindow, RunOutput, Status, sanity::sanity};
+use crate::runner::{MeanWindow, PassStats, RunOutput, Status, sanity::sanity};
 use crate::scenario::Scenario;
 use serde_json::{Map, Value, json};
 use std::path::Path;
@@ -25,6 +25,12 @@ pub struct Provenance {
 
 fn v(x: glam::DVec3) -> Value {
     json!([x.x, x.y, x.z])
+}
+
+/// A pass statistic as `result.json` writes it, mean and std scaled by `f` (1 for the force
+/// itself; a speed or a spacing for power and draft per metre).
+fn pass_json(s: &PassStats, f: f64) -> Value {
+    json!({"mean": s.mean * f, "std": s.std * f, "passes": s.passes, "over": s.over.as_str()})
 }
 
 /// The result document.
@@ -66,8 +72,7 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
     if let Some(k) = out.series.primary {
         for (idx, key) in ["draft_n", "vertical_n", "lateral_n"].iter().enumerate() {
             let s = out.series.pass_stats(idx);
-            summary[*key] =
-                json!({"mean": s.mean, "std": s.std, "passes": s.passes, "over": s.over.as_str()});
+            summary[*key] = pass_json(&s, 1.0);
             if idx == 0 && s.passes < 3 {
                 let over = match s.over {
                     MeanWindow::WholePasses => "",
@@ -91,26 +96,21 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
         summary["pass_start_s"] = json!(out.tools[k].pass_start_s);
         let meta = &out.tools[k];
         let d = out.series.pass_stats(0);
-        let scale = |f: f64| json!({"mean": d.mean * f, "std": d.std * f, "passes": d.passes, "over": d.over.as_str()});
-        summary["draft_power_kw"] = scale(meta.speed_m_s / 1000.0);
+        summary["draft_power_kw"] = pass_json(&d, meta.speed_m_s / 1000.0);
         if let Some(sp) = meta.spacing_m {
-            summary["draft_per_m_n_m"] = scale(1.0 / sp);
+            summary["draft_per_m_n_m"] = pass_json(&d, 1.0 / sp);
             summary["tine_spacing_m"] = json!(sp);
         }
         if out.series.has_shaft_torque() {
             let t = out.series.pass_stats(crate::runner::series::SHAFT_TORQUE);
-            summary["torque_nm"] =
-                json!({"mean": t.mean, "std": t.std, "passes": t.passes, "over": t.over.as_str()});
+            summary["torque_nm"] = pass_json(&t, 1.0);
         }
         let mut per = Map::new();
         for (p, name) in out.series.primary_part_names().iter().enumerate() {
             let mut e = Map::new();
             for (idx, key) in ["draft_n", "vertical_n", "lateral_n"].iter().enumerate() {
                 let s = out.series.part_pass_stats(p, idx);
-                e.insert(
-                    key.to_string(),
-                    json!({"mean": s.mean, "std": s.std, "passes": s.passes, "over": s.over.as_str()}),
-                );
+                e.insert(key.to_string(), pass_json(&s, 1.0));
             }
             per.insert(name.to_string(), Value::Object(e));
         }
