@@ -80,7 +80,7 @@ fn null_data_have_nothing_to_explain() {
 /// below 0.5. On this bin it does not: a blunter tip raises the three forces much as a
 /// stiffer rolling contact does, and the loop accepts `rolling_resistance` (measured:
 /// 0.083 +- 0.020, confidence 0.998, held-out chi^2/n 2.07 below its 2.41 bar). Kept,
-/// ignored, as the record of that open point: `cargo test --release --test loop_dem --
+/// ignored, as the record of that open point: `cargo test --profile suite --test loop_dem --
 /// --ignored`.
 #[test]
 #[ignore = "fails on this bin: a blunter tip is confounded with rolling resistance"]

@@ -6,7 +6,7 @@
 //!
 //! Measurements, not part of the suite (about 9 minutes on 2 cores for the four loop cases,
 //! about 3 more for the scatter table):
-//! `cargo test --release --test loop_dem_blade -- --ignored --nocapture --test-threads 1`.
+//! `cargo test --profile suite --test loop_dem_blade -- --ignored --nocapture --test-threads 1`.
 //! The README quotes what these cases printed. The data and the loop: see `tests/loop_harness`.
 
 mod loop_harness;
