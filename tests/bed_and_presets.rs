@@ -680,3 +680,48 @@ fn a_run_shorter_than_a_pass_reports_means_after_entry_not_over_the_lead_in() {
     );
     assert_warns(&r, "after the first pass's start");
 }
+
+/// The loop's simulator notes when its runs hold no whole pass (their means then depend on
+/// where in the period the run stops), and says nothing when every run held one.
+#[test]
+fn the_loop_notes_runs_that_held_no_whole_pass() {
+    use soilbin::study::dem_simulator::{DemOptions, DemSimulator};
+    use soilbin::study::measured::{Condition, Depth, Observable};
+    use soilbin::study::residual_loop::{RunRequest, Simulator};
+    let dir = tmp("loop-window");
+    let notes_for = |travel: f64| {
+        let mut v = small_bed(3);
+        v["run"] = json!({});
+        v["tools"] = json!([{"name": "blade", "preset": {"kind": "blade",
+            "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.008, "length_m": 0.08},
+            "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.03, "pass_length_m": 0.02,
+            "travel_m": travel}}]);
+        let mut o = DemOptions::new(dir.join("cache"));
+        o.threads = 1;
+        o.knobs = Some(Vec::new());
+        let mut sim = DemSimulator::new(v, &dir, o).expect("valid base");
+        let req = RunRequest {
+            row: 0,
+            condition: Condition {
+                depth: Depth::At { depth_m: 0.03 },
+                speed_m_s: None,
+                offset_deg: None,
+            },
+            observables: vec![Observable::Draft],
+            effect: None,
+            seed: 3,
+            numerics: None,
+        };
+        let out = sim.simulate(&[req]);
+        assert!(out[0].is_ok(), "{:?}", out[0]);
+        sim.notes()
+    };
+    let short = notes_for(0.012);
+    assert_eq!(short.len(), 1, "{short:?}");
+    assert!(
+        short[0].starts_with("1 of 1 runs") && short[0].contains("travel_m is 0.012 m"),
+        "{}",
+        short[0]
+    );
+    assert!(notes_for(0.025).is_empty());
+}

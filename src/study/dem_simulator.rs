@@ -194,6 +194,9 @@ pub struct DemSimulator {
     stage: String,
     message: String,
     run_seconds: f64,
+    /// The averaging window of every distinct tool run with the base's numerics, by the
+    /// hash of its scenario: whether it held a whole pass, and its pass length [m].
+    windows: HashMap<u64, (bool, f64)>,
 }
 
 impl DemSimulator {
@@ -240,6 +243,7 @@ impl DemSimulator {
             stage: String::new(),
             message: String::new(),
             run_seconds: 0.0,
+            windows: HashMap::new(),
         })
     }
 
@@ -1044,7 +1048,52 @@ pub fn cone_in(summary: &Value, depth: &Depth) -> Result<f64, String> {
     }
 }
 
+impl DemSimulator {
+    /// Remember whether a tool run's forces were averaged over whole passes (its summary's
+    /// `draft_n.over`).
+    fn note_window(&mut self, run: &Value, summary: &Value) {
+        let Some(over) = summary.pointer("/draft_n/over").and_then(Value::as_str) else {
+            return;
+        };
+        let pass = summary
+            .get("pass_length_m")
+            .and_then(Value::as_f64)
+            .unwrap_or(f64::NAN);
+        let key = fnv1a64(run.to_string().as_bytes());
+        self.windows.insert(key, (over == "whole_passes", pass));
+    }
+}
+
 impl Simulator for DemSimulator {
+    fn notes(&self) -> Vec<String> {
+        let short: Vec<f64> = self
+            .windows
+            .values()
+            .filter(|w| !w.0)
+            .map(|w| w.1)
+            .collect();
+        if short.is_empty() {
+            return Vec::new();
+        }
+        let longest = short.iter().copied().fold(f64::NAN, f64::max);
+        let travel = self
+            .base
+            .pointer("/tools/0/preset/travel_m")
+            .and_then(Value::as_f64)
+            .map_or("not set".to_string(), |t| format!("{t} m"));
+        vec![format!(
+            "{} of {} runs (the numerical checks' halved and doubled knobs aside) ended before \
+             completing one whole pass, so their forces are means over the travel after the \
+             first pass's start (or over the whole run): such a mean depends on where in the \
+             tool's period the run stops, and an effect that changes the pass (rolling slip, \
+             offset) moves it for that reason alone. Give the tool a travel of at least one \
+             pass (tools.0.preset.travel_m is {travel}; the longest pass among those runs was \
+             {longest:.3} m)",
+            short.len(),
+            self.windows.len()
+        )]
+    }
+
     fn simulate(&mut self, runs: &[RunRequest]) -> Vec<Result<Observed, String>> {
         let mut jobs = Vec::with_capacity(runs.len());
         let mut pre: Vec<Option<String>> = Vec::with_capacity(runs.len());
@@ -1066,6 +1115,9 @@ impl Simulator for DemSimulator {
         let mut summaries: Vec<Option<Result<Value, String>>> = vec![None; runs.len()];
         for &i in &valid {
             summaries[i] = res.next();
+            if let (None, Some(Ok(summary))) = (runs[i].numerics, &summaries[i]) {
+                self.note_window(&jobs[i].0, summary);
+            }
         }
         runs.iter()
             .zip(summaries)

@@ -198,6 +198,12 @@ pub trait Simulator {
 
     /// Called before each batch (default: nothing).
     fn progress(&mut self, _progress: &LoopProgress) {}
+
+    /// What the simulator noticed about its runs that a reader of the report should know
+    /// (default: nothing); appended to the report's notes when the loop ends.
+    fn notes(&self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// The most packing seeds a loop (or a calibration point) takes from the command line or the
@@ -856,6 +862,17 @@ type Winner = (Effect, f64, Vec<Known>);
 
 /// Run the loop on `data` with `sim`.
 pub fn run_loop<S: Simulator + ?Sized>(
+    sim: &mut S,
+    data: &MeasuredData,
+    options: &LoopOptions,
+) -> Result<LoopOutcome, LoopError> {
+    let mut outcome = run_stages(sim, data, options)?;
+    outcome.notes.extend(sim.notes());
+    Ok(outcome)
+}
+
+/// The loop's stages, from the split to the held-out test ([`run_loop`]).
+fn run_stages<S: Simulator + ?Sized>(
     sim: &mut S,
     data: &MeasuredData,
     options: &LoopOptions,
