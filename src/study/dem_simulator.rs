@@ -814,6 +814,22 @@ pub fn apply_numerics(doc: &mut Value, tool: ToolKind, n: NumericsChange) -> Res
             }
             let t = f64_at(doc, "/tools/0/preset/travel_m")?;
             set_path(doc, "tools.0.preset.travel_m", json!(t * n.factor))?;
+            // A longer travel needs a longer bin: the bin grows by the extra travel along
+            // the travel direction (+x), so the tool ends as far from the end wall as the
+            // base's does. Not with periodic ends, which need no room.
+            let periodic_x = doc
+                .pointer("/periodic/x")
+                .and_then(Value::as_bool)
+                .unwrap_or(false);
+            let extra = t * (n.factor - 1.0);
+            if extra > 0.0 && !periodic_x {
+                for sect in ["container", "periodic"] {
+                    if doc.get(sect).is_some_and(|v| !v.is_null()) {
+                        let hi = f64_at(doc, &format!("/{sect}/hi_m/0"))?;
+                        set_path(doc, &format!("{sect}.hi_m.0"), json!(hi + extra))?;
+                    }
+                }
+            }
         }
     }
     Ok(())
@@ -1289,6 +1305,39 @@ mod tests {
         )
         .unwrap();
         assert!((d["container"]["hi_m"][1].as_f64().unwrap() - 0.2).abs() < 1e-12);
+    }
+
+    /// The pass-length knob doubled a tine's travel inside the base's bin, so the doubled
+    /// run drove into the end wall (examples/tine-small.json: 1.0 m of travel in a 0.9 m
+    /// bin); the bin now grows by the extra travel, and a halved travel keeps the base's bin.
+    #[test]
+    fn pass_length_knob_lengthens_the_bin_with_the_travel() {
+        let doc = || {
+            json!({"container": {"lo_m": [0, 0, 0], "hi_m": [0.9, 0.3, 0.5]},
+                   "tools": [{"name": "t", "preset": {"kind": "rolling_tine", "travel_m": 0.5}}]})
+        };
+        let knob = |factor| NumericsChange {
+            knob: NumericalKnob::PassLength,
+            factor,
+        };
+        let mut d = doc();
+        apply_numerics(&mut d, ToolKind::RollingTine, knob(2.0)).unwrap();
+        assert_eq!(d["tools"][0]["preset"]["travel_m"], json!(1.0));
+        assert!((d["container"]["hi_m"][0].as_f64().unwrap() - 1.4).abs() < 1e-12);
+        assert_eq!(d["container"]["hi_m"][1], json!(0.3));
+        let mut d = doc();
+        apply_numerics(&mut d, ToolKind::RollingTine, knob(0.5)).unwrap();
+        assert_eq!(d["tools"][0]["preset"]["travel_m"], json!(0.25));
+        assert_eq!(d["container"]["hi_m"][0], json!(0.9));
+        // Periodic ends need no room; periodic sides alone move with the container.
+        let mut d = doc();
+        d["periodic"] = json!({"x": true, "lo_m": [0, 0, 0], "hi_m": [0.9, 0.3, 0.5]});
+        apply_numerics(&mut d, ToolKind::RollingTine, knob(2.0)).unwrap();
+        assert_eq!(d["container"]["hi_m"][0], json!(0.9));
+        let mut d = doc();
+        d["periodic"] = json!({"y": true, "lo_m": [0, 0, 0], "hi_m": [0.9, 0.3, 0.5]});
+        apply_numerics(&mut d, ToolKind::Blade, knob(2.0)).unwrap();
+        assert!((d["periodic"]["hi_m"][0].as_f64().unwrap() - 1.4).abs() < 1e-12);
     }
 
     /// The catalogue once stated omega = (1 + s) V / r* while the preset turns the hub at
