@@ -8,8 +8,8 @@
 # printed.
 #
 # Usage: benches/loop_timing.sh [OUT] [RADIUS_FACTOR] [THREADS] [-- extra soilbin loop flags]
-#   RADIUS_FACTOR scales tine-small's radius range (1: as given, 3,900 balls; 1.5: the
-#   loop's `coarse` fidelity, 770 balls). THREADS: runs at once (2 on 2 cores).
+#   RADIUS_FACTOR scales tine-small's radius range (1: as given, 5,032 balls; 1.5: the
+#   loop's `coarse` fidelity, 1,471 balls). THREADS: runs at once (2 on 2 cores).
 #   OUT is emptied first, its bed cache with it, so the time includes building the beds.
 set -euo pipefail
 POS=()

@@ -682,14 +682,31 @@ fn a_run_shorter_than_a_pass_reports_means_after_entry_not_over_the_lead_in() {
 }
 
 /// The loop's simulator notes when its runs hold no whole pass (their means then depend on
-/// where in the period the run stops), and says nothing when every run held one.
+/// where in the period the run stops), and says nothing when every run held one; a halved
+/// pass-length knob that leaves no whole pass of a one-pass travel is declared not
+/// comparable with the base (part of a pass against a whole one), a doubled one is not.
 #[test]
 fn the_loop_notes_runs_that_held_no_whole_pass() {
     use soilbin::study::dem_simulator::{DemOptions, DemSimulator};
     use soilbin::study::measured::{Condition, Depth, Observable};
-    use soilbin::study::residual_loop::{RunRequest, Simulator};
+    use soilbin::study::residual_loop::{NumericalKnob, NumericsChange, RunRequest, Simulator};
     let dir = tmp("loop-window");
-    let notes_for = |travel: f64| {
+    let req = |numerics: Option<f64>| RunRequest {
+        row: 0,
+        condition: Condition {
+            depth: Depth::At { depth_m: 0.03 },
+            speed_m_s: None,
+            offset_deg: None,
+        },
+        observables: vec![Observable::Draft],
+        effect: None,
+        seed: 3,
+        numerics: numerics.map(|factor| NumericsChange {
+            knob: NumericalKnob::PassLength,
+            factor,
+        }),
+    };
+    let sim_for = |travel: f64| {
         let mut v = small_bed(3);
         v["run"] = json!({});
         v["tools"] = json!([{"name": "blade", "preset": {"kind": "blade",
@@ -700,28 +717,50 @@ fn the_loop_notes_runs_that_held_no_whole_pass() {
         o.threads = 1;
         o.knobs = Some(Vec::new());
         let mut sim = DemSimulator::new(v, &dir, o).expect("valid base");
-        let req = RunRequest {
-            row: 0,
-            condition: Condition {
-                depth: Depth::At { depth_m: 0.03 },
-                speed_m_s: None,
-                offset_deg: None,
-            },
-            observables: vec![Observable::Draft],
-            effect: None,
-            seed: 3,
-            numerics: None,
-        };
-        let out = sim.simulate(&[req]);
+        let out = sim.simulate(&[req(None)]);
         assert!(out[0].is_ok(), "{:?}", out[0]);
-        sim.notes()
+        sim
     };
-    let short = notes_for(0.012);
+    let short = sim_for(0.012).notes();
     assert_eq!(short.len(), 1, "{short:?}");
     assert!(
         short[0].starts_with("1 of 1 runs") && short[0].contains("travel_m is 0.012 m"),
         "{}",
         short[0]
     );
-    assert!(notes_for(0.025).is_empty());
+    let mut sim = sim_for(0.025);
+    assert!(sim.notes().is_empty());
+    for f in [0.5, 2.0] {
+        let out = sim.simulate(&[req(Some(f))]);
+        assert!(out[0].is_ok(), "{:?}", out[0]);
+    }
+    let why = sim
+        .not_comparable(&req(Some(0.5)))
+        .expect("halved: part of a pass");
+    assert!(why.contains("pass_length x0.5"), "{why}");
+    assert_eq!(sim.not_comparable(&req(Some(2.0))), None);
+    // Knob runs stay out of the count of runs without a whole pass.
+    assert!(sim.notes().is_empty(), "{:?}", sim.notes());
+}
+
+/// With `run.steps` or `run.duration_s` stated the travel does not set the run's length, so
+/// the pass-length knob would change only the bin: the loop is not offered it then.
+#[test]
+fn the_pass_length_knob_is_not_offered_when_the_run_length_is_fixed() {
+    use soilbin::study::dem_simulator::{DemOptions, DemSimulator};
+    use soilbin::study::residual_loop::{NumericalKnob, Simulator};
+    let dir = tmp("knobs-fixed-run");
+    let knobs = |run: Value| {
+        let mut v = small_bed(3);
+        v["run"] = run;
+        v["tools"] = json!([{"name": "blade", "preset": {"kind": "blade",
+            "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.008, "length_m": 0.08},
+            "depth_m": 0.03, "speed_m_s": 0.5, "travel_m": 0.05}}]);
+        DemSimulator::new(v, &dir, DemOptions::new(dir.join("cache")))
+            .expect("valid base")
+            .numerical_knobs()
+    };
+    assert!(knobs(json!({})).contains(&NumericalKnob::PassLength));
+    assert!(!knobs(json!({"steps": 500})).contains(&NumericalKnob::PassLength));
+    assert!(!knobs(json!({"duration_s": 0.2})).contains(&NumericalKnob::PassLength));
 }

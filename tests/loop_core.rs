@@ -114,6 +114,8 @@ struct AnalyticBin {
     batches: usize,
     /// Scatter that grows with rolling resistance (see [`run_sd`]).
     bursty: bool,
+    /// A knob whose changed runs this simulator declares not comparable with the base's.
+    incomparable: Option<NumericalKnob>,
 }
 
 impl AnalyticBin {
@@ -122,6 +124,7 @@ impl AnalyticBin {
             knob_bias: None,
             batches: 0,
             bursty: false,
+            incomparable: None,
         }
     }
 }
@@ -153,6 +156,11 @@ impl Simulator for AnalyticBin {
 
     fn numerical_knobs(&self) -> Vec<NumericalKnob> {
         vec![NumericalKnob::ParticleSize, NumericalKnob::PassLength]
+    }
+
+    fn not_comparable(&self, run: &RunRequest) -> Option<String> {
+        let n = run.numerics?;
+        (Some(n.knob) == self.incomparable).then(|| "averaged over another window".to_string())
     }
 }
 
@@ -670,6 +678,43 @@ fn a_numerical_problem_comes_before_physics() {
     );
     assert_eq!(o.verdict, Verdict::Unexplained);
     assert!(o.fit.is_none() && o.reason.contains("numerical"));
+}
+
+/// A knob run the simulator declares not comparable with the base's (a halved one-pass
+/// travel averages part of a pass) is listed with the reason and not counted as moved, however
+/// far it moved; the same runs counted otherwise make it a numerical problem.
+#[test]
+fn a_knob_run_that_is_not_comparable_is_not_counted_as_moved() {
+    let s = synthetic(
+        Some(EffectSetting {
+            name: EffectName::DepthGradient,
+            magnitude: 5.0,
+        }),
+        false,
+        &BOTH,
+        &DEPTHS,
+        5,
+    );
+    let mut sim = AnalyticBin::new();
+    sim.knob_bias = Some((NumericalKnob::PassLength, 0.3));
+    let counted = run_loop(&mut sim, &s.data, &LoopOptions::default()).unwrap();
+    assert!(counted.adequacy.problem, "{:?}", counted.adequacy.checks);
+    sim.incomparable = Some(NumericalKnob::PassLength);
+    let o = run_loop(&mut sim, &s.data, &LoopOptions::default()).unwrap();
+    assert!(!o.adequacy.problem, "{:?}", o.adequacy.checks);
+    let pass: Vec<_> = o
+        .adequacy
+        .checks
+        .iter()
+        .filter(|c| c.knob == NumericalKnob::PassLength)
+        .collect();
+    assert!(!pass.is_empty());
+    assert!(pass.iter().all(|c| !c.moved
+        && c.z.is_some_and(|z| z > 3.0)
+        && c.not_comparable.as_deref() == Some("averaged over another window")));
+    let md = report::report_markdown(&o, &s.data, &[]);
+    assert!(md.contains("Not comparable, so not counted: averaged over another window."));
+    assert_eq!(o.verdict, Verdict::Effect, "{}", o.reason);
 }
 
 /// report.json carries the contract's keys with the contract's names, and its schema lists

@@ -14,9 +14,10 @@
 //! effect's response and not a new packing. The knobs that enter the bed's hash are the soil
 //! (`soil.*`: stiffness fields of `depth_gradient`, the radius range of `particle_size`),
 //! the contact law as the bed settles (`contact.*`: `contact_damping`; not
-//! `rolling_resistance`, which a bed settles without) and the bin (`bin_width`); tool knobs
-//! (`tool_adhesion`, `rolling_slip`, `offset_angle`, the condition, `pass_length`) and bond
-//! knobs (`cohesion`) do not. With [`BedReuse::Own`] each run settles its own bed with its
+//! `rolling_resistance`, which a bed settles without) and the bin (`bin_width`, and a
+//! doubled `pass_length`, whose longer travel lengthens the bin: a new bed per seed, while
+//! a halved one keeps the base's); tool knobs (`tool_adhesion`, `rolling_slip`,
+//! `offset_angle`, the condition) and bond knobs (`cohesion`) do not. With [`BedReuse::Own`] each run settles its own bed with its
 //! own contact law (a new packing for each effect that enters the bed's hash).
 //!
 //! A batch runs `threads` requests at once, each on a one-thread pool; identical scenarios
@@ -197,6 +198,9 @@ pub struct DemSimulator {
     /// The averaging window of every distinct tool run with the base's numerics, by the
     /// hash of its scenario: whether it held a whole pass, and its pass length [m].
     windows: HashMap<u64, (bool, f64)>,
+    /// Knob runs whose averaging window differs from the base's, by the hash of their
+    /// scenario: why.
+    incomparable: HashMap<u64, String>,
 }
 
 impl DemSimulator {
@@ -244,6 +248,7 @@ impl DemSimulator {
             message: String::new(),
             run_seconds: 0.0,
             windows: HashMap::new(),
+            incomparable: HashMap::new(),
         })
     }
 
@@ -775,7 +780,8 @@ fn f64_at(doc: &Value, ptr: &str) -> Result<f64, String> {
 }
 
 /// Scale a numerical knob: the bin's width across travel (and periodic sides), the radius
-/// range, or the travel over which forces are averaged.
+/// range, or the travel over which forces are averaged (a longer travel lengthens the bin
+/// by as much, unless its ends are periodic).
 pub fn apply_numerics(doc: &mut Value, tool: ToolKind, n: NumericsChange) -> Result<(), String> {
     if !(n.factor.is_finite() && n.factor > 0.0) {
         return Err(format!("numerics factor {} must be > 0", n.factor));
@@ -1078,9 +1084,65 @@ impl DemSimulator {
         let key = fnv1a64(run.to_string().as_bytes());
         self.windows.insert(key, (over == "whole_passes", pass));
     }
+
+    /// Whether a knob run averages over the same kind of window as the base's run would:
+    /// whole passes when the base's travel holds one (`travel_m` >= the pass length),
+    /// otherwise the travel after entry. A pass-length knob that halves a one-pass travel
+    /// leaves part of a pass, whose mean depends on where in the period it stops.
+    fn check_window(&mut self, run: &Value, n: NumericsChange, summary: &Value) {
+        let Some(over) = summary.pointer("/draft_n/over").and_then(Value::as_str) else {
+            return;
+        };
+        let (Some(pass), Some(travel)) = (
+            summary.get("pass_length_m").and_then(Value::as_f64),
+            self.base
+                .pointer("/tools/0/preset/travel_m")
+                .and_then(Value::as_f64),
+        ) else {
+            return;
+        };
+        let base_over = if travel >= pass {
+            "whole_passes"
+        } else {
+            "after_entry"
+        };
+        if over != base_over {
+            let why = format!(
+                "{} x{}: this run's forces are averaged {} while the base's travel of {travel} m \
+                 averages {} (a pass is {pass:.3} m): not the same measure",
+                n.knob.as_str(),
+                n.factor,
+                window_words(over),
+                window_words(base_over)
+            );
+            self.incomparable
+                .insert(fnv1a64(run.to_string().as_bytes()), why);
+        }
+    }
+}
+
+/// How a summary's `over` reads in a sentence.
+fn window_words(over: &str) -> &'static str {
+    match over {
+        "whole_passes" => "over whole passes",
+        "after_entry" => "over the travel after the first pass's start (no whole pass)",
+        _ => "over the whole run",
+    }
 }
 
 impl Simulator for DemSimulator {
+    fn start_loop(&mut self) {
+        self.windows.clear();
+        self.incomparable.clear();
+    }
+
+    fn not_comparable(&self, run: &RunRequest) -> Option<String> {
+        let (doc, _) = self.scenarios_for(run).ok()?;
+        self.incomparable
+            .get(&fnv1a64(doc.to_string().as_bytes()))
+            .cloned()
+    }
+
     fn notes(&self) -> Vec<String> {
         let short: Vec<f64> = self
             .windows
@@ -1131,8 +1193,10 @@ impl Simulator for DemSimulator {
         let mut summaries: Vec<Option<Result<Value, String>>> = vec![None; runs.len()];
         for &i in &valid {
             summaries[i] = res.next();
-            if let (None, Some(Ok(summary))) = (runs[i].numerics, &summaries[i]) {
-                self.note_window(&jobs[i].0, summary);
+            match (runs[i].numerics, &summaries[i]) {
+                (None, Some(Ok(summary))) => self.note_window(&jobs[i].0, summary),
+                (Some(n), Some(Ok(summary))) => self.check_window(&jobs[i].0, n, summary),
+                _ => {}
             }
         }
         runs.iter()
@@ -1175,10 +1239,16 @@ impl Simulator for DemSimulator {
             ToolKind::Cone => vec![NumericalKnob::BinWidth, NumericalKnob::ParticleSize],
             _ => {
                 let mut v = vec![NumericalKnob::BinWidth, NumericalKnob::ParticleSize];
-                if self
-                    .base
-                    .pointer("/tools/0/preset/travel_m")
-                    .is_some_and(Value::is_number)
+                // The travel sets the run's length only when `run` states neither a
+                // duration nor a step count.
+                let run_fixed = ["/run/duration_s", "/run/steps"]
+                    .iter()
+                    .any(|p| self.base.pointer(p).is_some_and(|v| !v.is_null()));
+                if !run_fixed
+                    && self
+                        .base
+                        .pointer("/tools/0/preset/travel_m")
+                        .is_some_and(Value::is_number)
                 {
                     v.push(NumericalKnob::PassLength);
                 }
@@ -1338,6 +1408,7 @@ mod tests {
         d["periodic"] = json!({"y": true, "lo_m": [0, 0, 0], "hi_m": [0.9, 0.3, 0.5]});
         apply_numerics(&mut d, ToolKind::Blade, knob(2.0)).unwrap();
         assert!((d["periodic"]["hi_m"][0].as_f64().unwrap() - 1.4).abs() < 1e-12);
+        assert!((d["container"]["hi_m"][0].as_f64().unwrap() - 1.4).abs() < 1e-12);
     }
 
     /// The catalogue once stated omega = (1 + s) V / r* while the preset turns the hub at

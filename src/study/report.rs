@@ -298,8 +298,24 @@ pub fn report_markdown(o: &LoopOutcome, data: &MeasuredData, plot_names: &[Strin
                 c.base,
                 fmt_opt(c.changed, 3),
                 fmt_opt(c.z, 2),
-                if c.moved { "yes" } else { "no" }
+                if c.not_comparable.is_some() {
+                    "not comparable"
+                } else if c.moved {
+                    "yes"
+                } else {
+                    "no"
+                }
             );
+        }
+        let mut whys: Vec<&str> = o
+            .adequacy
+            .checks
+            .iter()
+            .filter_map(|c| c.not_comparable.as_deref())
+            .collect();
+        whys.dedup();
+        for w in whys {
+            let _ = writeln!(s, "\nNot comparable, so not counted: {w}.");
         }
         let _ = writeln!(
             s,

@@ -199,6 +199,18 @@ pub trait Simulator {
     /// Called before each batch (default: nothing).
     fn progress(&mut self, _progress: &LoopProgress) {}
 
+    /// Why a run with a numerical knob changed (`run.numerics`) measures something other
+    /// than the base's run at its condition and seed, so that comparing the two would test
+    /// the definition rather than the numerics (say, a mean over part of a pass against one
+    /// over whole passes); None when they compare (default). Asked after the run.
+    fn not_comparable(&self, _run: &RunRequest) -> Option<String> {
+        None
+    }
+
+    /// Called when a loop starts, so that what [`Simulator::notes`] and
+    /// [`Simulator::not_comparable`] report is about that loop's runs (default: nothing).
+    fn start_loop(&mut self) {}
+
     /// What the simulator noticed about its runs that a reader of the report should know
     /// (default: nothing); appended to the report's notes when the loop ends.
     fn notes(&self) -> Vec<String> {
@@ -548,6 +560,10 @@ pub struct AdequacyCheck {
     pub z: Option<f64>,
     /// Whether it moved more than the noise (or failed).
     pub moved: bool,
+    /// Why the changed run measures something other than the base's (then not counted as
+    /// moved whatever its z), or None.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub not_comparable: Option<String>,
 }
 
 /// Step 1.
@@ -866,6 +882,7 @@ pub fn run_loop<S: Simulator + ?Sized>(
     data: &MeasuredData,
     options: &LoopOptions,
 ) -> Result<LoopOutcome, LoopError> {
+    sim.start_loop();
     let mut outcome = run_stages(sim, data, options)?;
     outcome.notes.extend(sim.notes());
     Ok(outcome)
@@ -1009,6 +1026,16 @@ fn run_stages<S: Simulator + ?Sized>(
     };
     for (spec, res) in knob_specs.iter().zip(knob_results) {
         for (row, r) in adequacy_rows.iter().zip(res) {
+            let not_comparable = adequacy_seeds.iter().find_map(|&seed| {
+                runner.sim.not_comparable(&RunRequest {
+                    row: *row,
+                    condition: data.rows[*row].condition,
+                    observables: observables.clone(),
+                    effect: None,
+                    seed,
+                    numerics: Some(*spec),
+                })
+            });
             for &o in &observables {
                 let Some((base, _)) = base_fit.get(row).and_then(|s| s[obs_index(o)]) else {
                     continue;
@@ -1031,7 +1058,7 @@ fn run_stages<S: Simulator + ?Sized>(
                     },
                     Err(_) => (None, None),
                 };
-                let moved = z.is_none_or(|z| z > opts.adequacy_z);
+                let moved = not_comparable.is_none() && z.is_none_or(|z| z > opts.adequacy_z);
                 adequacy.problem |= moved;
                 adequacy.checks.push(AdequacyCheck {
                     knob: spec.knob,
@@ -1042,6 +1069,7 @@ fn run_stages<S: Simulator + ?Sized>(
                     changed,
                     z,
                     moved,
+                    not_comparable: not_comparable.clone(),
                 });
             }
         }
