@@ -76,14 +76,14 @@ fn null_data_have_nothing_to_explain() {
 }
 
 /// A change outside the catalogue (a worn, blunter tine: its tip wedge ground from 36 to
-/// 120 deg) should give `unexplained`, `nothing_to_explain` or an effect with confidence
-/// below 0.5. On this bin it does not: a blunter tip raises the three forces much as a
-/// stiffer rolling contact does, and the loop accepts `rolling_resistance` (measured:
-/// 0.083 +- 0.020, confidence 0.998, held-out chi^2/n 2.07 below its 2.41 bar). Kept,
-/// ignored, as the record of that open point: `cargo test --profile suite --test loop_dem --
-/// --ignored`.
+/// 120 deg) gives `unexplained`, `nothing_to_explain` or an effect with confidence below 0.5.
+/// Measured on this bin: rolling resistance ranks first (a blunter tip raises the three
+/// forces much as a stiffer rolling contact does) and is fitted at 0.086, then rejected on
+/// the held-out points (chi^2/n 3.09 against its 2.41 bar): `unexplained`. That is one
+/// realisation of the data: with the bin's earlier 0.2 m of travel the same case accepted
+/// rolling resistance (0.083 +- 0.020, held-out chi^2/n 2.07), so the margin is the held-out
+/// test's alone, as noisy as one set of packings makes it. About 4 minutes.
 #[test]
-#[ignore = "fails on this bin: a blunter tip is confounded with rolling resistance"]
 fn a_worn_tine_is_not_forced_onto_an_effect() {
     let mut sim = sim();
     let worn = TINE.clean(
