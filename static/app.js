@@ -354,6 +354,7 @@ function showStudy(r) {
     const eb = r.error_before || {}, ea = r.error_after || {};
     rows = [
       ["verdict", r.verdict],
+      ["why", r.reason || ""],
       ["effect", e ? e.name + " = " + fmt(e.magnitude, 4) + " \u00b1 " + fmt(e.std, 3) + " " + (e.unit || "") +
         " (confidence " + fmt(e.confidence, 2) + ")" : "none"],
       ["error before, fitted", studyErrorText(eb.fitted)],
@@ -362,6 +363,7 @@ function showStudy(r) {
       ["error after, held out", studyErrorText(ea.held_out)],
       ["runs", String(r.runs)],
     ];
+    for (const n of r.notes || []) rows.push(["note", n]);
   } else if (r.grid !== undefined && r.best !== undefined) {
     const b = r.best || {};
     rows = [
