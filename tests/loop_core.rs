@@ -645,11 +645,9 @@ fn the_field_summary_after_calibration_is_insufficient_data() {
     );
 }
 
-/// A numerical knob that moves the result more than the noise is reported first, and no
-/// effect is fitted as physics.
-#[test]
-fn a_numerical_problem_comes_before_physics() {
-    let s = synthetic(
+/// Data with an undeclared depth gradient (5 /m) on both observables, for the adequacy cases.
+fn depth_gradient_data() -> Synthetic {
+    synthetic(
         Some(EffectSetting {
             name: EffectName::DepthGradient,
             magnitude: 5.0,
@@ -658,7 +656,14 @@ fn a_numerical_problem_comes_before_physics() {
         &BOTH,
         &DEPTHS,
         5,
-    );
+    )
+}
+
+/// A numerical knob that moves the result more than the noise is reported first, and no
+/// effect is fitted as physics.
+#[test]
+fn a_numerical_problem_comes_before_physics() {
+    let s = depth_gradient_data();
     let mut sim = AnalyticBin::new();
     sim.knob_bias = Some((NumericalKnob::ParticleSize, 0.1));
     let o = run_loop(&mut sim, &s.data, &LoopOptions::default()).unwrap();
@@ -685,16 +690,7 @@ fn a_numerical_problem_comes_before_physics() {
 /// far it moved; the same runs counted otherwise make it a numerical problem.
 #[test]
 fn a_knob_run_that_is_not_comparable_is_not_counted_as_moved() {
-    let s = synthetic(
-        Some(EffectSetting {
-            name: EffectName::DepthGradient,
-            magnitude: 5.0,
-        }),
-        false,
-        &BOTH,
-        &DEPTHS,
-        5,
-    );
+    let s = depth_gradient_data();
     let mut sim = AnalyticBin::new();
     sim.knob_bias = Some((NumericalKnob::PassLength, 0.3));
     let counted = run_loop(&mut sim, &s.data, &LoopOptions::default()).unwrap();

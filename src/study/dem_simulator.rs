@@ -195,12 +195,24 @@ pub struct DemSimulator {
     stage: String,
     message: String,
     run_seconds: f64,
-    /// The averaging window of every distinct tool run with the base's numerics, by the
-    /// hash of its scenario: whether it held a whole pass, and its pass length [m].
-    windows: HashMap<u64, (bool, f64)>,
-    /// Knob runs whose averaging window differs from the base's, by the hash of their
-    /// scenario: why.
-    incomparable: HashMap<u64, String>,
+    /// The averaging window of every distinct tool run of the current loop, by the hash of
+    /// its scenario ([`scenario_key`]).
+    windows: HashMap<u64, Window>,
+}
+
+/// Over what a tool run's forces were averaged.
+struct Window {
+    /// The summary's `draft_n.over` (`whole_passes`, `after_entry`, `whole_run`).
+    over: String,
+    /// Its pass length [m].
+    pass_m: f64,
+    /// Whether a numerical knob was changed for the run.
+    knob: bool,
+}
+
+/// The key of a run's scenario document among the windows.
+fn scenario_key(doc: &Value) -> u64 {
+    fnv1a64(doc.to_string().as_bytes())
 }
 
 impl DemSimulator {
@@ -248,7 +260,6 @@ impl DemSimulator {
             message: String::new(),
             run_seconds: 0.0,
             windows: HashMap::new(),
-            incomparable: HashMap::new(),
         })
     }
 
@@ -1071,53 +1082,31 @@ pub fn cone_in(summary: &Value, depth: &Depth) -> Result<f64, String> {
 }
 
 impl DemSimulator {
-    /// Remember whether a tool run's forces were averaged over whole passes (its summary's
-    /// `draft_n.over`).
-    fn note_window(&mut self, run: &Value, summary: &Value) {
+    /// Remember over what a tool run's forces were averaged (its summary's `draft_n.over`).
+    fn note_window(&mut self, run: &Value, knob: bool, summary: &Value) {
         let Some(over) = summary.pointer("/draft_n/over").and_then(Value::as_str) else {
             return;
         };
-        let pass = summary
+        let pass_m = summary
             .get("pass_length_m")
             .and_then(Value::as_f64)
             .unwrap_or(f64::NAN);
-        let key = fnv1a64(run.to_string().as_bytes());
-        self.windows.insert(key, (over == "whole_passes", pass));
+        self.windows.insert(
+            scenario_key(run),
+            Window {
+                over: over.to_string(),
+                pass_m,
+                knob,
+            },
+        );
     }
 
-    /// Whether a knob run averages over the same kind of window as the base's run would:
-    /// whole passes when the base's travel holds one (`travel_m` >= the pass length),
-    /// otherwise the travel after entry. A pass-length knob that halves a one-pass travel
-    /// leaves part of a pass, whose mean depends on where in the period it stops.
-    fn check_window(&mut self, run: &Value, n: NumericsChange, summary: &Value) {
-        let Some(over) = summary.pointer("/draft_n/over").and_then(Value::as_str) else {
-            return;
-        };
-        let (Some(pass), Some(travel)) = (
-            summary.get("pass_length_m").and_then(Value::as_f64),
-            self.base
-                .pointer("/tools/0/preset/travel_m")
-                .and_then(Value::as_f64),
-        ) else {
-            return;
-        };
-        let base_over = if travel >= pass {
-            "whole_passes"
-        } else {
-            "after_entry"
-        };
-        if over != base_over {
-            let why = format!(
-                "{} x{}: this run's forces are averaged {} while the base's travel of {travel} m \
-                 averages {} (a pass is {pass:.3} m): not the same measure",
-                n.knob.as_str(),
-                n.factor,
-                window_words(over),
-                window_words(base_over)
-            );
-            self.incomparable
-                .insert(fnv1a64(run.to_string().as_bytes()), why);
-        }
+    /// The base's travel as a phrase.
+    fn base_travel(&self) -> String {
+        self.base
+            .pointer("/tools/0/preset/travel_m")
+            .and_then(Value::as_f64)
+            .map_or("not set".to_string(), |t| format!("{t} m"))
     }
 }
 
@@ -1133,32 +1122,48 @@ fn window_words(over: &str) -> &'static str {
 impl Simulator for DemSimulator {
     fn start_loop(&mut self) {
         self.windows.clear();
-        self.incomparable.clear();
     }
 
+    /// A knob run averaged over another kind of window than the base's run at its condition
+    /// and seed (a pass-length knob that halves a one-pass travel leaves part of a pass,
+    /// whose mean depends on where in the period it stops).
     fn not_comparable(&self, run: &RunRequest) -> Option<String> {
-        let (doc, _) = self.scenarios_for(run).ok()?;
-        self.incomparable
-            .get(&fnv1a64(doc.to_string().as_bytes()))
-            .cloned()
+        let n = run.numerics?;
+        let window = |r: &RunRequest| {
+            let (doc, _) = self.scenarios_for(r).ok()?;
+            self.windows.get(&scenario_key(&doc))
+        };
+        let changed = window(run)?;
+        let base = window(&RunRequest {
+            numerics: None,
+            ..run.clone()
+        })?;
+        (changed.over != base.over).then(|| {
+            format!(
+                "{} x{}: this run's forces are averaged {} while the base's travel of {} \
+                 averages {} (a pass is {:.3} m): not the same measure",
+                n.knob.as_str(),
+                n.factor,
+                window_words(&changed.over),
+                self.base_travel(),
+                window_words(&base.over),
+                changed.pass_m
+            )
+        })
     }
 
     fn notes(&self) -> Vec<String> {
-        let short: Vec<f64> = self
-            .windows
-            .values()
-            .filter(|w| !w.0)
-            .map(|w| w.1)
+        let runs: Vec<&Window> = self.windows.values().filter(|w| !w.knob).collect();
+        let short: Vec<f64> = runs
+            .iter()
+            .filter(|w| w.over != "whole_passes")
+            .map(|w| w.pass_m)
             .collect();
         if short.is_empty() {
             return Vec::new();
         }
         let longest = short.iter().copied().fold(f64::NAN, f64::max);
-        let travel = self
-            .base
-            .pointer("/tools/0/preset/travel_m")
-            .and_then(Value::as_f64)
-            .map_or("not set".to_string(), |t| format!("{t} m"));
+        let travel = self.base_travel();
         vec![format!(
             "{} of {} runs (the numerical checks' halved and doubled knobs aside) ended before \
              completing one whole pass, so their forces are means over the travel after the \
@@ -1168,7 +1173,7 @@ impl Simulator for DemSimulator {
              pass (tools.0.preset.travel_m is {travel}; the longest pass among those runs was \
              {longest:.3} m)",
             short.len(),
-            self.windows.len()
+            runs.len()
         )]
     }
 
@@ -1193,10 +1198,8 @@ impl Simulator for DemSimulator {
         let mut summaries: Vec<Option<Result<Value, String>>> = vec![None; runs.len()];
         for &i in &valid {
             summaries[i] = res.next();
-            match (runs[i].numerics, &summaries[i]) {
-                (None, Some(Ok(summary))) => self.note_window(&jobs[i].0, summary),
-                (Some(n), Some(Ok(summary))) => self.check_window(&jobs[i].0, n, summary),
-                _ => {}
+            if let Some(Ok(summary)) = &summaries[i] {
+                self.note_window(&jobs[i].0, runs[i].numerics.is_some(), summary);
             }
         }
         runs.iter()
