@@ -632,6 +632,15 @@ fn a_settling_rolling_resistance_stated_as_zero_reuses_the_default_bed() {
     assert_ne!(key(&absent), key(&some));
 }
 
+/// The tools list of a 40 mm, 60 deg blade at 30 mm depth and 0.5 m/s, entering over 30 mm,
+/// averaging passes of `pass_m` over `travel_m` of travel.
+fn small_blade(pass_m: f64, travel_m: f64) -> Value {
+    json!([{"name": "blade", "preset": {"kind": "blade",
+        "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.008, "length_m": 0.08},
+        "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.03, "pass_length_m": pass_m,
+        "travel_m": travel_m}}])
+}
+
 /// With no pass complete (a travel shorter than one pass), the reported means are over the
 /// travel after the first pass's start, not over the whole run: they were diluted by the
 /// lead-in, when the tool is still outside the soil or entering it.
@@ -640,9 +649,7 @@ fn a_run_shorter_than_a_pass_reports_means_after_entry_not_over_the_lead_in() {
     let dir = tmp("short-pass");
     let mut v = small_bed(3);
     v["run"] = json!({});
-    v["tools"] = json!([{"name": "blade", "preset": {"kind": "blade",
-        "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.008, "length_m": 0.08},
-        "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.03, "pass_length_m": 0.1, "travel_m": 0.04}}]);
+    v["tools"] = small_blade(0.1, 0.04);
     let r = run_cli(&v, &dir, "short", &["--no-cache"]);
     let s = &r["summary"];
     assert_eq!(s["draft_n"]["passes"], 0);
@@ -709,10 +716,7 @@ fn the_loop_notes_runs_that_held_no_whole_pass() {
     let sim_for = |travel: f64| {
         let mut v = small_bed(3);
         v["run"] = json!({});
-        v["tools"] = json!([{"name": "blade", "preset": {"kind": "blade",
-            "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.008, "length_m": 0.08},
-            "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.03, "pass_length_m": 0.02,
-            "travel_m": travel}}]);
+        v["tools"] = small_blade(0.02, travel);
         let mut o = DemOptions::new(dir.join("cache"));
         o.threads = 1;
         o.knobs = Some(Vec::new());
@@ -753,9 +757,7 @@ fn the_pass_length_knob_is_not_offered_when_the_run_length_is_fixed() {
     let knobs = |run: Value| {
         let mut v = small_bed(3);
         v["run"] = run;
-        v["tools"] = json!([{"name": "blade", "preset": {"kind": "blade",
-            "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.008, "length_m": 0.08},
-            "depth_m": 0.03, "speed_m_s": 0.5, "travel_m": 0.05}}]);
+        v["tools"] = small_blade(0.02, 0.05);
         DemSimulator::new(v, &dir, DemOptions::new(dir.join("cache")))
             .expect("valid base")
             .numerical_knobs()
