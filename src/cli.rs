@@ -25,7 +25,7 @@ pub fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, String> 
 pub fn load_scenario(path: &Path) -> Result<Scenario, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    crate::scenario::error::parse_json(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 struct Bar {
@@ -93,8 +93,8 @@ pub fn run_command(
         quiet,
     };
     if crate::study::sweep::is_sweep(&raw) {
-        let spec: crate::study::sweep::SweepSpec =
-            serde_json::from_value(raw).map_err(|e| format!("{}: {e}", path.display()))?;
+        let spec: crate::study::sweep::SweepSpec = crate::scenario::error::parse_value(raw)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
         let ex = crate::study::sweep::execute_sweep(
             &spec,
             base,
@@ -142,8 +142,8 @@ pub fn run_command(
         });
     }
     drop(raw);
-    let sc: Scenario =
-        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let sc: Scenario = crate::scenario::error::parse_json(&text)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     let ex = crate::study::execute_scenario(
         &sc,
         base,

@@ -59,6 +59,56 @@ fn unknown_field_is_rejected_with_its_name() {
     assert!(e.contains("kn_typo"), "{e}");
 }
 
+/// Bug: `soilbin run` on a file whose tool part lacked its `material` said only "missing field
+/// `material` at line 4 column 107", not which of the scenario's parts it meant. The message
+/// now gives the path of the object the field is missing from, and the line still.
+#[test]
+fn a_missing_nested_field_is_named_by_its_path() {
+    let dir = tmp("missing-nested");
+    let mut v = small_blade();
+    v["tools"][0]["parts"][0]
+        .as_object_mut()
+        .unwrap()
+        .remove("material");
+    let sc = dir.join("scenario.json");
+    std::fs::write(&sc, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .args(["run", sc.to_str().unwrap(), "--out"])
+        .arg(dir.join("out"))
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("`tools[0].parts[0]`"), "{err}");
+    assert!(err.contains("missing field `material`"), "{err}");
+    assert!(err.contains("line "), "{err}");
+}
+
+/// Bug: a tool out of contact read a draft of -0 in `timeseries.csv` and the progress line
+/// (the draft was the negated dot product). Every row before the blade meets a ball must
+/// read a draft of exactly +0.
+#[test]
+fn a_tool_out_of_contact_has_a_draft_of_zero_not_minus_zero() {
+    let dir = tmp("minus-zero");
+    let mut v = small_blade();
+    // The blade starts 30 mm above the bin and never comes down.
+    v["tools"][0]["parts"][0]["shape"]["center_m"] = json!([0.02, 0.03, 0.14]);
+    v["tools"][0]["motion"]["pivot_m"] = json!([0.02, 0.03, 0.14]);
+    v["run"] = json!({"duration_s": 0.01, "record_every": 5});
+    let (code, _doc, csv) = run_cli(&v, &dir, 1);
+    assert_eq!(code, 0);
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = head.iter().position(|h| *h == "draft_n").unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(rows.len() > 5, "{csv}");
+    for r in rows {
+        let d = r.split(',').nth(col).unwrap();
+        assert!(!d.starts_with('-'), "draft {d} in row {r}");
+        assert_eq!(d.parse::<f64>().unwrap(), 0.0, "row {r}");
+    }
+}
+
 #[test]
 fn out_of_range_value_names_field_and_range() {
     let mut v = small_blade();

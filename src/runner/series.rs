@@ -145,10 +145,11 @@ impl TimeSeries {
         }
     }
 
-    /// Draft, vertical and lateral force of a force on the travelling tool [N].
+    /// Draft, vertical and lateral force of a force on the travelling tool [N]. The draft is
+    /// `0 - F . t` rather than `-(F . t)`, so no force reads as a draft of -0.
     pub fn components(&self, f: DVec3) -> [f64; 3] {
         let t = self.travel;
-        [-f.dot(t), f.z, f.dot(DVec3::Z.cross(t))]
+        [0.0 - f.dot(t), f.z, f.dot(DVec3::Z.cross(t))]
     }
 
     /// Whether the travelling tool turns (its shaft torque is reported).

@@ -78,3 +78,26 @@ fn unit_suffix(unit: &str) -> String {
         format!(" {unit}")
     }
 }
+
+/// Parse JSON text into `T`; an error names the field it stopped at as a path
+/// (`tools[0].parts[0]`), then serde's message with the line and column.
+pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
+    let mut de = serde_json::Deserializer::from_str(text);
+    let v = serde_path_to_error::deserialize(&mut de).map_err(path_message)?;
+    de.end().map_err(|e| e.to_string())?;
+    Ok(v)
+}
+
+/// Convert a JSON value into `T`; an error names the field it stopped at as a path.
+pub fn parse_value<T: serde::de::DeserializeOwned>(v: serde_json::Value) -> Result<T, String> {
+    serde_path_to_error::deserialize(v).map_err(path_message)
+}
+
+fn path_message(e: serde_path_to_error::Error<serde_json::Error>) -> String {
+    let path = e.path().to_string();
+    if path.is_empty() || path == "." {
+        e.inner().to_string()
+    } else {
+        format!("at `{path}`: {}", e.inner())
+    }
+}

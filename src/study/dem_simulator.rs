@@ -220,8 +220,8 @@ impl DemSimulator {
     /// `base_dir`). Err when the base is not a valid scenario with a preset tool first and a
     /// generated bed.
     pub fn new(base: Value, base_dir: &Path, opts: DemOptions) -> Result<Self, String> {
-        let sc: Scenario =
-            serde_json::from_value(base.clone()).map_err(|e| format!("base scenario: {e}"))?;
+        let sc: Scenario = crate::scenario::error::parse_value(base.clone())
+            .map_err(|e| format!("base scenario: {e}"))?;
         crate::scenario::validate::validate(&sc).map_err(|e| format!("base scenario: {e}"))?;
         let kind = base
             .pointer("/tools/0/preset/kind")

@@ -106,7 +106,7 @@ pub fn apply_fidelity(doc: &mut Value, f: LoopFidelity) -> Result<(), String> {
 pub fn read_scenario(path: &Path) -> Result<Value, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    crate::scenario::error::parse_json(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// What the loop command is given.

@@ -48,7 +48,7 @@ struct Run {
 
 fn load(p: &Path) -> Result<Value, String> {
     let t = std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
-    serde_json::from_str(&t).map_err(|e| format!("{}: {e}", p.display()))
+    crate::scenario::error::parse_json(&t).map_err(|e| format!("{}: {e}", p.display()))
 }
 
 fn set(doc: &mut Value, path: &str, v: Value) -> Result<(), String> {

@@ -153,7 +153,8 @@ pub fn base_document(spec: &SweepSpec, dir: &Path) -> Result<Value, String> {
             let path = dir.join(p);
             let text = std::fs::read_to_string(&path)
                 .map_err(|e| format!("base_path: cannot read {}: {e}", path.display()))?;
-            serde_json::from_str(&text).map_err(|e| format!("base_path: {}: {e}", path.display()))
+            crate::scenario::error::parse_json(&text)
+                .map_err(|e| format!("base_path: {}: {e}", path.display()))
         }
         _ => Err("give exactly one of `base` (inline) and `base_path`".into()),
     }
