@@ -93,9 +93,8 @@ pub struct RollingTineTool {
     /// pass may begin (the hub a half chord past the bed's front end), instead of waiting
     /// up to one tine period for the next one (default false: `geometry.phase_deg` as
     /// given; with `auto_phase` true a nonzero `geometry.phase_deg` is refused rather than
-    /// replaced). Cuts up to a tine period of approach from every run (measured: a 100 mm,
-    /// 0.8 m/s run of examples/tine-small.json with radii x1.5 simulates 0.73 s instead of
-    /// 1.23 s; examples/study-tine.json 35,436 steps instead of 42,219).
+    /// replaced). Cuts up to a tine period of approach from every run (measured on
+    /// examples/study-tine.json: 35,436 steps instead of 42,219).
     #[serde(default)]
     pub auto_phase: bool,
 }
