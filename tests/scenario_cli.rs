@@ -437,3 +437,154 @@ fn box_settling_ignores_the_runs_rolling_resistance_unless_asked() {
     let e = build_err(v);
     assert!(e.contains("settle.rolling_mu"), "{e}");
 }
+
+/// One row of `balls.csv`: (t, ball, position, velocity, spin).
+type BallRow = (f64, usize, [f64; 3], [f64; 3], [f64; 3]);
+
+/// The rows of a run's `balls.csv`.
+fn ball_rows(dir: &Path) -> Vec<BallRow> {
+    let text = std::fs::read_to_string(dir.join("out").join("balls.csv")).expect("balls.csv");
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "t_s,ball,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s"
+    );
+    lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            let f = |k: usize| v[k].parse::<f64>().unwrap();
+            (
+                f(0),
+                v[1].parse().unwrap(),
+                [f(2), f(3), f(4)],
+                [f(5), f(6), f(7)],
+                [f(8), f(9), f(10)],
+            )
+        })
+        .collect()
+}
+
+/// One ball of radius 10 mm (2650 kg/m^3) with a velocity, run through `soilbin run`.
+fn one_ball(z0: f64, vel: [f64; 3], gravity: [f64; 3]) -> Value {
+    json!({
+        "name": "one tracked ball",
+        "gravity_m_s2": gravity,
+        "soil": {"packing": {"kind": "list", "balls": [
+                    {"pos_m": [0.0, 0.0, z0], "radius_m": 0.01, "vel_m_s": vel}]},
+                 "kn_n_m": 1e5, "ks_n_m": 1e5, "mu": 0.5},
+        "run": {"duration_s": 0.3, "record_every": 1, "track_balls": [0]}
+    })
+}
+
+/// `run.track_balls` writes the ball's history; a free ball follows the closed form of a
+/// throw under gravity, x = v0x t, z = z0 + v0z t - g t^2 / 2, within 1e-9 m (the
+/// integrator is exact for a constant force up to rounding), from its first row at t = 0.
+#[test]
+fn a_tracked_ball_follows_the_closed_form_of_a_throw() {
+    let dir = tmp("track-throw");
+    let v = one_ball(1.0, [0.3, 0.0, 0.5], [0.0, 0.0, -9.81]);
+    let (code, _, _) = run_cli(&v, &dir, 1);
+    assert_eq!(code, 0);
+    let rows = ball_rows(&dir);
+    assert_eq!(rows[0].0, 0.0);
+    assert!(rows.len() > 100, "{} rows", rows.len());
+    for (t, b, x, vel, w) in rows {
+        assert_eq!(b, 0);
+        let z = 1.0 + 0.5 * t - 0.5 * 9.81 * t * t;
+        assert!((x[0] - 0.3 * t).abs() < 1e-9, "x {} at t {t}", x[0]);
+        assert!((x[2] - z).abs() < 1e-9, "z {} against {z} at t {t}", x[2]);
+        assert!(
+            (vel[2] - (0.5 - 9.81 * t)).abs() < 1e-9,
+            "vz {} at t {t}",
+            vel[2]
+        );
+        assert_eq!((x[1], vel[1], w), (0.0, 0.0, [0.0; 3]));
+    }
+}
+
+/// A ball thrown at 1 m/s onto a plane (gravity off, the ball's and the plane's kn 1e5 N/m:
+/// series K 5e4 N/m; m = 0.01110 kg), at a fixed step of 1/400 of the contact time, read from
+/// `balls.csv`: without a dashpot the contact lasts pi sqrt(m / K) and the ball leaves at its
+/// impact speed; with a critical ratio of 0.2 it leaves at e = 0.527 of it (`full`) and
+/// 0.572 (`no_tension`), physics.md's closed forms; all within 0.5%.
+#[test]
+fn a_tracked_ball_rebounds_from_a_plane_as_the_closed_forms_say() {
+    let m = 2650.0 * 4.0 / 3.0 * std::f64::consts::PI * 1e-6;
+    let tc = std::f64::consts::PI * (m / 5e4_f64).sqrt();
+    let cases = [
+        ("none", json!({"kind": "none"}), 1.0, true),
+        (
+            "full",
+            json!({"kind": "critical", "beta_n": 0.2, "beta_s": 0.0}),
+            0.527,
+            false,
+        ),
+        (
+            "no_tension",
+            json!({"kind": "critical", "beta_n": 0.2, "beta_s": 0.0}),
+            0.572,
+            false,
+        ),
+    ];
+    for (mode, dashpot, e_want, check_time) in cases {
+        let dir = tmp(&format!("track-rebound-{mode}"));
+        let mut v = one_ball(0.02, [0.0, 0.0, -1.0], [0.0, 0.0, 0.0]);
+        v["contact"] = json!({"dashpot": dashpot,
+                              "mode": if mode == "full" { "full" } else { "no_tension" }});
+        v["tools"] = json!([{"name": "floor", "parts": [{"name": "floor",
+            "shape": {"kind": "plane", "point_m": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]},
+            "material": {"kn_n_m": 1e5, "ks_n_m": 1e5, "mu": 0.5}}]}]);
+        v["run"]["duration_s"] = json!(0.02);
+        v["run"]["time_step"] = json!({"kind": "fixed", "dt_s": tc / 400.0});
+        let (code, _, _) = run_cli(&v, &dir, 1);
+        assert_eq!(code, 0, "{mode}");
+        let rows = ball_rows(&dir);
+        let touching: Vec<usize> = (0..rows.len()).filter(|&k| rows[k].2[2] < 0.01).collect();
+        let (first, last) = (touching[0], *touching.last().unwrap());
+        assert_eq!(touching.len(), last - first + 1, "{mode}: one contact");
+        let v_in = rows[first - 1].3[2];
+        let v_out = rows[last + 1].3[2];
+        assert!((v_in + 1.0).abs() < 1e-12, "{mode}: impact {v_in}");
+        let e = -v_out / v_in;
+        assert!(
+            (e - e_want).abs() < 0.005 * e_want,
+            "{mode}: restitution {e} against {e_want}"
+        );
+        if check_time {
+            let t = rows[last + 1].0 - rows[first].0;
+            assert!(
+                (t - tc).abs() < 0.005 * tc,
+                "{mode}: contact time {t} against {tc}"
+            );
+        }
+    }
+}
+
+/// A tracked ball that the run does not have is refused with the field and the range.
+#[test]
+fn a_tracked_ball_out_of_range_names_the_field_and_the_range() {
+    let dir = tmp("track-range");
+    let mut v = one_ball(1.0, [0.0; 3], [0.0, 0.0, -9.81]);
+    v["run"]["track_balls"] = json!([0, 3]);
+    let sc = dir.join("scenario.json");
+    std::fs::write(&sc, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .args(["run", sc.to_str().unwrap(), "--quiet", "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("run.track_balls[1]"), "{err}");
+    assert!(err.contains("[0, 0]"), "{err}");
+    v["run"]["track_balls"] = json!([0, 0]);
+    let e = parse(v)
+        .map(|s| scenario::build_world(&s, Path::new(".")).err())
+        .unwrap()
+        .expect("refused")
+        .to_string();
+    assert!(
+        e.contains("run.track_balls[1]") && e.contains("twice"),
+        "{e}"
+    );
+}

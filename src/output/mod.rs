@@ -383,12 +383,15 @@ pub fn write_result(dir: &Path, doc: &Value) -> std::io::Result<()> {
     )
 }
 
-/// Write `result.json` and `timeseries.csv` into `dir`.
+/// Write `result.json`, `timeseries.csv` (and `balls.csv` with tracked balls) into `dir`.
 pub fn write_outputs(dir: &Path, out: &RunOutput, prov: &Provenance) -> std::io::Result<Value> {
     std::fs::create_dir_all(dir)?;
     let doc = result_json(out, prov);
     write_result(dir, &doc)?;
     std::fs::write(dir.join("timeseries.csv"), out.series.to_csv())?;
+    if !out.track.is_empty() {
+        std::fs::write(dir.join("balls.csv"), out.track.to_csv())?;
+    }
     write_plots(&dir.join("plots"), out)?;
     Ok(doc)
 }

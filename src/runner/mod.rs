@@ -1,11 +1,13 @@
 //! Running one scenario: settling, bonding, the run, and what is recorded along the way.
 //! The CLI, the service and the tests all watch a run through the same [`Observer`].
 
+pub mod ball_track;
 pub mod bed;
 pub mod bed_metrics;
 pub mod sanity;
 pub mod series;
 
+pub use ball_track::BallTrack;
 pub use series::{MeanWindow, PassStats, TimeSeries};
 
 use crate::engine::World;
@@ -127,6 +129,8 @@ pub struct RunOutput {
     pub bonds_installed: usize,
     /// The generated bed's report, when the soil is a generated bed.
     pub bed: Option<crate::scenario::bed::BedReport>,
+    /// The tracked balls' histories (`run.track_balls`; empty when none).
+    pub track: BallTrack,
 }
 
 /// Run a built scenario to the end.
@@ -143,7 +147,9 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
         record_every,
         vtk_every,
         bed,
+        track_balls,
     } = built;
+    let mut track = BallTrack::new(track_balls);
     let n = world.balls.len().max(1) as f64;
     let mut settle_report = None;
     let mut status = Status::Done;
@@ -244,6 +250,7 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
         if vtk_every.is_some() {
             obs.frame(&world);
         }
+        track.record(&world);
         while !finished(&world, done) {
             if let Err(e) = world.step() {
                 status = Status::Unstable(e.to_string());
@@ -261,6 +268,7 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
             let last = finished(&world, done);
             if done.is_multiple_of(every) || last {
                 let row = series.push_row(&world);
+                track.record(&world);
                 let frac = match (run_steps, run_duration_s) {
                     (Some(n), _) => done as f64 / n as f64,
                     (None, Some(d)) => (world.time / d).min(1.0),
@@ -296,5 +304,6 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
         wall_time_s: start.elapsed().as_secs_f64(),
         bonds_installed,
         bed,
+        track,
     }
 }

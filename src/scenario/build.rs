@@ -105,6 +105,8 @@ pub struct BuiltScenario {
     pub vtk_every: Option<u64>,
     /// The generated bed's report, when the soil is a generated bed.
     pub bed: Option<super::bed::BedReport>,
+    /// Balls whose state is recorded (`run.track_balls`), checked against the ball count.
+    pub track_balls: Vec<usize>,
 }
 
 fn v3(a: [f64; 3]) -> DVec3 {
@@ -389,7 +391,9 @@ pub fn build_world_on_bed(
             gap_tol: gap_tol_m.unwrap_or(1e-3 * min_r),
         },
     });
+    super::validate::validate_tracked_balls(&s.run, world.balls.len())?;
     Ok(BuiltScenario {
+        track_balls: s.run.track_balls.iter().map(|&b| b as usize).collect(),
         world,
         settle: s.settle,
         bonds,

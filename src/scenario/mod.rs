@@ -569,7 +569,7 @@ impl Default for TimeStepSpec {
 }
 
 /// The run after settling.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RunSpec {
     /// Simulated time [s] (or give `steps`).
@@ -596,4 +596,10 @@ pub struct RunSpec {
     /// Steps between VTK frames for ParaView (default: none).
     #[serde(default)]
     pub vtk_every: Option<u64>,
+    /// Balls whose position [m], velocity [m/s] and spin [rad/s] are written to `balls.csv`
+    /// at the start of the run and at every time-series row: indices into the balls as
+    /// stored, from 0 (a `list` packing keeps the order given; generated beds, lattices and
+    /// data files are stored slab by slab), at most 1000 of them, each once. Default: none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub track_balls: Vec<u64>,
 }

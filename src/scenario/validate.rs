@@ -550,6 +550,44 @@ fn validate_run(r: &RunSpec, s: &Scenario) -> Result<(), FieldError> {
     if let Some(v) = r.max_speed_m_s {
         in_range_open_low("run.max_speed_m_s", v, 0.0, 1e6, "m/s")?;
     }
+    if r.track_balls.len() > MAX_TRACKED_BALLS {
+        return Err(field_err(
+            "run.track_balls",
+            format!(
+                "lists {} balls: at most {MAX_TRACKED_BALLS} can be tracked (VTK frames, \
+                 `run.vtk_every`, hold every ball)",
+                r.track_balls.len()
+            ),
+        ));
+    }
+    let mut seen = std::collections::HashSet::new();
+    for (k, &b) in r.track_balls.iter().enumerate() {
+        if !seen.insert(b) {
+            return Err(field_err(
+                format!("run.track_balls[{k}]"),
+                format!("ball {b} is listed twice: list each ball once"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The most balls `run.track_balls` may list.
+pub const MAX_TRACKED_BALLS: usize = 1000;
+
+/// Check `run.track_balls` against the number of balls the run has.
+pub fn validate_tracked_balls(r: &RunSpec, balls: usize) -> Result<(), FieldError> {
+    for (k, &b) in r.track_balls.iter().enumerate() {
+        if b >= balls as u64 {
+            return Err(field_err(
+                format!("run.track_balls[{k}]"),
+                format!(
+                    "must be a ball index in [0, {}] (the run has {balls} balls), got {b}",
+                    balls.saturating_sub(1)
+                ),
+            ));
+        }
+    }
     Ok(())
 }
 
