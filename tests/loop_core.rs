@@ -977,3 +977,53 @@ fn the_fit_sigma_uses_the_scatter_at_the_fitted_magnitude() {
         "the truth within 2 sigmas in {inside} of 10 draws"
     );
 }
+
+/// Bug: draft-only data with a draft deficit (made here by a negative depth gradient, an effect
+/// left out of the catalogue the loop is given) ranked the offset angle first on a negative
+/// linearised amplitude (a negative angle seems to lower the draft, which no angle can: the
+/// draft is even in it), fitted it near 0 with a wide sd and accepted it as `effect` on some
+/// noise draws (about one in ten: `offset_angle` 1.0 +- 4.4 deg, confidence up to 0.94). A
+/// fitted magnitude within 2 sds of absent is now not accepted. Over 40 draws none may come
+/// out as an effect whose fitted magnitude is within 2 of its sds of 0.
+#[test]
+fn a_draft_deficit_outside_the_catalogue_is_not_taken_for_an_offset_angle() {
+    let effects = vec![
+        EffectName::OffsetAngle,
+        EffectName::RollingResistance,
+        EffectName::ToolAdhesion,
+        EffectName::Cohesion,
+        EffectName::ContactDamping,
+    ];
+    let mut verdicts = std::collections::BTreeMap::new();
+    for g in [-0.1, -0.2, -0.3, -0.4] {
+        for draw in 1..=10u64 {
+            let s = synthetic(
+                Some(EffectSetting {
+                    name: EffectName::DepthGradient,
+                    magnitude: g,
+                }),
+                false,
+                &[Observable::Draft],
+                &DEPTHS,
+                500 + draw,
+            );
+            let opts = LoopOptions {
+                effects: Some(effects.clone()),
+                ..LoopOptions::default()
+            };
+            let o = run_loop(&mut AnalyticBin::new(), &s.data, &opts).unwrap();
+            *verdicts.entry(o.verdict.as_str()).or_insert(0) += 1;
+            if let Some(e) = &o.effect {
+                assert!(
+                    e.magnitude.abs() >= 2.0 * e.std,
+                    "g {g}, draw {draw}: {} accepted at {} +- {} ({})",
+                    e.name.as_str(),
+                    e.magnitude,
+                    e.std,
+                    o.reason
+                );
+            }
+        }
+    }
+    eprintln!("verdicts over 40 draws: {verdicts:?}");
+}

@@ -1207,18 +1207,27 @@ fn run_stages<S: Simulator + ?Sized>(
             if chi2_before.passes {
                 outcome.verdict = Verdict::NothingToExplain;
                 outcome.reason = format!(
-                    "chi^2 {:.2} on {} points is below its {:.0}% quantile {:.2}, and no candidate beats the {:.0}th percentile of the best-of-{} null",
+                    "chi^2 {:.2} on {} points is below its {:.0}% quantile {:.2}, and no candidate beats the {:.0}th percentile of the best-of-{} null{}",
                     chi2_base,
                     n_fit,
                     100.0 * opts.gate_quantile,
                     chi2_before.quantile,
                     100.0 * opts.null_quantile,
-                    trace.ranking.len()
+                    trace.ranking.len(),
+                    if outcome.adequacy.problem {
+                        format!(
+                            " (but halving or doubling a numerical knob moved the result by more than {} sds: the agreement may be numerical)",
+                            opts.adequacy_z
+                        )
+                    } else {
+                        String::new()
+                    }
                 );
             } else {
                 outcome.verdict = Verdict::Unexplained;
                 outcome.reason = format!(
-                    "chi^2 {:.2} on {} points is above its {:.0}% quantile {:.2}, but no candidate effect beats the {:.0}th percentile of the best-of-{} null",
+                    "{}chi^2 {:.2} on {} points is above its {:.0}% quantile {:.2}, but no candidate effect beats the {:.0}th percentile of the best-of-{} null",
+                    numerics_first(outcome.adequacy.problem, opts.adequacy_z),
                     chi2_base,
                     n_fit,
                     100.0 * opts.gate_quantile,
@@ -1230,8 +1239,12 @@ fn run_stages<S: Simulator + ?Sized>(
         } else if trace.margin.is_some_and(|m| m < opts.margin) {
             let top = &trace.ranking[0];
             let mut set = vec![top.name];
-            for r in trace.ranking.iter().skip(1) {
-                let tied = r.passes_null && top.score - r.score < opts.margin;
+            for (k, r) in trace.ranking.iter().enumerate().skip(1) {
+                // The runner-up is the tie the margin found, whether or not it beats the
+                // null on its own; any later candidate that beats it and lies within the
+                // margin is tied too.
+                let within = top.score - r.score < opts.margin;
+                let tied = within && (k == 1 || r.passes_null);
                 if tied || r.cos_with_top.abs() > opts.confounded_cos {
                     set.push(r.name);
                 }
@@ -1431,6 +1444,17 @@ fn run_stages<S: Simulator + ?Sized>(
                 );
                 outcome.candidate_error = Some(cand);
             }
+            Some(h) if f.effect.magnitude.abs() < MIN_MAGNITUDE_SDS * f.effect.std => {
+                outcome.verdict = Verdict::Unexplained;
+                outcome.reason = format!(
+                    "{name} won the ranking, but its fitted magnitude {:.4} +- {:.4} [{}] lies within {MIN_MAGNITUDE_SDS} sds of absent (0): the fit does not show the effect (held-out chi^2/n {:.3})",
+                    f.effect.magnitude,
+                    f.effect.std,
+                    f.effect.unit,
+                    h.value / h.n as f64
+                );
+                outcome.candidate_error = Some(cand);
+            }
             Some(h) if !h.passes => {
                 outcome.verdict = Verdict::Unexplained;
                 outcome.reason = format!(
@@ -1483,6 +1507,23 @@ fn run_stages<S: Simulator + ?Sized>(
     outcome.runs_by_stage = runner.by_stage.clone();
     outcome.wall_time_s = start.elapsed().as_secs_f64();
     Ok(outcome)
+}
+
+/// How many of its own sds a fitted magnitude must lie from absent (0) for the effect to be
+/// accepted: a fit that cannot tell the effect from its absence has not shown it, whatever
+/// the ranking's linearised amplitude said (an offset angle, even in its draft, can rank
+/// on a draft deficit a negative angle seems to explain, then fit near 0).
+pub const MIN_MAGNITUDE_SDS: f64 = 2.0;
+
+/// The start of a reason when the adequacy check flagged a numerical problem.
+fn numerics_first(problem: bool, z: f64) -> String {
+    if problem {
+        format!(
+            "halving or doubling a numerical knob moved the result by more than {z} sds (a numerical problem first); "
+        )
+    } else {
+        String::new()
+    }
 }
 
 fn empty_pair() -> ErrorPair {
@@ -1977,7 +2018,9 @@ impl State<'_> {
         // The weights at the fit: the model's scatter where the effect is on can differ from
         // the baseline's (a rolling resistance that stiffens the soil also makes its failure
         // burstier), so it is pooled afresh from the fit runs' own between-seed sds.
-        let mf2 = 1.0 + 1.0 / self.opts.seeds.len() as f64;
+        // sigma^2 = sd_meas^2 + sd_run^2 (1 + 1/k): one packing's scatter in the measured
+        // value and that of the fit's means, over its k trace seeds.
+        let mf2 = 1.0 + 1.0 / self.trace_seeds.len().max(1) as f64;
         let sd_meas: Vec<f64> = self
             .fit_idx
             .iter()
@@ -1996,15 +2039,18 @@ impl State<'_> {
             .filter(|(w, _)| w.iter().all(|x: &f64| x.is_finite() && *x > 0.0));
         let (w_at_fit, sd_run) = match at_fit {
             Some((w, sd)) => (Some(w), sd),
-            // The baseline's: sigma^2 = sd_meas^2 + sd_run^2 (1 + 1/n).
-            None => (
-                None,
-                self.w_fit
-                    .iter()
-                    .zip(&sd_meas)
-                    .map(|(w, a)| ((1.0 / w - a * a).max(0.0) / mf2).sqrt())
-                    .collect::<Vec<f64>>(),
-            ),
+            // The baseline's: sigma^2 = sd_meas^2 + sd_run^2 (1 + 1/n), n every seed.
+            None => {
+                let mf2_base = 1.0 + 1.0 / self.opts.seeds.len().max(1) as f64;
+                (
+                    None,
+                    self.w_fit
+                        .iter()
+                        .zip(&sd_meas)
+                        .map(|(w, a)| ((1.0 / w - a * a).max(0.0) / mf2_base).sqrt())
+                        .collect::<Vec<f64>>(),
+                )
+            }
         };
         let w: &[f64] = w_at_fit.as_deref().unwrap_or(self.w_fit);
         if w_at_fit.is_some() {
