@@ -26,7 +26,7 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
         /// Worker threads (default: all cores).
-        #[arg(long)]
+        #[arg(long, value_parser = parse_threads)]
         threads: Option<usize>,
         /// No progress bar.
         #[arg(long)]
@@ -70,7 +70,7 @@ enum Cmd {
         )]
         cone_kn: Vec<f64>,
         /// Worker threads (default: all cores).
-        #[arg(long)]
+        #[arg(long, value_parser = parse_threads)]
         threads: Option<usize>,
         /// Bed cache folder.
         #[arg(long)]
@@ -161,7 +161,7 @@ enum Cmd {
         #[arg(long, value_delimiter = ',')]
         knobs: Option<Vec<String>>,
         /// Runs at once, one thread each (default: all cores).
-        #[arg(long, default_value_t = 0)]
+        #[arg(long, default_value_t = 0, value_parser = parse_threads)]
         threads: usize,
         /// Bed cache folder.
         #[arg(long)]
@@ -192,7 +192,7 @@ enum Cmd {
         #[arg(long, value_delimiter = ',', default_values_t = vec![0.075, 0.125, 0.2])]
         depths: Vec<f64>,
         /// Runs at once, one thread each (default: all cores).
-        #[arg(long, default_value_t = 0)]
+        #[arg(long, default_value_t = 0, value_parser = parse_threads)]
         threads: usize,
         /// Bed cache folder.
         #[arg(long)]
@@ -219,7 +219,7 @@ enum Cmd {
         #[arg(long, default_value_t = 2)]
         seeds: u64,
         /// Runs at once, one thread each (default: all cores).
-        #[arg(long, default_value_t = 0)]
+        #[arg(long, default_value_t = 0, value_parser = parse_threads)]
         threads: usize,
         /// `study` (as given) or `coarse` (balls x1.5).
         #[arg(long, value_enum, default_value_t = soilbin::study::loop_cli::LoopFidelity::Study)]
@@ -237,12 +237,28 @@ enum Cmd {
         #[arg(long, default_value_t = 5000)]
         steps: u64,
         /// Threads.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = parse_threads)]
         threads: usize,
         /// Bond every touching pair with a parallel bond.
         #[arg(long)]
         bonded: bool,
     },
+}
+
+/// The most worker threads a command may start.
+const MAX_THREADS: usize = 1024;
+
+/// `--threads N`: 0 (all cores) up to [`MAX_THREADS`].
+fn parse_threads(s: &str) -> Result<usize, String> {
+    let n: usize = s.parse().map_err(|_| {
+        format!("must be a whole number in [0, {MAX_THREADS}] (0: all cores), got `{s}`")
+    })?;
+    if n > MAX_THREADS {
+        return Err(format!(
+            "must be in [0, {MAX_THREADS}] (0: all cores), got {n}"
+        ));
+    }
+    Ok(n)
 }
 
 fn main() -> ExitCode {

@@ -588,3 +588,146 @@ fn a_tracked_ball_out_of_range_names_the_field_and_the_range() {
         "{e}"
     );
 }
+
+/// Run `soilbin run` on `v` with extra arguments: (exit code, stderr).
+fn run_cli_err(v: &Value, dir: &Path, extra: &[&str]) -> (Option<i32>, String) {
+    let sc = dir.join("scenario.json");
+    std::fs::write(&sc, serde_json::to_string_pretty(v).unwrap()).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .args([
+            "run",
+            sc.to_str().unwrap(),
+            "--quiet",
+            "--no-cache",
+            "--out",
+        ])
+        .arg(dir.join("out"))
+        .args(extra)
+        .output()
+        .unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// A 4 x 4 x 2 lattice of balls of radius 5 mm resting on a container's floor (a bed 20 mm
+/// deep), for presets and containers without settling.
+fn lattice_on_floor() -> Value {
+    let mut balls = Vec::new();
+    for i in 0..4 {
+        for j in 0..4 {
+            for k in 0..2 {
+                balls.push(
+                    json!({"pos_m": [0.01 + 0.0101 * i as f64, 0.01 + 0.0101 * j as f64,
+                                             0.005 + 0.0101 * k as f64], "radius_m": 0.005}),
+                );
+            }
+        }
+    }
+    json!({
+        "name": "lattice on a floor",
+        "soil": {"packing": {"kind": "list", "balls": balls},
+                 "kn_n_m": 1e4, "ks_n_m": 1e4, "mu": 0.5},
+        "container": {"lo_m": [0.0, 0.0, 0.0], "hi_m": [0.05, 0.05, 0.1],
+                      "material": {"kn_n_m": 1e6, "ks_n_m": 1e6, "mu": 0.5}},
+        "run": {"duration_s": 0.002}
+    })
+}
+
+/// Bugs found by hostile input, each refused now with exit 2 and the field it is about,
+/// never a panic: a generated bed without a container panicked; a duration shorter than one
+/// step ran nothing and said done, and one of more than 1e9 steps (tiny balls) ran for ever;
+/// a preset deeper than the bed went through the floor; a listed ball outside the container
+/// was shot in by a wall; a part named like a container wall overwrote its forces; an inline
+/// mesh of zero-area triangles was accepted; a quoted number gave serde's "did not match any
+/// variant"; a property field beyond a plain number's range was accepted; a periodic box too
+/// short was blamed on `scenario`; `--threads 5000` started thousands of threads.
+#[test]
+fn hostile_inputs_are_refused_with_the_field_named() {
+    let mut cases: Vec<(&str, Value, Vec<&str>, &str)> = Vec::new();
+    let mut v = lattice_on_floor();
+    v["soil"]["packing"] = json!({"kind": "bed", "radius_m": {"min": 0.015, "max": 0.02},
+                                  "depth_m": 0.08});
+    v.as_object_mut().unwrap().remove("container");
+    cases.push(("bed without a container", v, vec![], "`container`"));
+    let mut v = lattice_on_floor();
+    v["run"]["duration_s"] = json!(1e-7);
+    cases.push(("shorter than a step", v, vec![], "`run.duration_s`"));
+    let mut v = lattice_on_floor();
+    v["run"]["duration_s"] = json!(1e4);
+    v["run"]["time_step"] = json!({"kind": "fixed", "dt_s": 1e-9});
+    cases.push(("more than 1e9 steps", v, vec![], "`run.duration_s`"));
+    let mut v = lattice_on_floor();
+    v.as_object_mut().unwrap().remove("run");
+    v["run"] = json!({});
+    v["tools"] = json!([{"name": "b", "preset": {"kind": "blade", "depth_m": 0.05,
+        "speed_m_s": 0.4, "blade": {"width_m": 0.02}, "travel_m": 0.01}}]);
+    cases.push((
+        "blade deeper than the bed",
+        v,
+        vec![],
+        "`tools[0].preset.depth_m`",
+    ));
+    let mut v = lattice_on_floor();
+    v["soil"]["packing"]["balls"][3]["pos_m"] = json!([-0.009, 0.02, 0.02]);
+    cases.push((
+        "ball outside the container",
+        v,
+        vec![],
+        "`soil.packing.balls[3].pos_m[0]`",
+    ));
+    let mut v = lattice_on_floor();
+    v["tools"] = json!([{"name": "t", "parts": [{"name": "floor",
+        "shape": {"kind": "plane", "point_m": [0, 0, 0.08], "normal": [0, 0, -1]},
+        "material": {"kn_n_m": 1e6, "ks_n_m": 1e6, "mu": 0.5}}]}]);
+    cases.push((
+        "part named like a wall",
+        v,
+        vec![],
+        "`tools[0].parts[0].name`",
+    ));
+    let mut v = lattice_on_floor();
+    v["tools"] = json!([{"name": "t", "parts": [{"name": "m",
+        "shape": {"kind": "mesh", "vertices_m": [[0, 0, 0.08], [0, 0, 0.08], [0.01, 0, 0.08]],
+                  "triangles": [[0, 1, 2]]},
+        "material": {"kn_n_m": 1e6, "ks_n_m": 1e6, "mu": 0.5}}]}]);
+    cases.push((
+        "degenerate mesh",
+        v,
+        vec![],
+        "`tools[0].parts[0].shape.triangles[0]`",
+    ));
+    let mut v = lattice_on_floor();
+    v["soil"]["mu"] = json!("0.5");
+    cases.push((
+        "quoted number",
+        v,
+        vec![],
+        "expected a number or a property field",
+    ));
+    let mut v = lattice_on_floor();
+    v["soil"]["mu"] = json!({"kind": "linear_depth", "at_surface": 0.5, "per_m": 1e3,
+                             "surface_z": 0.04});
+    cases.push(("friction field above 10", v, vec![], "`soil.mu`"));
+    let mut v = lattice_on_floor();
+    v["periodic"] = json!({"x": true, "lo_m": [0, 0, 0], "hi_m": [0.03, 0.05, 0.1]});
+    cases.push(("periodic box too short", v, vec![], "`periodic.hi_m[0]`"));
+    cases.push((
+        "too many threads",
+        lattice_on_floor(),
+        vec!["--threads", "5000"],
+        "--threads",
+    ));
+    for (what, v, extra, want) in cases {
+        let dir = tmp(&format!("hostile-{}", what.replace(' ', "-")));
+        let (code, err) = run_cli_err(&v, &dir, &extra);
+        assert!(!err.contains("panicked"), "{what}: {err}");
+        assert_eq!(code, Some(2), "{what}: {err}");
+        assert!(err.contains(want), "{what}: wanted {want} in: {err}");
+    }
+    // The lattice itself runs.
+    let dir = tmp("hostile-control");
+    let (code, err) = run_cli_err(&lattice_on_floor(), &dir, &[]);
+    assert_eq!(code, Some(0), "{err}");
+}

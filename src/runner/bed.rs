@@ -59,6 +59,11 @@ pub fn generate_bed(
     let mut steps = 0u64;
     let mut converged = false;
     let (mut ke, mut ratio) = (0.0, 1.0);
+    crate::scenario::validate::validate_step_count(
+        "soil.packing.max_settle_s",
+        spec.max_settle_s,
+        world.dt_info.dt,
+    )?;
     let est = (spec.max_settle_s / world.dt_info.dt).ceil().max(1.0) as u64;
     while world.time < spec.max_settle_s {
         if let Err(e) = world.step() {

@@ -168,22 +168,32 @@ fn ball_specs(
     for (k, b) in raw.iter().enumerate() {
         let p = b.pos;
         let (kn, ks, mu) = (kn.at(p), ks.at(p), mu_override.unwrap_or_else(|| mu.at(p)));
-        if !(kn > 0.0 && kn.is_finite()) {
+        // The same ranges as a plain number has (scenario validation).
+        if !(kn > 0.0 && kn <= 1e12) {
             return Err(field_err(
                 "soil.kn_n_m",
-                format!("evaluates to {kn} at ball {k} (z = {} m); must be > 0", p.z),
+                format!(
+                    "evaluates to {kn} at ball {k} (z = {} m); must be in (0, 1e12] N/m",
+                    p.z
+                ),
             ));
         }
-        if !(ks >= 0.0 && ks.is_finite()) {
+        if !(0.0..=1e12).contains(&ks) {
             return Err(field_err(
                 "soil.ks_n_m",
-                format!("evaluates to {ks} at ball {k}; must be >= 0"),
+                format!(
+                    "evaluates to {ks} at ball {k} (z = {} m); must be in [0, 1e12] N/m",
+                    p.z
+                ),
             ));
         }
-        if !(mu >= 0.0 && mu.is_finite()) {
+        if !(0.0..=10.0).contains(&mu) {
             return Err(field_err(
                 "soil.mu",
-                format!("evaluates to {mu} at ball {k}; must be >= 0"),
+                format!(
+                    "evaluates to {mu} at ball {k} (z = {} m); must be in [0, 10]",
+                    p.z
+                ),
             ));
         }
         specs.push(BallSpec {
@@ -198,6 +208,47 @@ fn ball_specs(
         });
     }
     Ok(specs)
+}
+
+/// The bond property fields, evaluated at every ball's centre, lie in the ranges a plain
+/// number must: a bond's midpoint lies between its balls' centres, where a depth field takes
+/// a value between theirs (it is monotone in depth) or between its table's points (checked
+/// by validation).
+fn check_bond_fields(s: &Scenario, world: &World) -> Result<(), FieldError> {
+    let Some(BondSpec::Parallel {
+        kn_pa_m,
+        ks_pa_m,
+        tensile_pa,
+        shear_pa,
+        ..
+    }) = &s.bonds
+    else {
+        return Ok(());
+    };
+    for (name, f, hi, unit) in [
+        ("bonds.kn_pa_m", kn_pa_m, 1e16, "Pa/m"),
+        ("bonds.ks_pa_m", ks_pa_m, 1e16, "Pa/m"),
+        ("bonds.tensile_pa", tensile_pa, 1e15, "Pa"),
+        ("bonds.shear_pa", shear_pa, 1e15, "Pa"),
+    ] {
+        if matches!(f, Field::Value(_)) {
+            continue;
+        }
+        let field = f.to_field();
+        for (k, &p) in world.balls.pos.iter().enumerate() {
+            let v = field.at(p);
+            if !(0.0..=hi).contains(&v) {
+                return Err(field_err(
+                    name,
+                    format!(
+                        "evaluates to {v} at ball {k} (z = {} m); must be in [0, {hi:e}] {unit}",
+                        p.z
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn periodic_box(s: &Scenario) -> Option<PeriodicBox> {
@@ -243,7 +294,35 @@ pub fn bed_world(s: &Scenario) -> Result<World, FieldError> {
         .ok_or_else(|| field_err("container", "missing"))?;
     let periodic = periodic_box(s);
     let tools = vec![container_tool(c, periodic.as_ref())];
+    check_periodic_size(periodic.as_ref(), &specs, params.skin)?;
     World::new(params, &specs, tools, periodic).map_err(|e| field_err("scenario", e.0))
+}
+
+/// A periodic box must be at least three cut-offs (2 R_max + skin) long along each periodic
+/// axis, as the engine needs; the error names the axis.
+fn check_periodic_size(
+    p: Option<&PeriodicBox>,
+    specs: &[BallSpec],
+    skin: f64,
+) -> Result<(), FieldError> {
+    let Some(p) = p else {
+        return Ok(());
+    };
+    let rmax = specs.iter().map(|b| b.radius).fold(0.0, f64::max);
+    let need = 3.0 * (2.0 * rmax + skin);
+    let l = p.hi - p.lo;
+    for (k, on, len) in [(0, p.x, l.x), (1, p.y, l.y)] {
+        if on && len < need {
+            return Err(field_err(
+                format!("periodic.hi_m[{k}]"),
+                format!(
+                    "the periodic box is {len} m long along this axis: it must be at least \
+                     3 x (2 R_max + skin) = {need:.4} m (R_max {rmax:.4} m, skin {skin:.4} m)"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The order balls are stored in: slabs along the longest open axis of the packing (see
@@ -320,7 +399,8 @@ pub fn build_world_on_bed(
     let mut preset_duration: Option<f64> = None;
     for (k, t) in s.tools.iter().enumerate() {
         let (tool, meta) = match (&t.preset, &placement) {
-            (Some(p), Some(at)) => {
+            (Some(p), Some((at, floor))) => {
+                p.check_placement(&format!("tools[{k}].preset"), at, *floor)?;
                 let placed = p.place(at, 2.0 * mean_r);
                 if let Some(d) = placed.duration_s {
                     preset_duration = Some(preset_duration.map_or(d, |x: f64| x.max(d)));
@@ -332,6 +412,37 @@ pub fn build_world_on_bed(
                 message: e.message,
             })?,
         };
+        // Every part's name keys its forces in the outputs: no two parts may share one.
+        for (pi, part) in tool.parts.iter().enumerate() {
+            let clash = tools
+                .iter()
+                .enumerate()
+                .find(|(_, o)| o.parts.iter().any(|q| q.name == part.name));
+            if let Some((ti, _)) = clash {
+                let owner = if s.container.is_some() && ti == 0 {
+                    "the container's wall of that name".to_string()
+                } else {
+                    format!(
+                        "a part of tools[{}]",
+                        ti - usize::from(s.container.is_some())
+                    )
+                };
+                let field = if t.preset.is_some() {
+                    format!("tools[{k}].preset")
+                } else {
+                    format!("tools[{k}].parts[{pi}].name")
+                };
+                return Err(FieldError {
+                    field,
+                    message: format!(
+                        "part `{}` has the name of {owner}: each part's forces are reported \
+                         under its name, so names must differ (the container's are floor, \
+                         wall_x_lo, wall_x_hi, wall_y_lo and wall_y_hi)",
+                        part.name
+                    ),
+                });
+            }
+        }
         tools.push(tool);
         metas.push(meta);
     }
@@ -358,9 +469,11 @@ pub fn build_world_on_bed(
             t.motion = Motion::fixed();
         }
     }
+    check_periodic_size(periodic.as_ref(), &specs, params.skin)?;
     let world =
         World::new(params, &specs, tools, periodic).map_err(|e| field_err("scenario", e.0))?;
 
+    check_bond_fields(s, &world)?;
     let bonds = s.bonds.as_ref().map(|b| match b {
         BondSpec::Parallel {
             kn_pa_m,
@@ -392,6 +505,23 @@ pub fn build_world_on_bed(
         },
     });
     super::validate::validate_tracked_balls(&s.run, world.balls.len())?;
+    let run_duration_s = s.run.duration_s.or(if s.run.steps.is_none() {
+        preset_duration
+    } else {
+        None
+    });
+    let dt = world.dt_info.dt;
+    if let Some(d) = run_duration_s {
+        let field = if s.run.duration_s.is_some() {
+            "run.duration_s"
+        } else {
+            "tools.preset.travel_m"
+        };
+        super::validate::validate_step_count(field, d, dt)?;
+    }
+    if let Some(st) = &s.settle {
+        super::validate::validate_step_count("settle.max_s", st.max_s, dt)?;
+    }
     Ok(BuiltScenario {
         track_balls: s.run.track_balls.iter().map(|&b| b as usize).collect(),
         world,
@@ -400,11 +530,7 @@ pub fn build_world_on_bed(
         tools: metas,
         run_damping: s.run.local_damping,
         run_steps: s.run.steps,
-        run_duration_s: s.run.duration_s.or(if s.run.steps.is_none() {
-            preset_duration
-        } else {
-            None
-        }),
+        run_duration_s,
         record_every: s.run.record_every,
         vtk_every: s.run.vtk_every,
         bed: bed.map(|b| b.report.clone()),
@@ -738,7 +864,7 @@ fn make_tool(t: &ToolSpec, cell: f64, base: &Path) -> Result<(Tool, ToolMeta), F
                 let m = super::tools::stl::read_stl_file(base.join(path), *units).map_err(|e| {
                     field_err(
                         format!("tools[].parts[{}].shape.path", parts.len()),
-                        format!("`{path}`: {e:?}"),
+                        format!("`{path}`: {e}"),
                     )
                 })?;
                 let off = v3(*offset_m);
@@ -801,7 +927,7 @@ fn placement(
     s: &Scenario,
     bed: Option<&super::bed::BedSnapshot>,
     specs: &[BallSpec],
-) -> Result<super::presets::Placement, FieldError> {
+) -> Result<(super::presets::Placement, f64), FieldError> {
     let (lo, hi, floor) = match super::validate::bed_bin(s) {
         Some(b) => b,
         None => {
@@ -850,12 +976,15 @@ fn placement(
             crate::runner::bed_metrics::surface_height(&prof, bulk)
         }
     };
-    Ok(super::presets::Placement {
-        surface_z,
-        bin_lo: lo,
-        bin_hi: hi,
-        periodic_x: s.periodic.is_some_and(|p| p.x),
-    })
+    Ok((
+        super::presets::Placement {
+            surface_z,
+            bin_lo: lo,
+            bin_hi: hi,
+            periodic_x: s.periodic.is_some_and(|p| p.x),
+        },
+        floor,
+    ))
 }
 
 fn preset_tool(

@@ -44,13 +44,34 @@ fn default_safety() -> f64 {
 }
 
 /// A scalar given as a plain number or as a property field over position.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, JsonSchema)]
 #[serde(untagged)]
 pub enum Field {
     /// The same value everywhere.
     Value(f64),
     /// A field over position.
     Field(PropertyField),
+}
+
+impl<'de> Deserialize<'de> for Field {
+    /// A number, or an object read as a property field; anything else is refused with what
+    /// is allowed (rather than serde's "did not match any variant").
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let v = serde_json::Value::deserialize(d)?;
+        if let Some(x) = v.as_f64() {
+            return Ok(Field::Value(x));
+        }
+        if v.is_object() {
+            return PropertyField::deserialize(v)
+                .map(Field::Field)
+                .map_err(|e| D::Error::custom(format!("a property field: {e}")));
+        }
+        Err(D::Error::custom(format!(
+            "expected a number or a property field object ({{\"kind\": \"linear_depth\", ...}}, \
+             {{\"kind\": \"depth_table\", ...}} or {{\"kind\": \"constant\", ...}}), got {v}"
+        )))
+    }
 }
 
 impl Field {

@@ -363,6 +363,84 @@ impl ToolPreset {
         }
     }
 
+    /// Check the tool against the bed it is placed on (`floor_z` the bin's floor [m]): it
+    /// must stay above the floor and inside the bin across travel, and a blade must fit
+    /// the bin's width. `prefix` names the preset in errors.
+    pub fn check_placement(
+        &self,
+        prefix: &str,
+        at: &Placement,
+        floor_z: f64,
+    ) -> Result<(), FieldError> {
+        let soil = at.surface_z - floor_z;
+        let (ylo, yhi) = (at.bin_lo[1], at.bin_hi[1]);
+        let inside_y = |field: String, y: f64| -> Result<(), FieldError> {
+            if !(y >= ylo && y <= yhi) {
+                return Err(super::error::field_err(
+                    field,
+                    format!("must lie inside the bin across travel, [{ylo}, {yhi}] m, got {y}"),
+                ));
+            }
+            Ok(())
+        };
+        let above_floor = |field: String, reach: f64, what: &str| -> Result<(), FieldError> {
+            if reach.is_nan() || reach >= soil {
+                return Err(super::error::field_err(
+                    field,
+                    format!(
+                        "{what} would reach {reach:.4} m below the surface, but the bed is only \
+                         {soil:.4} m deep there (surface at {:.4} m, floor at {floor_z} m): \
+                         use a shallower depth or a deeper bed",
+                        at.surface_z
+                    ),
+                ));
+            }
+            Ok(())
+        };
+        match self {
+            ToolPreset::RollingTine(t) => {
+                above_floor(format!("{prefix}.depth_m"), t.depth_m, "the tine tips")?;
+                if let Some(y) = t.lateral_position_m {
+                    inside_y(format!("{prefix}.lateral_position_m"), y)?;
+                }
+            }
+            ToolPreset::Blade(b) => {
+                above_floor(format!("{prefix}.depth_m"), b.depth_m, "the blade's tip")?;
+                if let Some(y) = b.lateral_position_m {
+                    inside_y(format!("{prefix}.lateral_position_m"), y)?;
+                }
+                if b.blade.width_m > (yhi - ylo) * (1.0 + 1e-9) {
+                    return Err(super::error::field_err(
+                        format!("{prefix}.blade.width_m"),
+                        format!(
+                            "must be at most the bin's width across travel, {} m, got {}",
+                            yhi - ylo,
+                            b.blade.width_m
+                        ),
+                    ));
+                }
+            }
+            ToolPreset::ConePenetrometer(c) => {
+                above_floor(
+                    format!("{prefix}.cone.depth_m"),
+                    c.cone.depth_m + c.cone.cone_height_m(),
+                    "the cone's tip (its base depth plus the cone's height)",
+                )?;
+                if let Some([x, y]) = c.position_m {
+                    let (xlo, xhi) = (at.bin_lo[0], at.bin_hi[0]);
+                    if !(x >= xlo && x <= xhi) {
+                        return Err(super::error::field_err(
+                            format!("{prefix}.position_m[0]"),
+                            format!("must lie inside the bin, [{xlo}, {xhi}] m, got {x}"),
+                        ));
+                    }
+                    inside_y(format!("{prefix}.position_m[1]"), y)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Place the tool against the bed; `cell` is the mesh grid cell [m].
     pub fn place(&self, at: &Placement, cell: f64) -> PlacedTool {
         match self {

@@ -26,7 +26,7 @@ pub fn validate(s: &Scenario) -> Result<(), FieldError> {
     if let Some(c) = &s.container {
         finite_vec("container.lo_m", c.lo_m, 1e4, "m")?;
         finite_vec("container.hi_m", c.hi_m, 1e4, "m")?;
-        for k in 0..2 {
+        for k in 0..3 {
             if c.hi_m[k] <= c.lo_m[k] {
                 return Err(field_err(
                     format!("container.hi_m[{k}]"),
@@ -56,6 +56,27 @@ pub fn validate(s: &Scenario) -> Result<(), FieldError> {
     }
     if let Packing::Bed(b) = &s.soil.packing {
         validate_bed(s, b)?;
+    }
+    if let (Packing::List { balls }, Some(c)) = (&s.soil.packing, &s.container) {
+        // A ball placed outside the bin would be shot in by a wall's spring.
+        let periodic = |k: usize| s.periodic.is_some_and(|p| if k == 0 { p.x } else { p.y });
+        for (i, b) in balls.iter().enumerate() {
+            for k in 0..3 {
+                let open_top = k == 2 && b.pos_m[2] >= c.lo_m[2];
+                if open_top || (k < 2 && periodic(k)) {
+                    continue;
+                }
+                if !(b.pos_m[k] >= c.lo_m[k] && b.pos_m[k] <= c.hi_m[k]) {
+                    return Err(field_err(
+                        format!("soil.packing.balls[{i}].pos_m[{k}]"),
+                        format!(
+                            "the ball's centre must lie inside the container, [{}, {}] m, got {}",
+                            c.lo_m[k], c.hi_m[k], b.pos_m[k]
+                        ),
+                    ));
+                }
+            }
+        }
     }
     let mut names = std::collections::BTreeSet::new();
     for (t, tool) in s.tools.iter().enumerate() {
@@ -494,6 +515,33 @@ fn validate_shape(name: &str, s: &ShapeSpec) -> Result<(), FieldError> {
                     }
                 }
             }
+            // A triangle of zero area has no normal: refused (an STL file's are dropped).
+            let v = |i: u32| glam::DVec3::from_array(vertices_m[i as usize]);
+            let (lo, hi) = vertices_m.iter().fold(
+                (
+                    glam::DVec3::splat(f64::INFINITY),
+                    glam::DVec3::splat(f64::NEG_INFINITY),
+                ),
+                |(lo, hi), p| {
+                    let p = glam::DVec3::from_array(*p);
+                    (lo.min(p), hi.max(p))
+                },
+            );
+            let size2 = (hi - lo).length_squared();
+            for (k, t) in triangles.iter().enumerate() {
+                let area2 = (v(t[1]) - v(t[0]))
+                    .cross(v(t[2]) - v(t[0]))
+                    .length_squared();
+                if area2.is_nan() || area2 <= 1e-24 * size2 * size2 {
+                    return Err(field_err(
+                        format!("{name}.triangles[{k}]"),
+                        format!(
+                            "triangle {t:?} has zero area (a repeated vertex or three in a \
+                             line): give three distinct, non-collinear vertices"
+                        ),
+                    ));
+                }
+            }
             Ok(())
         }
     }
@@ -568,6 +616,35 @@ fn validate_run(r: &RunSpec, s: &Scenario) -> Result<(), FieldError> {
                 format!("ball {b} is listed twice: list each ball once"),
             ));
         }
+    }
+    Ok(())
+}
+
+/// The most steps a run or a settling stage may take (as `run.steps` allows).
+pub const MAX_STEPS: f64 = 1e9;
+
+/// Check that `duration` [s] at the time step `dt` [s] takes at least one and at most
+/// [`MAX_STEPS`] steps; `field` names the value that set the duration.
+pub fn validate_step_count(field: &str, duration: f64, dt: f64) -> Result<(), FieldError> {
+    let steps = duration / dt;
+    if steps.is_nan() || steps < 0.5 {
+        return Err(field_err(
+            field,
+            format!(
+                "{duration} s is shorter than one time step ({dt:.4e} s): nothing would run; \
+                 give at least {dt:.4e} s"
+            ),
+        ));
+    }
+    if steps > MAX_STEPS {
+        return Err(field_err(
+            field,
+            format!(
+                "{duration} s takes {steps:.3e} steps of {dt:.4e} s, more than the {MAX_STEPS:e} \
+                 a run may take: shorten it, or raise the time step (the automatic one \
+                 grows with larger balls and softer contacts, as sqrt(m / k))"
+            ),
+        ));
     }
     Ok(())
 }

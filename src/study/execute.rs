@@ -75,6 +75,9 @@ pub fn execute_scenario(
     opts: &ExecOptions,
 ) -> Result<Executed, String> {
     let _ = &opts.cache_dir;
+    // Everything is checked before anything runs: the bed stage relies on it (a generated
+    // bed needs its bin) as much as the run does.
+    scenario::validate::validate(sc).map_err(|e| e.to_string())?;
     let threads = pool.current_num_threads();
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let mut bed_from_cache = None;
