@@ -1027,3 +1027,39 @@ fn a_draft_deficit_outside_the_catalogue_is_not_taken_for_an_offset_angle() {
     }
     eprintln!("verdicts over 40 draws: {verdicts:?}");
 }
+
+/// Bug: the fit searched only a quarter of the simulated span beyond it each run, so a tool
+/// adhesion of 19 kPa (probes 2 and 8 kPa) crept up by about 1.25 times a run and, on a
+/// budget of 4 runs, was fitted at 12.2 kPa and rejected on the held-out points; a minimum
+/// still on that window's edge was reported as if converged. The fit now jumps to the
+/// linearised guess when the minimum lies beyond the runs, and refuses a minimum left on the
+/// edge. With 4 fit runs the magnitude is found within 2 of its sds.
+#[test]
+fn a_magnitude_beyond_the_probes_is_reached_by_the_fit() {
+    let truth = 19000.0;
+    let s = synthetic(
+        Some(EffectSetting {
+            name: EffectName::ToolAdhesion,
+            magnitude: truth,
+        }),
+        false,
+        &[Observable::Draft, Observable::Vertical],
+        &DEPTHS,
+        5,
+    );
+    let opts = LoopOptions {
+        max_fit_evaluations: 4,
+        ..LoopOptions::default()
+    };
+    let o = run_loop(&mut AnalyticBin::new(), &s.data, &opts).unwrap();
+    let f = o.fit.as_ref().expect("fitted");
+    assert_eq!(f.effect.name, EffectName::ToolAdhesion, "{}", o.reason);
+    assert!(
+        (f.effect.magnitude - truth).abs() <= 2.0 * f.effect.std,
+        "fitted {} +- {} for {truth} ({})",
+        f.effect.magnitude,
+        f.effect.std,
+        o.reason
+    );
+    assert_eq!(o.verdict, Verdict::Effect, "{}", o.reason);
+}

@@ -364,8 +364,9 @@ impl ToolPreset {
     }
 
     /// Check the tool against the bed it is placed on (`floor_z` the bin's floor [m]): it
-    /// must stay above the floor and inside the bin across travel, and a blade must fit
-    /// the bin's width. `prefix` names the preset in errors.
+    /// must stay above the floor and inside the bin across travel. (A blade may be wider
+    /// than the bin: it then spans it, wall to wall or across periodic sides, the plane
+    /// strain case.) `prefix` names the preset in errors.
     pub fn check_placement(
         &self,
         prefix: &str,
@@ -408,16 +409,6 @@ impl ToolPreset {
                 above_floor(format!("{prefix}.depth_m"), b.depth_m, "the blade's tip")?;
                 if let Some(y) = b.lateral_position_m {
                     inside_y(format!("{prefix}.lateral_position_m"), y)?;
-                }
-                if b.blade.width_m > (yhi - ylo) * (1.0 + 1e-9) {
-                    return Err(super::error::field_err(
-                        format!("{prefix}.blade.width_m"),
-                        format!(
-                            "must be at most the bin's width across travel, {} m, got {}",
-                            yhi - ylo,
-                            b.blade.width_m
-                        ),
-                    ));
                 }
             }
             ToolPreset::ConePenetrometer(c) => {

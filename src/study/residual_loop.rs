@@ -1973,7 +1973,8 @@ impl State<'_> {
         let estimate = |evals: &[(FitEvaluation, Vec<f64>)], centre: f64, w: &[f64]| {
             Surrogate::fit(evals, centre).and_then(|sg| sg.minimum(&yd, w, lo, hi))
         };
-        let mut centre = guess.clamp(lo, hi);
+        let guess = guess.clamp(lo, hi);
+        let mut centre = guess;
         while used < budget {
             let Some((m_hat, _, sd)) = estimate(&evals, centre, self.w_fit) else {
                 // No surrogate yet (fewer than two magnitudes): run the linearised guess.
@@ -1993,7 +1994,19 @@ impl State<'_> {
                     e.magnitude >= a.min(b) - 1e-12 && e.magnitude <= a.max(b) + 1e-12
                 })
             };
-            let next = if !covered(m_hat - 0.3 * h, m_hat + 0.3 * h) {
+            // A minimum on the edge of the window the surrogate is searched in lies beyond
+            // the magnitudes run so far: go to the linearised guess when that lies further
+            // out (rather than a quarter of the span at a time), else to the edge.
+            let edge = Surrogate::fit(&evals, m_hat).and_then(|sg| sg.edge_of(m_hat, lo, hi));
+            let jump = match edge {
+                Some(Edge::High) if guess > m_hat => Some(guess),
+                Some(Edge::Low) if guess < m_hat => Some(guess),
+                _ => None,
+            }
+            .filter(|&g| !covered(g - 0.3 * h, g + 0.3 * h));
+            let next = if let Some(g) = jump {
+                Some(g)
+            } else if !covered(m_hat - 0.3 * h, m_hat + 0.3 * h) {
                 Some(m_hat)
             } else if m_hat - h >= lo && !covered(m_hat - 1.5 * h, m_hat - 0.5 * h) {
                 Some(m_hat - h)
@@ -2067,6 +2080,15 @@ impl State<'_> {
             ));
         };
         let sg = Surrogate::fit(&evals, m_hat).ok_or("internal: surrogate lost")?;
+        if sg.edge_of(m_hat, lo, hi).is_some() {
+            return Err(format!(
+                "the fit did not converge: chi^2 still falls at {m_hat:.4} [{}], beyond the \
+                 magnitudes simulated within its {budget} runs (magnitude -> chi^2: {}); the \
+                 effect may be larger than the probes suggest",
+                effect.unit,
+                seen(&evals)
+            ));
+        }
         let curvature = sg.curvature(&yd, w, m_hat, width);
         if !(curvature.is_finite() && curvature > 0.0) {
             return Err(format!(
@@ -2185,9 +2207,41 @@ struct Surrogate {
     span: (f64, f64),
 }
 
+/// Which edge of its search window a surrogate's minimum lies on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Edge {
+    Low,
+    High,
+}
+
 impl Surrogate {
     /// Magnitudes a surrogate is fitted on at most.
     const NEAREST: usize = 8;
+
+    /// The window [`Surrogate::minimum`] searches: the span fitted on, widened by a quarter
+    /// of it each way, inside the valid range.
+    fn window(&self, lo: f64, hi: f64) -> (f64, f64) {
+        let span = self.span.1 - self.span.0;
+        (
+            (self.span.0 - 0.25 * span).max(lo),
+            (self.span.1 + 0.25 * span).min(hi),
+        )
+    }
+
+    /// Whether `m` lies on an edge of the search window that is not an end of the valid
+    /// range [lo, hi] (there the minimum is the range's, reported as at its bound).
+    fn edge_of(&self, m: f64, lo: f64, hi: f64) -> Option<Edge> {
+        let (a, b) = self.window(lo, hi);
+        let tol = 1e-6 * (b - a).max(f64::MIN_POSITIVE);
+        let tol_range = 1e-9 * (hi - lo);
+        if m >= b - tol && b < hi - tol_range {
+            Some(Edge::High)
+        } else if m <= a + tol && a > lo + tol_range {
+            Some(Edge::Low)
+        } else {
+            None
+        }
+    }
 
     fn fit(evals: &[(FitEvaluation, Vec<f64>)], centre: f64) -> Option<Surrogate> {
         let mut near: Vec<&(FitEvaluation, Vec<f64>)> = evals.iter().collect();
@@ -2249,11 +2303,7 @@ impl Surrogate {
     /// (magnitude, chi^2, std from the curvature) of the surrogate's minimum over the span it
     /// was fitted on, widened by a quarter of it each way, inside the valid range.
     fn minimum(&self, yd: &[f64], w: &[f64], lo: f64, hi: f64) -> Option<(f64, f64, f64)> {
-        let span = self.span.1 - self.span.0;
-        let (a, b) = (
-            (self.span.0 - 0.25 * span).max(lo),
-            (self.span.1 + 0.25 * span).min(hi),
-        );
+        let (a, b) = self.window(lo, hi);
         if b.partial_cmp(&a) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
