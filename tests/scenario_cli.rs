@@ -719,6 +719,12 @@ fn hostile_inputs_are_refused_with_the_field_named() {
         vec!["--threads", "5000"],
         "--threads",
     ));
+    let mut v = lattice_on_floor();
+    v["run"] = json!({"duration_s": 5e-5, "time_step": {"kind": "fixed", "dt_s": 1e-4}});
+    cases.push(("exactly half a step", v, vec![], "`run.duration_s`"));
+    let mut v = lattice_on_floor();
+    v["run"] = json!({"steps": 1_000_000, "record_every": 1, "track_balls": (0..32).collect::<Vec<u32>>()});
+    cases.push(("too large a ball history", v, vec![], "`run.track_balls`"));
     for (what, v, extra, want) in cases {
         let dir = tmp(&format!("hostile-{}", what.replace(' ', "-")));
         let (code, err) = run_cli_err(&v, &dir, &extra);
@@ -730,4 +736,25 @@ fn hostile_inputs_are_refused_with_the_field_named() {
     let dir = tmp("hostile-control");
     let (code, err) = run_cli_err(&lattice_on_floor(), &dir, &[]);
     assert_eq!(code, Some(0), "{err}");
+}
+
+/// Two presets of the same kind used to clash on their fixed part names (a second blade's
+/// `blade` overwrote the first's forces, then was refused): the later one's parts now take
+/// its tool's name as a prefix, and both are reported.
+#[test]
+fn two_presets_of_a_kind_are_reported_apart() {
+    let dir = tmp("two-blades");
+    let mut v = lattice_on_floor();
+    v["run"] = json!({});
+    let blade = |name: &str, y: f64| {
+        json!({"name": name, "preset": {"kind": "blade", "depth_m": 0.008, "speed_m_s": 0.4,
+            "lateral_position_m": y, "blade": {"width_m": 0.01}, "travel_m": 0.005}})
+    };
+    v["tools"] = json!([blade("b1", 0.015), blade("b2", 0.035)]);
+    let (code, doc, _) = run_cli(&v, &dir, 1);
+    assert_eq!(code, 0, "{doc}");
+    let tools = doc["summary"]["tools"].as_object().unwrap();
+    assert!(tools.contains_key("blade"), "{tools:?}");
+    assert!(tools.contains_key("b2_blade"), "{tools:?}");
+    assert_eq!(tools["b2_blade"]["tool"], "b2");
 }

@@ -59,7 +59,7 @@ pub fn generate_bed(
     let mut steps = 0u64;
     let mut converged = false;
     let (mut ke, mut ratio) = (0.0, 1.0);
-    crate::scenario::validate::validate_step_count(
+    crate::scenario::validate::validate_step_limit(
         "soil.packing.max_settle_s",
         spec.max_settle_s,
         world.dt_info.dt,

@@ -397,13 +397,23 @@ pub fn build_world_on_bed(
         None
     };
     let mut preset_duration: Option<f64> = None;
+    // The preset whose travel (or a cone's stroke) sets the run's length, for errors.
+    let mut duration_field = String::new();
     for (k, t) in s.tools.iter().enumerate() {
         let (tool, meta) = match (&t.preset, &placement) {
             (Some(p), Some((at, floor))) => {
                 p.check_placement(&format!("tools[{k}].preset"), at, *floor)?;
                 let placed = p.place(at, 2.0 * mean_r);
-                if let Some(d) = placed.duration_s {
-                    preset_duration = Some(preset_duration.map_or(d, |x: f64| x.max(d)));
+                if let Some(d) = placed.duration_s
+                    && preset_duration.is_none_or(|x| d > x)
+                {
+                    preset_duration = Some(d);
+                    duration_field = match p {
+                        super::presets::ToolPreset::ConePenetrometer(_) => {
+                            format!("tools[{k}].preset.cone.push_speed_m_s")
+                        }
+                        _ => format!("tools[{k}].preset.travel_m"),
+                    };
                 }
                 preset_tool(t, p, placed)
             }
@@ -412,7 +422,18 @@ pub fn build_world_on_bed(
                 message: e.message,
             })?,
         };
-        // Every part's name keys its forces in the outputs: no two parts may share one.
+        // Every part's name keys its forces in the outputs: no two parts may share one. A
+        // preset's parts (fixed names: tine_0, hub, blade, ...) that clash with an earlier
+        // tool's take this tool's name as a prefix (a second tine: `tine2_tine_0`).
+        let mut tool = tool;
+        if t.preset.is_some() {
+            for pi in 0..tool.parts.len() {
+                let taken = |n: &str| tools.iter().any(|o| o.parts.iter().any(|q| q.name == n));
+                if taken(&tool.parts[pi].name) {
+                    tool.parts[pi].name = format!("{}_{}", t.name, tool.parts[pi].name);
+                }
+            }
+        }
         for (pi, part) in tool.parts.iter().enumerate() {
             let clash = tools
                 .iter()
@@ -515,12 +536,17 @@ pub fn build_world_on_bed(
         let field = if s.run.duration_s.is_some() {
             "run.duration_s"
         } else {
-            "tools.preset.travel_m"
+            duration_field.as_str()
         };
         super::validate::validate_step_count(field, d, dt)?;
+        super::validate::validate_track_size(&s.run, d / dt)?;
+    }
+    if let Some(n) = s.run.steps {
+        super::validate::validate_track_size(&s.run, n as f64)?;
     }
     if let Some(st) = &s.settle {
-        super::validate::validate_step_count("settle.max_s", st.max_s, dt)?;
+        // Settling steps while its time is short of max_s: any max_s > 0 takes a step.
+        super::validate::validate_step_limit("settle.max_s", st.max_s, dt)?;
     }
     Ok(BuiltScenario {
         track_balls: s.run.track_balls.iter().map(|&b| b as usize).collect(),

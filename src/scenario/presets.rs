@@ -385,7 +385,7 @@ impl ToolPreset {
             Ok(())
         };
         let above_floor = |field: String, reach: f64, what: &str| -> Result<(), FieldError> {
-            if reach.is_nan() || reach >= soil {
+            if !soil.is_finite() || reach.is_nan() || reach >= soil {
                 return Err(super::error::field_err(
                     field,
                     format!(

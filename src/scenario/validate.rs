@@ -626,8 +626,9 @@ pub const MAX_STEPS: f64 = 1e9;
 /// Check that `duration` [s] at the time step `dt` [s] takes at least one and at most
 /// [`MAX_STEPS`] steps; `field` names the value that set the duration.
 pub fn validate_step_count(field: &str, duration: f64, dt: f64) -> Result<(), FieldError> {
+    // A run stops once its time reaches duration - dt / 2: half a step or less runs none.
     let steps = duration / dt;
-    if steps.is_nan() || steps < 0.5 {
+    if steps.is_nan() || steps <= 0.5 {
         return Err(field_err(
             field,
             format!(
@@ -636,13 +637,49 @@ pub fn validate_step_count(field: &str, duration: f64, dt: f64) -> Result<(), Fi
             ),
         ));
     }
-    if steps > MAX_STEPS {
+    validate_step_limit(field, duration, dt)
+}
+
+/// Check that `duration` [s] at the time step `dt` [s] takes at most [`MAX_STEPS`] steps.
+pub fn validate_step_limit(field: &str, duration: f64, dt: f64) -> Result<(), FieldError> {
+    let steps = duration / dt;
+    if steps.is_nan() || steps > MAX_STEPS {
         return Err(field_err(
             field,
             format!(
                 "{duration} s takes {steps:.3e} steps of {dt:.4e} s, more than the {MAX_STEPS:e} \
                  a run may take: shorten it, or raise the time step (the automatic one \
                  grows with larger balls and softer contacts, as sqrt(m / k))"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The most samples (balls times rows) `balls.csv` may hold: about 1 GB of text.
+pub const MAX_TRACK_SAMPLES: f64 = 1e7;
+
+/// Check that the tracked balls' history over `steps` steps stays within
+/// [`MAX_TRACK_SAMPLES`] samples (a row every `record_every` steps, about 1000 rows by
+/// default, plus the first).
+pub fn validate_track_size(r: &RunSpec, steps: f64) -> Result<(), FieldError> {
+    if r.track_balls.is_empty() {
+        return Ok(());
+    }
+    let every = r
+        .record_every
+        .map(|k| k as f64)
+        .unwrap_or_else(|| (steps / 1000.0).floor().max(1.0));
+    let samples = r.track_balls.len() as f64 * ((steps / every).ceil() + 1.0);
+    if samples > MAX_TRACK_SAMPLES {
+        return Err(field_err(
+            "run.track_balls",
+            format!(
+                "{} balls over {:.0} rows are {samples:.3e} samples, more than the \
+                 {MAX_TRACK_SAMPLES:e} balls.csv may hold: track fewer balls or raise \
+                 run.record_every",
+                r.track_balls.len(),
+                (steps / every).ceil() + 1.0
             ),
         ));
     }

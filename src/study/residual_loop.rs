@@ -1444,7 +1444,10 @@ fn run_stages<S: Simulator + ?Sized>(
                 );
                 outcome.candidate_error = Some(cand);
             }
-            Some(h) if f.effect.magnitude.abs() < MIN_MAGNITUDE_SDS * f.effect.std => {
+            Some(h)
+                if f.effect.std.is_nan()
+                    || f.effect.magnitude.abs() < MIN_MAGNITUDE_SDS * f.effect.std =>
+            {
                 outcome.verdict = Verdict::Unexplained;
                 outcome.reason = format!(
                     "{name} won the ranking, but its fitted magnitude {:.4} +- {:.4} [{}] lies within {MIN_MAGNITUDE_SDS} sds of absent (0): the fit does not show the effect (held-out chi^2/n {:.3})",
@@ -1976,6 +1979,7 @@ impl State<'_> {
         let guess = guess.clamp(lo, hi);
         let mut centre = guess;
         while used < budget {
+            let searched = centre;
             let Some((m_hat, _, sd)) = estimate(&evals, centre, self.w_fit) else {
                 // No surrogate yet (fewer than two magnitudes): run the linearised guess.
                 if evals
@@ -1997,7 +2001,7 @@ impl State<'_> {
             // A minimum on the edge of the window the surrogate is searched in lies beyond
             // the magnitudes run so far: go to the linearised guess when that lies further
             // out (rather than a quarter of the span at a time), else to the edge.
-            let edge = Surrogate::fit(&evals, m_hat).and_then(|sg| sg.edge_of(m_hat, lo, hi));
+            let edge = Surrogate::fit(&evals, searched).and_then(|sg| sg.edge_of(m_hat, lo, hi));
             let jump = match edge {
                 Some(Edge::High) if guess > m_hat => Some(guess),
                 Some(Edge::Low) if guess < m_hat => Some(guess),
@@ -2079,16 +2083,17 @@ impl State<'_> {
                 seen(&evals)
             ));
         };
-        let sg = Surrogate::fit(&evals, m_hat).ok_or("internal: surrogate lost")?;
-        if sg.edge_of(m_hat, lo, hi).is_some() {
+        let on_edge = Surrogate::fit(&evals, centre).and_then(|sg| sg.edge_of(m_hat, lo, hi));
+        if on_edge.is_some() {
             return Err(format!(
                 "the fit did not converge: chi^2 still falls at {m_hat:.4} [{}], beyond the \
-                 magnitudes simulated within its {budget} runs (magnitude -> chi^2: {}); the \
-                 effect may be larger than the probes suggest",
+                 magnitudes simulated after {used} fit runs of {budget} (magnitude -> chi^2: \
+                 {}); the effect may lie further out than the runs reached",
                 effect.unit,
                 seen(&evals)
             ));
         }
+        let sg = Surrogate::fit(&evals, m_hat).ok_or("internal: surrogate lost")?;
         let curvature = sg.curvature(&yd, w, m_hat, width);
         if !(curvature.is_finite() && curvature > 0.0) {
             return Err(format!(
