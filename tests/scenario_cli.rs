@@ -758,3 +758,31 @@ fn two_presets_of_a_kind_are_reported_apart() {
     assert!(tools.contains_key("b2_blade"), "{tools:?}");
     assert_eq!(tools["b2_blade"]["tool"], "b2");
 }
+
+/// Bug: two listed balls placed on one spot flew apart at about 9 m/s and the run said done,
+/// with an overlap figure of 0 (measured at the end). The overlap after the first step is now
+/// in the sanity report, with a warning above half a radius.
+#[test]
+fn balls_placed_inside_each_other_are_warned_of() {
+    let dir = tmp("start-overlap");
+    let mut v = lattice_on_floor();
+    v["soil"]["packing"]["balls"][1]["pos_m"] = v["soil"]["packing"]["balls"][0]["pos_m"].clone();
+    let (code, doc, _) = run_cli(&v, &dir, 1);
+    assert_eq!(code, 0);
+    let s = &doc["sanity"];
+    assert!(
+        s["overlap_over_radius_max_start"].as_f64().unwrap() > 1.0,
+        "{s}"
+    );
+    let w = s["warnings"].to_string();
+    assert!(w.contains("at the first step"), "{w}");
+    let dir = tmp("start-overlap-control");
+    let (_, doc, _) = run_cli(&lattice_on_floor(), &dir, 1);
+    assert!(
+        doc["sanity"]["overlap_over_radius_max_start"]
+            .as_f64()
+            .unwrap()
+            < 0.05
+    );
+    assert!(!doc["sanity"]["warnings"].to_string().contains("first step"));
+}

@@ -195,6 +195,15 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
         }
     }
     let mut san = sanity(w, out.series.primary.is_some());
+    san["overlap_over_radius_max_start"] = json!(out.start_overlap_max);
+    if out.start_overlap_max > START_OVERLAP_WARN {
+        warnings.push(format!(
+            "balls overlapped by up to {:.0}% of a radius at the first step: balls placed \
+             inside each other are pushed apart violently (place them apart, or settle them \
+             first)",
+            100.0 * out.start_overlap_max
+        ));
+    }
     if let Some(b) = &out.bed {
         let g = w.params.gravity.length();
         san["bed_unit_weight_n_m3"] = json!(b.bulk_density_kg_m3 * g);
@@ -382,6 +391,9 @@ pub fn write_result(dir: &Path, doc: &Value) -> std::io::Result<()> {
         serde_json::to_string_pretty(doc)? + "\n",
     )
 }
+
+/// The overlap over radius at the first step above which a run warns [-].
+const START_OVERLAP_WARN: f64 = 0.5;
 
 /// Write `result.json`, `timeseries.csv` (and `balls.csv` with tracked balls) into `dir`.
 pub fn write_outputs(dir: &Path, out: &RunOutput, prov: &Provenance) -> std::io::Result<Value> {

@@ -131,6 +131,20 @@ pub struct RunOutput {
     pub bed: Option<crate::scenario::bed::BedReport>,
     /// The tracked balls' histories (`run.track_balls`; empty when none).
     pub track: BallTrack,
+    /// The largest overlap over the smaller radius after the first step (of settling, or of
+    /// the run when there is none) [-]: balls placed inside each other show here.
+    pub start_overlap_max: f64,
+}
+
+/// The largest overlap of touching balls over the smaller radius [-].
+pub fn max_overlap_ratio(world: &World) -> f64 {
+    let b = &world.balls;
+    (0..world.pairs.len())
+        .map(|k| {
+            let (i, j) = (world.pairs.i[k] as usize, world.pairs.j[k] as usize);
+            world.pair_overlap(k).max(0.0) / b.radius[i].min(b.radius[j])
+        })
+        .fold(0.0, f64::max)
 }
 
 /// Run a built scenario to the end.
@@ -150,6 +164,7 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
         track_balls,
     } = built;
     let mut track = BallTrack::new(track_balls);
+    let mut start_overlap: Option<f64> = None;
     let n = world.balls.len().max(1) as f64;
     let mut settle_report = None;
     let mut status = Status::Done;
@@ -179,6 +194,9 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
             if let Err(e) = world.step() {
                 status = Status::Unstable(e.to_string());
                 break;
+            }
+            if start_overlap.is_none() {
+                start_overlap = Some(max_overlap_ratio(&world));
             }
             steps += 1;
             if steps.is_multiple_of(CANCEL_POLL_STEPS) && obs.cancelled() {
@@ -256,6 +274,9 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
                 status = Status::Unstable(e.to_string());
                 break;
             }
+            if start_overlap.is_none() {
+                start_overlap = Some(max_overlap_ratio(&world));
+            }
             series.accumulate(&world);
             done += 1;
             if done.is_multiple_of(CANCEL_POLL_STEPS) && obs.cancelled() {
@@ -305,5 +326,6 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
         bonds_installed,
         bed,
         track,
+        start_overlap_max: start_overlap.unwrap_or(0.0),
     }
 }
