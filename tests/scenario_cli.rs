@@ -70,16 +70,8 @@ fn a_missing_nested_field_is_named_by_its_path() {
         .as_object_mut()
         .unwrap()
         .remove("material");
-    let sc = dir.join("scenario.json");
-    std::fs::write(&sc, serde_json::to_string_pretty(&v).unwrap()).unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
-        .args(["run", sc.to_str().unwrap(), "--out"])
-        .arg(dir.join("out"))
-        .arg("--quiet")
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    let (code, err) = run_cli_err(&v, &dir, &[]);
+    assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("`tools[0].parts[0]`"), "{err}");
     assert!(err.contains("missing field `material`"), "{err}");
     assert!(err.contains("line "), "{err}");
@@ -566,15 +558,8 @@ fn a_tracked_ball_out_of_range_names_the_field_and_the_range() {
     let dir = tmp("track-range");
     let mut v = one_ball(1.0, [0.0; 3], [0.0, 0.0, -9.81]);
     v["run"]["track_balls"] = json!([0, 3]);
-    let sc = dir.join("scenario.json");
-    std::fs::write(&sc, serde_json::to_string_pretty(&v).unwrap()).unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
-        .args(["run", sc.to_str().unwrap(), "--quiet", "--out"])
-        .arg(dir.join("out"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    let (code, err) = run_cli_err(&v, &dir, &[]);
+    assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("run.track_balls[1]"), "{err}");
     assert!(err.contains("[0, 0]"), "{err}");
     v["run"]["track_balls"] = json!([0, 0]);

@@ -136,15 +136,19 @@ pub struct RunOutput {
     pub start_overlap_max: f64,
 }
 
-/// The largest overlap of touching balls over the smaller radius [-].
-pub fn max_overlap_ratio(world: &World) -> f64 {
+/// The overlap over the smaller radius of every touching pair of the list [-].
+pub fn overlap_ratios(world: &World) -> impl Iterator<Item = f64> + '_ {
     let b = &world.balls;
-    (0..world.pairs.len())
-        .map(|k| {
-            let (i, j) = (world.pairs.i[k] as usize, world.pairs.j[k] as usize);
-            world.pair_overlap(k).max(0.0) / b.radius[i].min(b.radius[j])
-        })
-        .fold(0.0, f64::max)
+    (0..world.pairs.len()).filter_map(move |k| {
+        let (i, j) = (world.pairs.i[k] as usize, world.pairs.j[k] as usize);
+        let ov = world.pair_overlap(k);
+        (ov > 0.0).then(|| ov / b.radius[i].min(b.radius[j]))
+    })
+}
+
+/// The largest overlap of touching balls over the smaller radius [-] (0 when none touch).
+pub fn max_overlap_ratio(world: &World) -> f64 {
+    overlap_ratios(world).fold(0.0, f64::max)
 }
 
 /// Run a built scenario to the end.

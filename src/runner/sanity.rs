@@ -24,15 +24,10 @@ pub fn sanity(world: &World, moving_tool: bool) -> Value {
         ));
     }
     let (mut sum, mut max, mut count) = (0.0f64, 0.0f64, 0usize);
-    for k in 0..world.pairs.len() {
-        let (i, j) = (world.pairs.i[k] as usize, world.pairs.j[k] as usize);
-        let ov = world.pair_overlap(k);
-        if ov > 0.0 {
-            let r = ov / b.radius[i].min(b.radius[j]);
-            sum += r;
-            max = max.max(r);
-            count += 1;
-        }
+    for r in super::overlap_ratios(world) {
+        sum += r;
+        max = max.max(r);
+        count += 1;
     }
     let mean = if count > 0 { sum / count as f64 } else { 0.0 };
     if max > 0.05 {

@@ -1436,53 +1436,48 @@ fn run_stages<S: Simulator + ?Sized>(
         });
         outcome.chi2_held_out_after = held_test;
         let name = f.effect.name;
-        match held_test {
-            None => {
-                outcome.verdict = Verdict::Unexplained;
-                outcome.reason = format!(
-                    "{name} was fitted, but no rows are held out: without the held-out test no effect is accepted"
-                );
-                outcome.candidate_error = Some(cand);
-            }
+        // Each test the fit can fail gives its reason; the first that fails rejects it.
+        let accepted: Result<Chi2Test, String> = match held_test {
+            None => Err(format!(
+                "{name} was fitted, but no rows are held out: without the held-out test no effect is accepted"
+            )),
             Some(h)
                 if f.effect.std.is_nan()
                     || f.effect.magnitude.abs() < MIN_MAGNITUDE_SDS * f.effect.std =>
             {
-                outcome.verdict = Verdict::Unexplained;
-                outcome.reason = format!(
+                Err(format!(
                     "{name} won the ranking, but its fitted magnitude {:.4} +- {:.4} [{}] lies within {MIN_MAGNITUDE_SDS} sds of absent (0): the fit does not show the effect (held-out chi^2/n {:.3})",
                     f.effect.magnitude,
                     f.effect.std,
                     f.effect.unit,
                     h.value / h.n as f64
-                );
-                outcome.candidate_error = Some(cand);
+                ))
             }
-            Some(h) if !h.passes => {
+            Some(h) if !h.passes => Err(format!(
+                "{name} fitted at {:.4} [{}], but the held-out chi^2/n {:.3} is above its {:.0}% quantile {:.3}",
+                f.effect.magnitude,
+                f.effect.unit,
+                h.value / h.n as f64,
+                100.0 * opts.accept_quantile,
+                h.quantile / h.n as f64
+            )),
+            Some(h) if !fit_test.passes => Err(format!(
+                "{name} explains part of the residual, but the fitted points' chi^2 {:.2} stays above its {:.0}% quantile {:.2} on {} dof (held-out chi^2/n {:.3})",
+                fit_test.value,
+                100.0 * opts.accept_quantile,
+                fit_test.quantile,
+                fit_test.dof,
+                h.value / h.n as f64
+            )),
+            Some(h) => Ok(h),
+        };
+        match accepted {
+            Err(reason) => {
                 outcome.verdict = Verdict::Unexplained;
-                outcome.reason = format!(
-                    "{name} fitted at {:.4} [{}], but the held-out chi^2/n {:.3} is above its {:.0}% quantile {:.3}",
-                    f.effect.magnitude,
-                    f.effect.unit,
-                    h.value / h.n as f64,
-                    100.0 * opts.accept_quantile,
-                    h.quantile / h.n as f64
-                );
+                outcome.reason = reason;
                 outcome.candidate_error = Some(cand);
             }
-            Some(h) if !fit_test.passes => {
-                outcome.verdict = Verdict::Unexplained;
-                outcome.reason = format!(
-                    "{name} explains part of the residual, but the fitted points' chi^2 {:.2} stays above its {:.0}% quantile {:.2} on {} dof (held-out chi^2/n {:.3})",
-                    fit_test.value,
-                    100.0 * opts.accept_quantile,
-                    fit_test.quantile,
-                    fit_test.dof,
-                    h.value / h.n as f64
-                );
-                outcome.candidate_error = Some(cand);
-            }
-            Some(h) => {
+            Ok(h) => {
                 outcome.verdict = Verdict::Effect;
                 outcome.reason = format!(
                     "{name} = {:.4} +- {:.4} [{}]: beats the best-of-{} null (p = {:.4}) and the runner-up by {}; held-out chi^2/n {:.3} below its {:.0}% quantile {:.3}",
