@@ -6,6 +6,7 @@
 
 pub mod balls;
 pub mod contact;
+mod drift;
 pub mod energy;
 pub mod geometry;
 #[cfg(target_arch = "x86_64")]

@@ -4,7 +4,9 @@
 //! with velocities also kept at whole steps):
 //! 1. first half-kick of velocities and spins, drift of positions (the force sums are
 //!    cleared on the way);
-//! 2. tool poses and surface velocities at the new time;
+//! 2. tool poses and surface velocities at the new time (they depend on the time alone, so
+//!    they are set before step 1, which on several threads runs in the force pass's parallel
+//!    region, going on to step 4 when no build is due);
 //! 3. neighbour build when a ball moved more than half the skin, or a ball and a tool
 //!    surface together closed more than the skin, since the last build;
 //! 4. ball-ball contacts and bonds: the balls are cut into blocks so that a pair reaches at
@@ -22,6 +24,7 @@
 
 use super::balls::{BallSpec, Balls};
 use super::contact::{ContactConstants, series};
+use super::drift::{DriftChunk, DriftInputs, DriftPlan, DriftSlices, drift_chunk, lists_hold};
 use super::energy::{EnergyLedger, EnergyState};
 #[cfg(target_arch = "x86_64")]
 use super::lanes::{BondIn, F, LaneIn, V, pairs4};
@@ -156,6 +159,21 @@ impl<T> SyncPtr<T> {
     #[allow(clippy::mut_from_ref)]
     unsafe fn at(&self, k: usize) -> &mut T {
         unsafe { &mut *self.0.add(k) }
+    }
+
+    /// # Safety
+    /// `start..start + len` must be in bounds and no other task may touch those elements
+    /// while the slice lives.
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn slice_mut(&self, start: usize, len: usize) -> &mut [T] {
+        unsafe { std::slice::from_raw_parts_mut(self.0.add(start), len) }
+    }
+    /// # Safety
+    /// `0..len` must be in bounds and no task may write those elements while it lives.
+    #[inline(always)]
+    unsafe fn slice(&self, len: usize) -> &[T] {
+        unsafe { std::slice::from_raw_parts(self.0, len) }
     }
 }
 
@@ -632,9 +650,9 @@ impl World {
             self.build();
         }
         if self.params.track_energy {
-            self.forces::<true>(0.0, false);
+            self.forces::<true>(0.0, false, None);
         } else {
-            self.forces::<false>(0.0, false);
+            self.forces::<false>(0.0, false, None);
         }
         self.primed = true;
         // The tool contacts are known only now.
@@ -666,71 +684,13 @@ impl World {
 
     fn step_impl<const E: bool>(&mut self) -> Result<(), Unstable> {
         let dt = self.dt_info.dt;
-        let h = 0.5 * dt;
-        let g = self.params.gravity;
-        // 1. First half-kick and drift.
-        let b = &mut self.balls;
-        let xb = &self.x_build;
-        let xt = &self.x_tool_build;
-        // Without a moving tool the candidates need no test of their own: the pair list's
-        // (balls within half the skin since its build) covers them.
-        let tools_move = self.tools.iter().any(|t| t.moves());
-        let (maxd2, maxt2, bad, wg) = b
-            .pos
-            .par_chunks_mut(BALL_CHUNK)
-            .zip(b.vel.par_chunks_mut(BALL_CHUNK))
-            .zip(b.omega.par_chunks_mut(BALL_CHUNK))
-            .zip(b.force.par_chunks_mut(BALL_CHUNK))
-            .zip(b.torque.par_chunks_mut(BALL_CHUNK))
-            .enumerate()
-            .map(|(c, ((((pos, vel), om), fo), to))| {
-                let base = c * BALL_CHUNK;
-                let mut maxd2: f64 = 0.0;
-                let mut maxt2: f64 = 0.0;
-                let mut bad = false;
-                let mut wg = 0.0;
-                for k in 0..pos.len() {
-                    let i = base + k;
-                    let iv = &b.inv[i];
-                    let v = vel[k] + fo[k] * (h * iv.inv_mass);
-                    om[k] += to[k] * (h * iv.inv_inertia);
-                    // The sums start afresh for this step's force evaluation.
-                    fo[k] = DVec3::ZERO;
-                    to[k] = DVec3::ZERO;
-                    let x = pos[k] + v * dt;
-                    pos[k] = x;
-                    vel[k] = v;
-                    if E {
-                        wg += iv.mass * g.dot(v) * dt;
-                    }
-                    let d2 = (x - xb[i]).length_squared();
-                    maxd2 = maxd2.max(d2);
-                    if tools_move {
-                        maxt2 = maxt2.max((x - xt[i]).length_squared());
-                    }
-                    bad |= !d2.is_finite();
-                }
-                (maxd2, maxt2, bad, wg)
-            })
-            .collect::<Vec<_>>()
-            .into_iter()
-            .fold((0.0f64, 0.0f64, false, 0.0), |a, x| {
-                (a.0.max(x.0), a.1.max(x.1), a.2 | x.2, a.3 + x.3)
-            });
-        if E {
-            self.energy.work_gravity += wg;
-        }
-        if bad {
-            return Err(self.unstable("a ball position became NaN or infinite".into()));
-        }
-        self.time += dt;
-        self.step += 1;
-        // 2. Tool poses.
+        let (time0, step0) = (self.time, self.step);
+        // 2. Tool poses at the new time (they depend on the time alone, so they come first:
+        // a step run in one parallel region needs them before its drift).
+        let time1 = self.time + dt;
         for (k, t) in self.tools.iter().enumerate() {
-            self.poses[k] = t.motion.pose(self.time);
+            self.poses[k] = t.motion.pose(time1);
         }
-        // 3. Neighbour build.
-        self.max_disp = maxd2.sqrt();
         let mut tool_disp: f64 = 0.0;
         for k in 0..self.tools.len() {
             if self.tools[k].moves() {
@@ -739,17 +699,48 @@ impl World {
                 );
             }
         }
-        // The pair list holds while no two balls can have closed the skin between them; the
-        // tool candidates while no ball and tool surface can have (each measured since its
-        // own last build).
-        let skin = self.params.skin;
-        if 2.0 * self.max_disp > skin || self.needs_build {
-            self.build();
-        } else if maxt2.sqrt() + tool_disp > skin {
-            self.build_tools();
-            self.tool_rebuilds += 1;
+        self.time = time1;
+        self.step += 1;
+        // Without a moving tool the candidates need no test of their own: the pair list's
+        // (balls within half the skin since its build) covers them.
+        let tools_move = self.tools.iter().any(|t| t.moves());
+        let plan = DriftPlan {
+            tools_move,
+            tool_disp,
+            needs_build: self.needs_build,
+        };
+        // 1. First half-kick and drift: inside a pool of several threads, in the force
+        // pass's parallel region, which goes on to the forces when the lists hold;
+        // otherwise on its own.
+        let fused = rayon::current_num_threads() > 1 && rayon::current_thread_index().is_some();
+        let (d, forces_done) = if fused {
+            self.forces::<E>(dt, true, Some(plan))
+                .expect("a drift plan gives its outcome")
+        } else {
+            (self.drift::<E>(dt, tools_move), false)
+        };
+        if E {
+            self.energy.work_gravity += d.work_gravity;
         }
-        self.forces::<E>(dt, true);
+        if d.bad {
+            (self.time, self.step) = (time0, step0);
+            return Err(self.unstable("a ball position became NaN or infinite".into()));
+        }
+        // 3. Neighbour build.
+        self.max_disp = d.maxd2.sqrt();
+        if !forces_done {
+            // The pair list holds while no two balls can have closed the skin between them;
+            // the tool candidates while no ball and tool surface can have (each measured
+            // since its own last build).
+            let skin = self.params.skin;
+            if 2.0 * self.max_disp > skin || self.needs_build {
+                self.build();
+            } else if d.maxt2.sqrt() + tool_disp > skin {
+                self.build_tools();
+                self.tool_rebuilds += 1;
+            }
+            self.forces::<E>(dt, true, None);
+        }
         // 7. Stability.
         let (vmax2, anybad) = self.last_speed;
         if anybad {
@@ -767,6 +758,40 @@ impl World {
         Ok(())
     }
 
+    /// Step 1 on its own: the first half-kick and drift of every ball, in parallel over
+    /// ball chunks, their reports folded in chunk order.
+    fn drift<const E: bool>(&mut self, dt: f64, tools_move: bool) -> DriftChunk {
+        let b = &mut self.balls;
+        let inp = DriftInputs {
+            dt,
+            gravity: self.params.gravity,
+            inv: &b.inv,
+            x_build: &self.x_build,
+            x_tool_build: &self.x_tool_build,
+            tools_move,
+        };
+        let chunks: Vec<DriftChunk> = b
+            .pos
+            .par_chunks_mut(BALL_CHUNK)
+            .zip(b.vel.par_chunks_mut(BALL_CHUNK))
+            .zip(b.omega.par_chunks_mut(BALL_CHUNK))
+            .zip(b.force.par_chunks_mut(BALL_CHUNK))
+            .zip(b.torque.par_chunks_mut(BALL_CHUNK))
+            .enumerate()
+            .map(|(c, ((((pos, vel), omega), force), torque))| {
+                let s = DriftSlices {
+                    pos,
+                    vel,
+                    omega,
+                    force,
+                    torque,
+                };
+                drift_chunk::<E>(s, c * BALL_CHUNK, &inp)
+            })
+            .collect();
+        DriftChunk::fold(&chunks)
+    }
+
     fn unstable(&self, reason: String) -> Unstable {
         Unstable {
             step: self.step,
@@ -776,7 +801,17 @@ impl World {
     }
 
     /// Steps 4-7: contacts, bonds, tools, sums and the second half-kick (when `kick`).
-    fn forces<const E: bool>(&mut self, dt: f64, kick: bool) {
+    ///
+    /// With a `plan`, step 1 (the first half-kick and drift) runs first, in the same
+    /// parallel region, and the force pass goes on only when the lists hold after it
+    /// ([`lists_hold`]). It then returns the drift's report and whether the forces were
+    /// done (when not, the caller builds the lists and calls again without a plan).
+    fn forces<const E: bool>(
+        &mut self,
+        dt: f64,
+        kick: bool,
+        plan: Option<DriftPlan>,
+    ) -> Option<(DriftChunk, bool)> {
         let law = self.params.law;
         let np = self.pairs.len();
         let contact_bond = match self.bond_model {
@@ -813,6 +848,7 @@ impl World {
         let to = SyncPtr(self.balls.torque.as_mut_ptr());
         let vel = SyncPtr(self.balls.vel.as_mut_ptr());
         let om = SyncPtr(self.balls.omega.as_mut_ptr());
+        let pos = SyncPtr(self.balls.pos.as_mut_ptr());
         let pairs = &self.pairs;
         let balls = &self.balls;
         let periodic = !pairs.shift.is_empty();
@@ -843,6 +879,44 @@ impl World {
         let mut speeds: Vec<(f64, bool)> = vec![(0.0, false); nchunks];
         let broken_at = SyncPtr(broken.as_mut_ptr());
         let speed_at = SyncPtr(speeds.as_mut_ptr());
+        // 1. (with a plan) The drift, each chunk's report in its own slot.
+        let mut drifts = vec![DriftChunk::default(); if plan.is_some() { nchunks } else { 0 }];
+        let drift_at = SyncPtr(drifts.as_mut_ptr());
+        let drift_in = DriftInputs {
+            dt,
+            gravity: self.params.gravity,
+            inv: &balls.inv,
+            x_build: &self.x_build,
+            x_tool_build: &self.x_tool_build,
+            tools_move: plan.is_some_and(|p| p.tools_move),
+        };
+        let drift_one = |c: usize| {
+            let base = c * BALL_CHUNK;
+            let len = (base + BALL_CHUNK).min(nb) - base;
+            // SAFETY: the balls of chunk c are this task's alone, and no other stage reads
+            // or writes any ball until every chunk's drift is done (a barrier, or the
+            // order of a serial loop).
+            let s = unsafe {
+                DriftSlices {
+                    pos: pos.slice_mut(base, len),
+                    vel: vel.slice_mut(base, len),
+                    omega: om.slice_mut(base, len),
+                    force: fo.slice_mut(base, len),
+                    torque: to.slice_mut(base, len),
+                }
+            };
+            let r = drift_chunk::<E>(s, base, &drift_in);
+            // SAFETY: chunk c's slot is written by its task only.
+            unsafe { *drift_at.at(c) = r };
+        };
+        let skin = self.params.skin;
+        // Whether the force pass may go on after the drift (every thread that asks reads
+        // the same reports, so all decide alike).
+        let go_on = |reports: &[DriftChunk]| {
+            plan.is_none_or(|p| {
+                lists_hold(&DriftChunk::fold(reports), skin, p.needs_build, p.tool_disp)
+            })
+        };
         let pair_block = |blk: usize| {
             let b0 = blk * block;
             let b1 = (b0 + block).min(nb);
@@ -952,7 +1026,19 @@ impl World {
             unsafe { *speed_at.at(c) = (vmax2, bad) };
         };
         let threads = rayon::current_num_threads();
+        let serial_drift = |go: &mut bool| {
+            if plan.is_some() {
+                (0..nchunks).for_each(drift_one);
+                // SAFETY: every chunk's slot is written and no task writes any more.
+                *go = go_on(unsafe { drift_at.slice(nchunks) });
+            }
+        };
+        let mut go = true;
         if threads <= 1 {
+            serial_drift(&mut go);
+            if !go {
+                return Some((DriftChunk::fold(&drifts), false));
+            }
             for phase in 0..PHASES {
                 (phase..nblocks).step_by(PHASES).for_each(pair_block);
             }
@@ -980,7 +1066,25 @@ impl World {
                     }
                 }
             };
+            let next_drift = AtomicUsize::new(0);
             rayon::broadcast(|_| {
+                if plan.is_some() {
+                    guarded(&|| {
+                        loop {
+                            let c = next_drift.fetch_add(1, Ordering::Relaxed);
+                            if c >= nchunks {
+                                break;
+                            }
+                            drift_one(c);
+                        }
+                    });
+                    barrier.wait();
+                    // SAFETY: the barrier has passed: every slot is written and seen.
+                    let reports = unsafe { drift_at.slice(nchunks) };
+                    if failed.load(Ordering::Relaxed) || !go_on(reports) {
+                        return;
+                    }
+                }
                 for (phase, n) in next[..PHASES].iter().enumerate() {
                     guarded(&|| {
                         loop {
@@ -1006,13 +1110,21 @@ impl World {
             if let Some(p) = panic.into_inner().ok().flatten() {
                 std::panic::resume_unwind(p);
             }
+            if !go_on(&drifts) {
+                return Some((DriftChunk::fold(&drifts), false));
+            }
         } else {
+            serial_drift(&mut go);
+            if !go {
+                return Some((DriftChunk::fold(&drifts), false));
+            }
             for phase in 0..PHASES {
                 let blocks: Vec<usize> = (phase..nblocks).step_by(PHASES).collect();
                 blocks.into_par_iter().for_each(pair_block);
             }
             (0..nchunks).into_par_iter().for_each(ball_chunk);
         }
+        let drift_out = plan.map(|_| DriftChunk::fold(&drifts));
         self.last_speed = speeds
             .into_iter()
             .fold((0.0, false), |a, x| (a.0.max(x.0), a.1 | x.1));
@@ -1089,6 +1201,7 @@ impl World {
                 self.energy.local_damping += self.damp_diss.iter().sum::<f64>();
             }
         }
+        drift_out.map(|d| (d, true))
     }
 
     /// Energy stored now: kinetic and strain.
