@@ -75,22 +75,38 @@ pub fn is_sweep(doc: &Value) -> bool {
 }
 
 /// Split a parameter path into keys and indices.
-fn path_parts(path: &str) -> Vec<String> {
-    path.replace('[', ".")
-        .replace(']', "")
-        .split('.')
-        .filter(|s| !s.is_empty())
-        .map(str::to_string)
-        .collect()
+/// The keys of a dotted path (`tools[0].preset.depth_m` or `tools.0.preset.depth_m`);
+/// None when a key is empty (`run..duration_s`, a trailing dot) or a bracket is unmatched.
+fn path_parts(path: &str) -> Option<Vec<String>> {
+    let mut dotted = String::with_capacity(path.len());
+    let mut open = false;
+    for ch in path.chars() {
+        match ch {
+            '[' if !open => {
+                open = true;
+                dotted.push('.');
+            }
+            ']' if open => open = false,
+            '[' | ']' => return None,
+            c => dotted.push(c),
+        }
+    }
+    if open || path.is_empty() {
+        return None;
+    }
+    let parts: Vec<String> = dotted.split('.').map(str::to_string).collect();
+    (!parts.iter().any(String::is_empty)).then_some(parts)
 }
 
 /// Set `value` at `path` inside `doc`; the path must exist up to its last key (a missing
 /// last key of an object is added: an optional field).
 pub fn set_path(doc: &mut Value, path: &str, value: Value) -> Result<(), String> {
-    let parts = path_parts(path);
-    if parts.is_empty() {
-        return Err(format!("vary: `{path}` is not a parameter path"));
-    }
+    let Some(parts) = path_parts(path) else {
+        return Err(format!(
+            "vary: `{path}` is not a parameter path (keys joined by dots, list indices as \
+             `.0` or `[0]`, no key empty)"
+        ));
+    };
     let mut cur = doc;
     for (k, p) in parts.iter().enumerate() {
         let last = k + 1 == parts.len();
@@ -153,8 +169,17 @@ pub fn base_document(spec: &SweepSpec, dir: &Path) -> Result<Value, String> {
             let path = dir.join(p);
             let text = std::fs::read_to_string(&path)
                 .map_err(|e| format!("base_path: cannot read {}: {e}", path.display()))?;
-            crate::scenario::error::parse_json(&text)
-                .map_err(|e| format!("base_path: {}: {e}", path.display()))
+            let doc: Value = crate::scenario::error::parse_json(&text)
+                .map_err(|e| format!("base_path: {}: {e}", path.display()))?;
+            // A sweep file (its own, or another) in place of a scenario.
+            if is_sweep(&doc) || doc.get("vary").is_some() || doc.get("base_path").is_some() {
+                return Err(format!(
+                    "base_path: {} is a sweep file (`kind` sweep, `vary` or `base_path`), not a \
+                     scenario; give the scenario the sweep varies",
+                    path.display()
+                ));
+            }
+            Ok(doc)
         }
         _ => Err("give exactly one of `base` (inline) and `base_path`".into()),
     }
@@ -476,4 +501,53 @@ pub fn execute_sweep(
         doc,
         notes: Vec::new(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{SweepSpec, base_document, set_path};
+    use serde_json::json;
+
+    /// Bug: a sweep whose `base_path` named the sweep file itself said "the base scenario
+    /// has no `run`", which sent the user looking in the wrong file.
+    #[test]
+    fn a_sweep_whose_base_is_a_sweep_file_says_so() {
+        let dir = std::env::temp_dir().join(format!("soilbin-sweep-self-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let sweep = json!({"kind": "sweep", "base_path": "sweep.json",
+                           "vary": {"run.duration_s": [0.1, 0.2]}});
+        std::fs::write(dir.join("sweep.json"), sweep.to_string()).unwrap();
+        let spec: SweepSpec = serde_json::from_value(sweep).unwrap();
+        let e = base_document(&spec, &dir).expect_err("a sweep as its own base");
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(e.contains("is a sweep file"), "{e}");
+    }
+
+    /// Bug: `run..duration_s` was read as `run.duration_s` (empty keys were dropped), so a
+    /// mistyped path silently varied another parameter's neighbour.
+    #[test]
+    fn a_sweep_path_with_an_empty_key_is_refused() {
+        let base = json!({"run": {"duration_s": 1.0}, "tools": [{"depth_m": 0.1}]});
+        for bad in [
+            "run..duration_s",
+            "run.",
+            ".run",
+            "",
+            "tools[0",
+            "tools]0[",
+            "[0]",
+        ] {
+            let mut d = base.clone();
+            let e = set_path(&mut d, bad, json!(2.0)).expect_err(bad);
+            assert!(e.contains("is not a parameter path"), "{bad}: {e}");
+            assert_eq!(d, base, "{bad} changed the scenario");
+        }
+        let mut d = base.clone();
+        set_path(&mut d, "tools[0].depth_m", json!(0.2)).unwrap();
+        set_path(&mut d, "run.duration_s", json!(2.0)).unwrap();
+        assert_eq!(
+            d,
+            json!({"run": {"duration_s": 2.0}, "tools": [{"depth_m": 0.2}]})
+        );
+    }
 }
