@@ -107,6 +107,18 @@ fn run_sd(effect: Option<EffectSetting>, bursty: bool) -> f64 {
     }
 }
 
+/// Relative sd of a packing's common factor in [`AnalyticBin::bed_scatter`] data: a bed
+/// stiffer or softer than the average moves every force it gives by one factor [-].
+const BED_SCATTER: f64 = 0.015;
+
+/// The common factor of every force on packing `seed`, with relative sd `sd` [-].
+fn bed_factor(seed: u64, sd: f64) -> f64 {
+    1.0 + sd
+        * gaussian(&mut Rng::new(
+            seed.wrapping_mul(0xd1b5_4a32_d192_ed03) ^ 0xbed,
+        ))
+}
+
 /// The loop's simulator: the catalogue only, with seed scatter. `knob_bias` makes a
 /// numerical knob move the result (relative change per doubling).
 struct AnalyticBin {
@@ -116,6 +128,8 @@ struct AnalyticBin {
     bursty: bool,
     /// A knob whose changed runs this simulator declares not comparable with the base's.
     incomparable: Option<NumericalKnob>,
+    /// Relative sd of each packing's common factor on every force (0: none).
+    bed_scatter: f64,
 }
 
 impl AnalyticBin {
@@ -125,6 +139,7 @@ impl AnalyticBin {
             batches: 0,
             bursty: false,
             incomparable: None,
+            bed_scatter: 0.0,
         }
     }
 }
@@ -141,6 +156,7 @@ impl Simulator for AnalyticBin {
                 };
                 let mut o = Observed::default();
                 let sd = run_sd(r.effect, self.bursty);
+                let k = k * bed_factor(r.seed, self.bed_scatter);
                 for obs in &r.observables {
                     let v = match obs {
                         Observable::Draft => dr * seed_factor_sd(r.seed, &r.condition, 0, sd),
@@ -219,6 +235,19 @@ fn synthetic_sd(
     noise_seed: u64,
     seed_sd: f64,
 ) -> Synthetic {
+    synthetic_bed(effect, worn, observables, depths, noise_seed, seed_sd, 1.0)
+}
+
+/// [`synthetic_sd`] with every value times `bed` (all rows measured on one bed).
+fn synthetic_bed(
+    effect: Option<EffectSetting>,
+    worn: bool,
+    observables: &[Observable],
+    depths: &[f64],
+    noise_seed: u64,
+    seed_sd: f64,
+    bed: f64,
+) -> Synthetic {
     let mut rng = Rng::new(noise_seed);
     let mut header = vec!["depth_m".to_string(), "speed_m_s".to_string()];
     for o in observables {
@@ -246,6 +275,7 @@ fn synthetic_sd(
                     _ => (1, t.1),
                 };
                 let value = clean
+                    * bed
                     * seed_factor_sd(UNSEEN_SEED_BASE + row, &c, k, seed_sd)
                     * (1.0 + NOISE * gaussian(&mut rng));
                 cells.push(format!("{value}"));
@@ -975,6 +1005,83 @@ fn the_fit_sigma_uses_the_scatter_at_the_fitted_magnitude() {
     assert!(
         inside >= 8,
         "the truth within 2 sigmas in {inside} of 10 draws"
+    );
+}
+
+/// Bug: the fit's stated sigma drew every point's packing scatter on its own, so it averaged
+/// away what one bed does to all points at once (a bed 1.5% stiffer than the average raises
+/// every force 1.5%, and a rolling slip, nearly a scale on this bin, takes that up). Here
+/// each of the loop's packings and the one bed the data were measured on carry such a common
+/// factor (sd 1.5%) besides the rows' own 1% and the 3% noise. Over 20 draws (slip 0.15-0.3,
+/// a fresh data bed, noise and three loop packings each) the truth lies within 2 stated
+/// sigmas in at least 15, each sigma at most 30% of the truth. Measured: 18 of 20; the
+/// independent draws' sigma alone covered it in 14 (with the loop's packings fixed at 1, 2,
+/// 3, which happen to lie close together, and a 3% bed scatter: 11 against 8 of 20).
+#[test]
+fn the_fit_sigma_counts_a_bed_that_raises_every_point() {
+    let mut rng = Rng::new(4_242);
+    let (mut inside, mut inside_independent, mut named) = (0, 0, 0);
+    for draw in 0..20u64 {
+        let truth = rng.range(0.15, 0.3);
+        let effect = EffectSetting {
+            name: EffectName::RollingSlip,
+            magnitude: truth,
+        };
+        let bed = bed_factor(9_000 + draw, BED_SCATTER);
+        let s = synthetic_bed(
+            Some(effect),
+            false,
+            &BOTH,
+            &DEPTHS,
+            800 + draw,
+            SEED_SCATTER,
+            bed,
+        );
+        let mut sim = AnalyticBin::new();
+        sim.bed_scatter = BED_SCATTER;
+        // The loop's own packings are drawn afresh too: three beds are a small sample of
+        // their scatter, and one fixed three would make every draw share their luck.
+        let opts = LoopOptions {
+            seeds: (0..3).map(|k| 100 + 3 * draw + k).collect(),
+            ..LoopOptions::default()
+        };
+        let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+        let Some(f) = o.fit.as_ref() else {
+            println!("draw {draw}: no fit ({})", o.reason);
+            continue;
+        };
+        if f.effect.name != EffectName::RollingSlip {
+            println!("draw {draw}: fitted {}", f.effect.name);
+            continue;
+        }
+        named += 1;
+        let z = (f.effect.magnitude - truth).abs() / f.effect.std;
+        let independent =
+            f.inflation * (1.0 / f.curvature.sqrt()).max(f.std_bootstrap.unwrap_or(0.0));
+        println!(
+            "draw {draw}: bed x{bed:.4}, truth {truth:.4}, fitted {:.4} +- {:.4} ({z:.2} sigmas; \
+             independent draws' sigma {independent:.4}, seed jackknife {:?}), verdict {}",
+            f.effect.magnitude,
+            f.effect.std,
+            f.std_seed_jackknife,
+            o.verdict.as_str()
+        );
+        assert!(
+            f.std_packings.is_some(),
+            "draw {draw}: no packings' std with 3 trace seeds"
+        );
+        assert!(f.effect.std <= 0.3 * truth, "draw {draw}: sigma over 30%");
+        inside += usize::from(z <= 2.0);
+        inside_independent += usize::from((f.effect.magnitude - truth).abs() <= 2.0 * independent);
+    }
+    println!(
+        "slip named in {named} of 20; truth within 2 sigmas in {inside} (independent draws' \
+         sigma: {inside_independent})"
+    );
+    assert!(named >= 18, "slip named in {named} of 20 draws");
+    assert!(
+        inside >= 15,
+        "the truth within 2 sigmas in {inside} of 20 draws"
     );
 }
 

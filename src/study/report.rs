@@ -410,7 +410,7 @@ pub fn report_markdown(o: &LoopOutcome, data: &MeasuredData, plot_names: &[Strin
         Some(f) => {
             let _ = writeln!(
                 s,
-                "`{}` = {:.4} +- {:.4} [{}] (curvature {:.4e}, inflation {:.3}, bootstrap std {}, chi^2 min {:.2} on {} dof{}).\n",
+                "`{}` = {:.4} +- {:.4} [{}] (curvature {:.4e}, inflation {:.3}, bootstrap std {}, packings' std {} (seed jackknife {}), chi^2 min {:.2} on {} dof{}).\n",
                 f.effect.name,
                 f.effect.magnitude,
                 f.effect.std,
@@ -418,6 +418,10 @@ pub fn report_markdown(o: &LoopOutcome, data: &MeasuredData, plot_names: &[Strin
                 f.curvature,
                 f.inflation,
                 f.std_bootstrap
+                    .map_or("none".to_string(), |b| format!("{b:.4}")),
+                f.std_packings
+                    .map_or("none".to_string(), |b| format!("{b:.4}")),
+                f.std_seed_jackknife
                     .map_or("none".to_string(), |b| format!("{b:.4}")),
                 f.chi2_min,
                 f.dof,

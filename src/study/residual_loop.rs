@@ -472,10 +472,18 @@ pub struct FitResult {
     pub curvature: f64,
     /// sqrt(chi2_min / dof) when above 1, else 1: the std's inflation.
     pub inflation: f64,
-    /// The std by parametric bootstrap of the measured values and the simulated means (None:
-    /// too few draws found a minimum); the stated std is `inflation` times the larger of this
-    /// and the curvature's.
+    /// The std by parametric bootstrap of the measured values and the simulated means, each
+    /// point drawn on its own (None: too few draws found a minimum); the stated std is the
+    /// larger of `inflation` times the larger of this and the curvature's, and
+    /// `std_packings`.
     pub std_bootstrap: Option<f64>,
+    /// The jackknife std over the trace seeds (None: fewer than two, or a refit without a
+    /// minimum): what the fit's own packings do to the magnitude, correlated across points.
+    pub std_seed_jackknife: Option<f64>,
+    /// The packings' and the measured sds' std: sqrt(std_measured^2 + (1 + n_trace)
+    /// std_seed_jackknife^2), the measured values counted as one packing each; the stated
+    /// std is at least this.
+    pub std_packings: Option<f64>,
     /// Whether the minimum sits at the valid range's bound.
     pub at_bound: bool,
 }
@@ -2120,7 +2128,29 @@ impl State<'_> {
             (lo, hi),
             self.opts.null_seed ^ 0xb007,
         );
-        let std = inflation * (1.0 / curvature.sqrt()).max(std_bootstrap.unwrap_or(0.0));
+        // The packings, correlated across the points: a bed stiffer than the average raises
+        // every point at once, which draws of independent points average away. A jackknife
+        // over the trace seeds gives what the fit's seeds do to the magnitude; the measured
+        // values, one packing each (as the weights have it), carry n_trace times that
+        // variance. With the measured sds' own share (a bootstrap of those alone), it bounds
+        // the stated std from below.
+        let std_seed_jackknife =
+            self.seed_jackknife(&runner.cache, effect.name, &evals, &yd, w, m_hat, (lo, hi));
+        let zeros = vec![0.0; yd.len()];
+        let std_measured = bootstrap_std(
+            &evals,
+            &yd,
+            w,
+            &sd_meas,
+            &zeros,
+            m_hat,
+            (lo, hi),
+            self.opts.null_seed ^ 0x5eed,
+        );
+        let std_packings = std_seed_jackknife
+            .map(|j| (std_measured.unwrap_or(0.0).powi(2) + (1.0 + n_trace) * j * j).sqrt());
+        let std = (inflation * (1.0 / curvature.sqrt()).max(std_bootstrap.unwrap_or(0.0)))
+            .max(std_packings.unwrap_or(0.0));
         let at_bound = m_hat <= lo + 1e-9 * width || m_hat >= hi - 1e-9 * width;
         let mut evaluations: Vec<FitEvaluation> = evals.into_iter().map(|(e, _)| e).collect();
         evaluations.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
@@ -2138,8 +2168,81 @@ impl State<'_> {
             curvature,
             inflation,
             std_bootstrap,
+            std_seed_jackknife,
+            std_packings,
             at_bound,
         })
+    }
+
+    /// The jackknife std of the fitted magnitude over the trace seeds: each seed left out in
+    /// turn from every evaluation's means (and from the baseline's), the surrogate refitted
+    /// near `centre` and its minimum found again; sqrt((n - 1) / n sum (m_k - mean)^2). None
+    /// with fewer than two trace seeds, a run missing from `cache`, or a refit without a
+    /// minimum.
+    #[allow(clippy::too_many_arguments)]
+    fn seed_jackknife(
+        &self,
+        cache: &HashMap<RunKey, Observed>,
+        name: EffectName,
+        evals: &[(FitEvaluation, Vec<f64>)],
+        yd: &[f64],
+        w: &[f64],
+        centre: f64,
+        range: (f64, f64),
+    ) -> Option<f64> {
+        let trace = &self.trace_seeds;
+        if trace.len() < 2 {
+            return None;
+        }
+        // Mean over `seeds` but `out` of every fitted point, with `effect`.
+        let means = |effect: Option<(EffectName, u64)>, seeds: &[u64], out: u64| {
+            let kept: Vec<u64> = seeds.iter().copied().filter(|s| *s != out).collect();
+            self.fit_idx
+                .iter()
+                .map(|&i| {
+                    let p = &self.pts[i];
+                    let mut sum = 0.0;
+                    for &seed in &kept {
+                        let key = RunKey {
+                            row: p.row,
+                            effect,
+                            seed,
+                            numerics: None,
+                        };
+                        sum += cache.get(&key)?.get(p.obs)?;
+                    }
+                    (!kept.is_empty()).then(|| sum / kept.len() as f64)
+                })
+                .collect::<Option<Vec<f64>>>()
+        };
+        let mut found = Vec::with_capacity(trace.len());
+        for &out in trace {
+            let base_all = means(None, &self.opts.seeds, out)?;
+            let base_trace = means(None, trace, out)?;
+            let mut ev = Vec::with_capacity(evals.len());
+            for (e, _) in evals {
+                // The baseline's evaluation (magnitude 0, not a fit run) is the all-seed
+                // mean; every other one adds its response on the trace seeds.
+                let y = if !e.fit_run && e.magnitude == 0.0 {
+                    base_all.clone()
+                } else {
+                    let on = means(Some((name, e.magnitude.to_bits())), trace, out)?;
+                    base_all
+                        .iter()
+                        .zip(&on)
+                        .zip(&base_trace)
+                        .map(|((a, m), t)| a + (m - t))
+                        .collect()
+                };
+                ev.push((*e, y));
+            }
+            let (m, _, _) =
+                Surrogate::fit(&ev, centre).and_then(|sg| sg.minimum(yd, w, range.0, range.1))?;
+            found.push(m);
+        }
+        let n = found.len() as f64;
+        let mean = found.iter().sum::<f64>() / n;
+        Some(((n - 1.0) / n * found.iter().map(|m| (m - mean).powi(2)).sum::<f64>()).sqrt())
     }
 }
 
