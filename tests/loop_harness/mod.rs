@@ -351,14 +351,16 @@ impl Bin {
         match &o.fit {
             Some(f) => eprintln!(
                 "{}: fitted {:.4} +- {:.4} (true {truth:.4}, {:.1} stated sigmas off; curvature \
-                 std {:.4}, bootstrap {:?}); verdict {}; held-out RMSE {before:.4?} N before, \
-                 {after:.4?} N after, noise RMS {noise:.4?} N",
+                 std {:.4}, bootstrap {:?}, packings {:?}, seed jackknife {:?}); verdict {}; \
+                 held-out RMSE {before:.4?} N before, {after:.4?} N after, noise RMS {noise:.4?} N",
                 name.as_str(),
                 f.effect.magnitude,
                 f.effect.std,
                 (f.effect.magnitude - truth).abs() / f.effect.std,
                 f.inflation / f.curvature.sqrt(),
                 f.std_bootstrap,
+                f.std_packings,
+                f.std_seed_jackknife,
                 o.verdict.as_str()
             ),
             None => eprintln!(
