@@ -723,7 +723,11 @@ impl World {
             self.energy.work_gravity += d.work_gravity;
         }
         if d.bad {
+            // Back to the state before the step, as the error reports it.
             (self.time, self.step) = (time0, step0);
+            for (k, t) in self.tools.iter().enumerate() {
+                self.poses[k] = t.motion.pose(time0);
+            }
             return Err(self.unstable("a ball position became NaN or infinite".into()));
         }
         // 3. Neighbour build.
@@ -812,6 +816,9 @@ impl World {
         kick: bool,
         plan: Option<DriftPlan>,
     ) -> Option<(DriftChunk, bool)> {
+        // The drift's half-kick reads the last evaluation's sums, which a first evaluation
+        // would clear.
+        debug_assert!(plan.is_none() || kick, "a drift plan needs a kicking step");
         let law = self.params.law;
         let np = self.pairs.len();
         let contact_bond = match self.bond_model {
@@ -1079,9 +1086,16 @@ impl World {
                         }
                     });
                     barrier.wait();
-                    // SAFETY: the barrier has passed: every slot is written and seen.
+                    // SAFETY: the barrier has passed: every slot is written (or, after a
+                    // panic in a drift chunk, left at its default) and seen, and no task
+                    // writes one any more.
                     let reports = unsafe { drift_at.slice(nchunks) };
-                    if failed.load(Ordering::Relaxed) || !go_on(reports) {
+                    // The decision reads only the settled reports, so every thread takes
+                    // the same one. (Not `failed`: a thread already in the pair phase may
+                    // set it while another is still here, and the one that left would
+                    // leave the rest waiting at the phase's barrier. After a panic the
+                    // threads go on, every stage skips its work, and it is raised below.)
+                    if !go_on(reports) {
                         return;
                     }
                 }
