@@ -1016,7 +1016,8 @@ fn the_fit_sigma_uses_the_scatter_at_the_fitted_magnitude() {
 /// a fresh data bed, noise and three loop packings each) the truth lies within 2 stated
 /// sigmas in at least 15, each sigma at most 30% of the truth. Measured: 18 of 20; the
 /// independent draws' sigma alone covered it in 14 (with the loop's packings fixed at 1, 2,
-/// 3, which happen to lie close together, and a 3% bed scatter: 11 against 8 of 20).
+/// 3, which happen to lie close together, and a 3% bed scatter: 11 against 8 of 20). With the
+/// fit on 2 of the 3 seeds there is no packings' share, and the report's notes say so.
 #[test]
 fn the_fit_sigma_counts_a_bed_that_raises_every_point() {
     let mut rng = Rng::new(4_242);
@@ -1082,6 +1083,40 @@ fn the_fit_sigma_counts_a_bed_that_raises_every_point() {
     assert!(
         inside >= 15,
         "the truth within 2 sigmas in {inside} of 20 draws"
+    );
+    assert!(
+        inside > inside_independent,
+        "the packings' std added no coverage ({inside} against {inside_independent})"
+    );
+    // With the fit on fewer seeds than the baseline the jackknife's factor would not hold:
+    // no packings' share, and a note that says so.
+    let s = synthetic_bed(
+        Some(EffectSetting {
+            name: EffectName::RollingSlip,
+            magnitude: 0.2,
+        }),
+        false,
+        &BOTH,
+        &DEPTHS,
+        899,
+        SEED_SCATTER,
+        1.0,
+    );
+    let mut sim = AnalyticBin::new();
+    sim.bed_scatter = BED_SCATTER;
+    let opts = LoopOptions {
+        trace_seeds: Some(2),
+        ..LoopOptions::default()
+    };
+    let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+    let f = o.fit.as_ref().expect("a fit on two trace seeds");
+    assert!(f.std_seed_jackknife.is_none() && f.std_packings.is_none());
+    assert!(
+        o.notes
+            .iter()
+            .any(|n| n.contains("no packings' share") && n.contains("2 of the 3 seeds")),
+        "notes {:?}",
+        o.notes
     );
 }
 

@@ -481,9 +481,12 @@ pub struct FitResult {
     /// minimum): what the fit's own packings do to the magnitude, correlated across points.
     pub std_seed_jackknife: Option<f64>,
     /// The packings' and the measured sds' std: sqrt(std_measured^2 + (1 + n_trace)
-    /// std_seed_jackknife^2), the measured values counted as one packing each; the stated
-    /// std is at least this.
+    /// std_seed_jackknife^2), the measured data counted as on one packing (correlated across
+    /// rows as a model seed is); the stated std is at least this.
     pub std_packings: Option<f64>,
+    /// Whether a jackknife refit's minimum lay on its search window's edge, so that
+    /// `std_packings` is a lower bound.
+    pub std_packings_lower_bound: bool,
     /// Whether the minimum sits at the valid range's bound.
     pub at_bound: bool,
 }
@@ -1295,6 +1298,27 @@ fn run_stages<S: Simulator + ?Sized>(
                 let conf = confidence(&outcome.ranking, outcome.null.as_ref().map(|n| n.threshold));
                 let mut f = f;
                 f.effect.confidence = conf;
+                let n_trace = st.trace_seeds.len();
+                if f.std_seed_jackknife.is_none() {
+                    outcome.notes.push(format!(
+                        "the fit's std has no packings' share (the jackknife over the trace seeds, \
+                         which counts a bed that moves every point at once): {}; the stated std \
+                         treats each point's packing scatter as its own and may be too small",
+                        if n_trace < 2 {
+                            "fewer than two trace seeds".to_string()
+                        } else if n_trace < opts.seeds.len() {
+                            format!("the fit ran on {n_trace} of the {} seeds", opts.seeds.len())
+                        } else {
+                            "a refit without a seed had no minimum".to_string()
+                        }
+                    ));
+                } else if f.std_packings_lower_bound {
+                    outcome.notes.push(
+                        "the packings' std of the fit is a lower bound: a refit without one seed \
+                         found its minimum on the edge of the magnitudes simulated"
+                            .to_string(),
+                    );
+                }
                 let m = f.effect.magnitude;
                 fitted = Some((f, m));
             }
@@ -2131,11 +2155,13 @@ impl State<'_> {
         // The packings, correlated across the points: a bed stiffer than the average raises
         // every point at once, which draws of independent points average away. A jackknife
         // over the trace seeds gives what the fit's seeds do to the magnitude; the measured
-        // values, one packing each (as the weights have it), carry n_trace times that
-        // variance. With the measured sds' own share (a bootstrap of those alone), it bounds
+        // data, counted as on one packing (as the weights count one packing's scatter in each
+        // value), carry n_trace times that variance. With the measured sds' own share (a bootstrap of those alone), it bounds
         // the stated std from below.
-        let std_seed_jackknife =
+        let jackknife =
             self.seed_jackknife(&runner.cache, effect.name, &evals, &yd, w, m_hat, (lo, hi));
+        let std_seed_jackknife = jackknife.map(|j| j.0);
+        let std_packings_lower_bound = jackknife.is_some_and(|j| j.1);
         let zeros = vec![0.0; yd.len()];
         let std_measured = bootstrap_std(
             &evals,
@@ -2170,15 +2196,18 @@ impl State<'_> {
             std_bootstrap,
             std_seed_jackknife,
             std_packings,
+            std_packings_lower_bound,
             at_bound,
         })
     }
 
     /// The jackknife std of the fitted magnitude over the trace seeds: each seed left out in
     /// turn from every evaluation's means (and from the baseline's), the surrogate refitted
-    /// near `centre` and its minimum found again; sqrt((n - 1) / n sum (m_k - mean)^2). None
-    /// with fewer than two trace seeds, a run missing from `cache`, or a refit without a
-    /// minimum.
+    /// near `centre` and its minimum found again; sqrt((n - 1) / n sum (m_k - mean)^2), and
+    /// whether a refit's minimum lay on its search window's edge (then a lower bound). None
+    /// with fewer than two trace seeds, with fewer trace seeds than seeds (the seeds outside
+    /// them weigh in the baseline alone, and the (1 + n) factor of [`State::fit`] would not
+    /// hold), a run missing from `cache`, or a refit without a minimum.
     #[allow(clippy::too_many_arguments)]
     fn seed_jackknife(
         &self,
@@ -2189,9 +2218,9 @@ impl State<'_> {
         w: &[f64],
         centre: f64,
         range: (f64, f64),
-    ) -> Option<f64> {
+    ) -> Option<(f64, bool)> {
         let trace = &self.trace_seeds;
-        if trace.len() < 2 {
+        if trace.len() < 2 || trace.len() < self.opts.seeds.len() {
             return None;
         }
         // Mean over `seeds` but `out` of every fitted point, with `effect`.
@@ -2216,6 +2245,7 @@ impl State<'_> {
                 .collect::<Option<Vec<f64>>>()
         };
         let mut found = Vec::with_capacity(trace.len());
+        let mut on_edge = false;
         for &out in trace {
             let base_all = means(None, &self.opts.seeds, out)?;
             let base_trace = means(None, trace, out)?;
@@ -2236,13 +2266,15 @@ impl State<'_> {
                 };
                 ev.push((*e, y));
             }
-            let (m, _, _) =
-                Surrogate::fit(&ev, centre).and_then(|sg| sg.minimum(yd, w, range.0, range.1))?;
+            let sg = Surrogate::fit(&ev, centre)?;
+            let (m, _, _) = sg.minimum(yd, w, range.0, range.1)?;
+            on_edge |= sg.edge_of(m, range.0, range.1).is_some();
             found.push(m);
         }
         let n = found.len() as f64;
         let mean = found.iter().sum::<f64>() / n;
-        Some(((n - 1.0) / n * found.iter().map(|m| (m - mean).powi(2)).sum::<f64>()).sqrt())
+        let sd = ((n - 1.0) / n * found.iter().map(|m| (m - mean).powi(2)).sum::<f64>()).sqrt();
+        Some((sd, on_edge))
     }
 }
 
