@@ -223,23 +223,20 @@ fn synthetic(
     depths: &[f64],
     noise_seed: u64,
 ) -> Synthetic {
-    synthetic_sd(effect, worn, observables, depths, noise_seed, SEED_SCATTER)
+    synthetic_sd(
+        effect,
+        worn,
+        observables,
+        depths,
+        noise_seed,
+        SEED_SCATTER,
+        1.0,
+    )
 }
 
-/// [`synthetic`] on packings whose one-run relative sd is `seed_sd` [-].
+/// [`synthetic`] on packings whose one-run relative sd is `seed_sd` [-], every value times
+/// `bed` (1: none; else all rows measured on one bed with that common factor).
 fn synthetic_sd(
-    effect: Option<EffectSetting>,
-    worn: bool,
-    observables: &[Observable],
-    depths: &[f64],
-    noise_seed: u64,
-    seed_sd: f64,
-) -> Synthetic {
-    synthetic_bed(effect, worn, observables, depths, noise_seed, seed_sd, 1.0)
-}
-
-/// [`synthetic_sd`] with every value times `bed` (all rows measured on one bed).
-fn synthetic_bed(
     effect: Option<EffectSetting>,
     worn: bool,
     observables: &[Observable],
@@ -948,6 +945,7 @@ fn the_fit_sigma_uses_the_scatter_at_the_fitted_magnitude() {
             &DEPTHS,
             600 + draw,
             run_sd(Some(effect), true),
+            1.0,
         );
         let mut sim = AnalyticBin::new();
         sim.bursty = true;
@@ -1016,7 +1014,8 @@ fn the_fit_sigma_uses_the_scatter_at_the_fitted_magnitude() {
 /// a fresh data bed, noise and three loop packings each) the truth lies within 2 stated
 /// sigmas in at least 15, each sigma at most 30% of the truth. Measured: 18 of 20; the
 /// independent draws' sigma alone covered it in 14 (with the loop's packings fixed at 1, 2,
-/// 3, which happen to lie close together, and a 3% bed scatter: 11 against 8 of 20). With the
+/// 3, which happen to lie close together, a 3% bed scatter and slip 0.1-0.3: 11 against 8
+/// of 20). With the
 /// fit on 2 of the 3 seeds there is no packings' share, and the report's notes say so.
 #[test]
 fn the_fit_sigma_counts_a_bed_that_raises_every_point() {
@@ -1029,7 +1028,7 @@ fn the_fit_sigma_counts_a_bed_that_raises_every_point() {
             magnitude: truth,
         };
         let bed = bed_factor(9_000 + draw, BED_SCATTER);
-        let s = synthetic_bed(
+        let s = synthetic_sd(
             Some(effect),
             false,
             &BOTH,
@@ -1090,7 +1089,7 @@ fn the_fit_sigma_counts_a_bed_that_raises_every_point() {
     );
     // With the fit on fewer seeds than the baseline the jackknife's factor would not hold:
     // no packings' share, and a note that says so.
-    let s = synthetic_bed(
+    let s = synthetic_sd(
         Some(EffectSetting {
             name: EffectName::RollingSlip,
             magnitude: 0.2,

@@ -711,14 +711,10 @@ impl World {
         };
         // 1. First half-kick and drift: inside a pool of several threads, in the force
         // pass's parallel region, which goes on to the forces when the lists hold;
-        // otherwise on its own.
-        let fused = rayon::current_num_threads() > 1 && rayon::current_thread_index().is_some();
-        let (d, forces_done) = if fused {
-            self.forces::<E>(dt, true, Some(plan))
-                .expect("a drift plan gives its outcome")
-        } else {
-            (self.drift::<E>(dt, tools_move), false)
-        };
+        // otherwise on its own (see `forces`).
+        let (d, forces_done) = self
+            .forces::<E>(dt, true, Some(plan))
+            .expect("a drift plan gives its outcome");
         if E {
             self.energy.work_gravity += d.work_gravity;
         }
@@ -819,6 +815,15 @@ impl World {
         // The drift's half-kick reads the last evaluation's sums, which a first evaluation
         // would clear.
         debug_assert!(plan.is_none() || kick, "a drift plan needs a kicking step");
+        // One parallel region for the whole pass needs a pool that runs only this world (as
+        // every run does: see `step`); elsewhere the drift runs on its own first.
+        let threads = rayon::current_num_threads();
+        let region = threads > 1 && rayon::current_thread_index().is_some();
+        if let Some(p) = plan
+            && !region
+        {
+            return Some((self.drift::<E>(dt, p.tools_move), false));
+        }
         let law = self.params.law;
         let np = self.pairs.len();
         let contact_bond = match self.bond_model {
@@ -901,8 +906,7 @@ impl World {
             let base = c * BALL_CHUNK;
             let len = (base + BALL_CHUNK).min(nb) - base;
             // SAFETY: the balls of chunk c are this task's alone, and no other stage reads
-            // or writes any ball until every chunk's drift is done (a barrier, or the
-            // order of a serial loop).
+            // or writes any ball until every chunk's drift is done (the barrier after it).
             let s = unsafe {
                 DriftSlices {
                     pos: pos.slice_mut(base, len),
@@ -1032,25 +1036,13 @@ impl World {
             // SAFETY: chunk c's slot is written by its task only.
             unsafe { *speed_at.at(c) = (vmax2, bad) };
         };
-        let threads = rayon::current_num_threads();
-        let serial_drift = |go: &mut bool| {
-            if plan.is_some() {
-                (0..nchunks).for_each(drift_one);
-                // SAFETY: every chunk's slot is written and no task writes any more.
-                *go = go_on(unsafe { drift_at.slice(nchunks) });
-            }
-        };
-        let mut go = true;
-        if threads <= 1 {
-            serial_drift(&mut go);
-            if !go {
-                return Some((DriftChunk::fold(&drifts), false));
-            }
+        let drift_out = if threads <= 1 {
             for phase in 0..PHASES {
                 (phase..nblocks).step_by(PHASES).for_each(pair_block);
             }
             (0..nchunks).for_each(ball_chunk);
-        } else if rayon::current_thread_index().is_some() {
+            None
+        } else if region {
             // Inside a pool that runs only this world (as every run does: see `step`): one
             // region for the whole pass, its threads taking the blocks of a phase, then the
             // ball chunks, in turn, with a barrier between the stages (the work per block is
@@ -1124,21 +1116,19 @@ impl World {
             if let Some(p) = panic.into_inner().ok().flatten() {
                 std::panic::resume_unwind(p);
             }
-            if !go_on(&drifts) {
-                return Some((DriftChunk::fold(&drifts), false));
+            let d = plan.map(|_| DriftChunk::fold(&drifts));
+            if d.is_some() && !go_on(&drifts) {
+                return d.map(|d| (d, false));
             }
+            d
         } else {
-            serial_drift(&mut go);
-            if !go {
-                return Some((DriftChunk::fold(&drifts), false));
-            }
             for phase in 0..PHASES {
                 let blocks: Vec<usize> = (phase..nblocks).step_by(PHASES).collect();
                 blocks.into_par_iter().for_each(pair_block);
             }
             (0..nchunks).into_par_iter().for_each(ball_chunk);
-        }
-        let drift_out = plan.map(|_| DriftChunk::fold(&drifts));
+            None
+        };
         self.last_speed = speeds
             .into_iter()
             .fold((0.0, false), |a, x| (a.0.max(x.0), a.1 | x.1));

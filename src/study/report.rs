@@ -408,6 +408,7 @@ pub fn report_markdown(o: &LoopOutcome, data: &MeasuredData, plot_names: &[Strin
             let _ = writeln!(s, "Nothing fitted.\n");
         }
         Some(f) => {
+            let or_none = |v: Option<f64>| v.map_or("none".to_string(), |b| format!("{b:.4}"));
             let _ = writeln!(
                 s,
                 "`{}` = {:.4} +- {:.4} [{}] (curvature {:.4e}, inflation {:.3}, bootstrap std {}, packings' std {} (seed jackknife {}), chi^2 min {:.2} on {} dof{}).\n",
@@ -417,12 +418,9 @@ pub fn report_markdown(o: &LoopOutcome, data: &MeasuredData, plot_names: &[Strin
                 f.effect.unit,
                 f.curvature,
                 f.inflation,
-                f.std_bootstrap
-                    .map_or("none".to_string(), |b| format!("{b:.4}")),
-                f.std_packings
-                    .map_or("none".to_string(), |b| format!("{b:.4}")),
-                f.std_seed_jackknife
-                    .map_or("none".to_string(), |b| format!("{b:.4}")),
+                or_none(f.std_bootstrap),
+                or_none(f.std_packings),
+                or_none(f.std_seed_jackknife),
                 f.chi2_min,
                 f.dof,
                 if f.at_bound {

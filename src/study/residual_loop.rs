@@ -2156,25 +2156,26 @@ impl State<'_> {
         // every point at once, which draws of independent points average away. A jackknife
         // over the trace seeds gives what the fit's seeds do to the magnitude; the measured
         // data, counted as on one packing (as the weights count one packing's scatter in each
-        // value), carry n_trace times that variance. With the measured sds' own share (a bootstrap of those alone), it bounds
-        // the stated std from below.
+        // value), carry n_trace times that variance. With the measured sds' own share (a
+        // bootstrap of those alone), it bounds the stated std from below.
         let jackknife =
             self.seed_jackknife(&runner.cache, effect.name, &evals, &yd, w, m_hat, (lo, hi));
         let std_seed_jackknife = jackknife.map(|j| j.0);
         let std_packings_lower_bound = jackknife.is_some_and(|j| j.1);
-        let zeros = vec![0.0; yd.len()];
-        let std_measured = bootstrap_std(
-            &evals,
-            &yd,
-            w,
-            &sd_meas,
-            &zeros,
-            m_hat,
-            (lo, hi),
-            self.opts.null_seed ^ 0x5eed,
-        );
-        let std_packings = std_seed_jackknife
-            .map(|j| (std_measured.unwrap_or(0.0).powi(2) + (1.0 + n_trace) * j * j).sqrt());
+        let std_packings = std_seed_jackknife.map(|j| {
+            let zeros = vec![0.0; yd.len()];
+            let std_measured = bootstrap_std(
+                &evals,
+                &yd,
+                w,
+                &sd_meas,
+                &zeros,
+                m_hat,
+                (lo, hi),
+                self.opts.null_seed ^ 0x5eed,
+            );
+            (std_measured.unwrap_or(0.0).powi(2) + (1.0 + n_trace) * j * j).sqrt()
+        });
         let std = (inflation * (1.0 / curvature.sqrt()).max(std_bootstrap.unwrap_or(0.0)))
             .max(std_packings.unwrap_or(0.0));
         let at_bound = m_hat <= lo + 1e-9 * width || m_hat >= hi - 1e-9 * width;
@@ -2247,22 +2248,18 @@ impl State<'_> {
         let mut found = Vec::with_capacity(trace.len());
         let mut on_edge = false;
         for &out in trace {
-            let base_all = means(None, &self.opts.seeds, out)?;
-            let base_trace = means(None, trace, out)?;
+            // The trace seeds are every seed here, so the all-seed baseline and the trace
+            // seeds' are one mean.
+            let base = means(None, trace, out)?;
             let mut ev = Vec::with_capacity(evals.len());
             for (e, _) in evals {
-                // The baseline's evaluation (magnitude 0, not a fit run) is the all-seed
-                // mean; every other one adds its response on the trace seeds.
+                // The baseline's evaluation (magnitude 0, not a fit run) is its mean; every
+                // other one adds its response to it, as `chi2_of` does.
                 let y = if !e.fit_run && e.magnitude == 0.0 {
-                    base_all.clone()
+                    base.clone()
                 } else {
                     let on = means(Some((name, e.magnitude.to_bits())), trace, out)?;
-                    base_all
-                        .iter()
-                        .zip(&on)
-                        .zip(&base_trace)
-                        .map(|((a, m), t)| a + (m - t))
-                        .collect()
+                    base.iter().zip(&on).map(|(a, m)| a + (m - a)).collect()
                 };
                 ev.push((*e, y));
             }

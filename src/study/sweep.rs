@@ -74,8 +74,7 @@ pub fn is_sweep(doc: &Value) -> bool {
     doc.get("kind").and_then(Value::as_str) == Some("sweep")
 }
 
-/// Split a parameter path into keys and indices.
-/// The keys of a dotted path (`tools[0].preset.depth_m` or `tools.0.preset.depth_m`);
+/// The keys and indices of a dotted path (`tools[0].preset.depth_m` or `tools.0.preset.depth_m`);
 /// None when a key is empty (`run..duration_s`, a trailing dot) or a bracket is unmatched.
 fn path_parts(path: &str) -> Option<Vec<String>> {
     let mut dotted = String::with_capacity(path.len());
