@@ -130,6 +130,11 @@ struct AnalyticBin {
     incomparable: Option<NumericalKnob>,
     /// Relative sd of each packing's common factor on every force (0: none).
     bed_scatter: f64,
+    /// Relative sd of a factor drawn afresh for every magnitude of an effect (0: none): a
+    /// DEM run that diverges from the base once the tool meets a changed soil.
+    chaos: f64,
+    /// Saturation scale of the rolling slip's response (see [`shaped`]).
+    curve: Option<f64>,
 }
 
 impl AnalyticBin {
@@ -140,7 +145,33 @@ impl AnalyticBin {
             bursty: false,
             incomparable: None,
             bed_scatter: 0.0,
+            chaos: 0.0,
+            curve: None,
         }
+    }
+}
+
+/// The rolling slip's response made to saturate: magnitude m acts as c tanh(m / c) (c the
+/// scale; None: as it is).
+fn shaped(effect: Option<EffectSetting>, curve: Option<f64>) -> Option<EffectSetting> {
+    match (effect, curve) {
+        (Some(e), Some(c)) if e.name == EffectName::RollingSlip => Some(EffectSetting {
+            magnitude: c * (e.magnitude / c).tanh(),
+            ..e
+        }),
+        _ => effect,
+    }
+}
+
+/// A run's factor for `chaos` (see [`AnalyticBin::chaos`]): fresh per seed, condition,
+/// observable and magnitude (1 for the base run).
+fn chaos_factor(r: &RunRequest, obs: usize, sd: f64) -> f64 {
+    match r.effect {
+        Some(e) if sd > 0.0 => {
+            let h = e.magnitude.to_bits().wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ 0xc4a05;
+            seed_factor_sd(r.seed ^ h, &r.condition, obs, sd)
+        }
+        _ => 1.0,
     }
 }
 
@@ -149,7 +180,7 @@ impl Simulator for AnalyticBin {
         self.batches += 1;
         runs.iter()
             .map(|r| {
-                let (dr, vt) = response(&r.condition, r.effect);
+                let (dr, vt) = response(&r.condition, shaped(r.effect, self.curve));
                 let k = match (r.numerics, self.knob_bias) {
                     (Some(n), Some((knob, bias))) if n.knob == knob => 1.0 + bias * n.factor.log2(),
                     _ => 1.0,
@@ -159,8 +190,14 @@ impl Simulator for AnalyticBin {
                 let k = k * bed_factor(r.seed, self.bed_scatter);
                 for obs in &r.observables {
                     let v = match obs {
-                        Observable::Draft => dr * seed_factor_sd(r.seed, &r.condition, 0, sd),
-                        Observable::Vertical => vt * seed_factor_sd(r.seed, &r.condition, 1, sd),
+                        Observable::Draft => {
+                            dr * seed_factor_sd(r.seed, &r.condition, 0, sd)
+                                * chaos_factor(r, 0, self.chaos)
+                        }
+                        Observable::Vertical => {
+                            vt * seed_factor_sd(r.seed, &r.condition, 1, sd)
+                                * chaos_factor(r, 1, self.chaos)
+                        }
                         _ => return Err(format!("{} not simulated", obs.column())),
                     };
                     o = o.with(*obs, v * k);
@@ -1203,4 +1240,78 @@ fn a_magnitude_beyond_the_probes_is_reached_by_the_fit() {
         o.reason
     );
     assert_eq!(o.verdict, Verdict::Effect, "{}", o.reason);
+}
+
+/// Bug: the fit's runs went one stated sigma either side of the surrogate's minimum, so on
+/// runs whose means scatter afresh at every magnitude (a DEM run's chaos) they crowded inside
+/// the interval it states, the quadratic took its bend from the far probes, and on a response
+/// that bends the truth fell outside 2 stated sigmas too often. Here the slip acts as
+/// 0.25 tanh(m / 0.25) and every magnitude's runs carry a fresh 3% factor besides the seeds'
+/// 1%; over 40 draws (slip 0.08-0.2, fresh noise and loop packings each) the truth lies within
+/// 2 stated sigmas in at least 37 and the fits fall on both sides of it. Measured: 38 of 40
+/// with the runs two sigmas out, 35 with one (18 and 16 fits below the truth).
+#[test]
+fn the_fit_follows_a_bending_response_through_chaotic_runs() {
+    const CURVE: f64 = 0.25;
+    let mut rng = Rng::new(5_151);
+    let mut z = Vec::new();
+    for draw in 0..40u64 {
+        let truth = rng.range(0.08, 0.2);
+        let effect = EffectSetting {
+            name: EffectName::RollingSlip,
+            magnitude: truth,
+        };
+        let s = synthetic_sd(
+            shaped(Some(effect), Some(CURVE)),
+            false,
+            &BOTH,
+            &DEPTHS,
+            600 + draw,
+            SEED_SCATTER,
+            1.0,
+        );
+        let mut sim = AnalyticBin::new();
+        sim.curve = Some(CURVE);
+        sim.chaos = 0.03;
+        let opts = LoopOptions {
+            seeds: (0..3).map(|k| 200 + 3 * draw + k).collect(),
+            ..LoopOptions::default()
+        };
+        let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+        let Some(f) = o.fit.as_ref() else {
+            println!("draw {draw}: no fit ({})", o.reason);
+            continue;
+        };
+        let zi = (f.effect.magnitude - truth) / f.effect.std;
+        let runs: Vec<String> = f
+            .evaluations
+            .iter()
+            .map(|e| format!("{:.3}", e.magnitude))
+            .collect();
+        println!(
+            "draw {draw}: {} truth {truth:.4}, fitted {:.4} +- {:.4} ({zi:+.2} sigmas), {}; \
+             magnitudes run {}",
+            f.effect.name,
+            f.effect.magnitude,
+            f.effect.std,
+            o.verdict.as_str(),
+            runs.join(" ")
+        );
+        if f.effect.name == EffectName::RollingSlip {
+            z.push(zi);
+        }
+    }
+    let inside = z.iter().filter(|x| x.abs() <= 2.0).count();
+    let low = z.iter().filter(|x| **x < 0.0).count();
+    println!(
+        "slip fitted in {} of 40: within 2 sigmas {inside}, below the truth {low}",
+        z.len()
+    );
+    assert!(z.len() >= 38, "slip fitted in {} of 40 draws", z.len());
+    assert!(inside >= 37, "within 2 sigmas in {inside} of {}", z.len());
+    assert!(
+        (12..=28).contains(&low),
+        "{low} of {} fits below the truth",
+        z.len()
+    );
 }

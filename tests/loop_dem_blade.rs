@@ -5,7 +5,7 @@
 //! packings here, against about 70% on the small tine of `tests/loop_dem.rs`.
 //!
 //! Measurements, not part of the suite (about 9 minutes on 2 cores for the four loop cases,
-//! about 3 more for the scatter table):
+//! about 3 more for the scatter table, 90 s for the loop's beds against the data's):
 //! `cargo test --profile suite --test loop_dem_blade -- --ignored --nocapture --test-threads 1`.
 //! The README quotes what these cases printed. The data and the loop: see `tests/loop_harness`.
 
@@ -161,4 +161,69 @@ fn blade_scatter_against_rolling_resistance() {
     }
     assert!(table[2].0 >= 1.3 * table[0].0, "draft scatter {table:?}");
     assert!(table[2].1 >= 1.3 * table[0].1, "vertical scatter {table:?}");
+}
+
+/// The loop's packings against the data's: per row, the mean draft and vertical force over
+/// the loop's seeds 1-3 and over the 3 unseen seeds the harness makes that row's data on, at
+/// the baseline and with tool adhesion at 4.95 kPa; printed with the rows' mean ratio, which
+/// must lie within 2 standard errors of 1 (no offset common to the rows).
+#[test]
+#[ignore = "a measurement: about 90 s"]
+fn blade_loop_seeds_against_unseen_seeds() {
+    let mut sim = sim();
+    let conds = BLADE.conditions();
+    for m in [0.0, 4951.66] {
+        let effect = (m > 0.0).then_some(EffectSetting {
+            name: EffectName::ToolAdhesion,
+            magnitude: m,
+        });
+        let reqs: Vec<RunRequest> = conds
+            .iter()
+            .enumerate()
+            .flat_map(|(row, c)| {
+                [1u64, 2, 3, 0, 1, 2]
+                    .into_iter()
+                    .enumerate()
+                    .map(move |(k, s)| RunRequest {
+                        row,
+                        condition: *c,
+                        observables: BLADE.observables.to_vec(),
+                        effect,
+                        seed: if k < 3 { s } else { 7000 + 3 * row as u64 + s },
+                        numerics: None,
+                    })
+            })
+            .collect();
+        let runs = sim.simulate(&reqs);
+        let (mut rd, mut rv) = (Vec::new(), Vec::new());
+        for (row, rs) in runs.chunks(6).enumerate() {
+            let get = |o: Observable| -> Vec<f64> {
+                rs.iter()
+                    .map(|r| r.as_ref().expect("run").get(o).unwrap())
+                    .collect()
+            };
+            let (d, v) = (get(Observable::Draft), get(Observable::Vertical));
+            let (dl, du) = (mean_sd(&d[..3]).0, mean_sd(&d[3..]).0);
+            let (vl, vu) = (mean_sd(&v[..3]).0, mean_sd(&v[3..]).0);
+            eprintln!(
+                "adhesion {m}: row {row}: draft loop {dl:.3} unseen {du:.3} ({:+.1}%), vertical loop {vl:.3} unseen {vu:.3}",
+                100.0 * (dl / du - 1.0)
+            );
+            rd.push(dl / du - 1.0);
+            rv.push(vl - vu);
+        }
+        let (md, sd) = mean_sd(&rd);
+        let (mv, sv) = mean_sd(&rv);
+        eprintln!(
+            "adhesion {m}: draft loop/unseen - 1 = {:+.2}% +- {:.2}% (sd of rows), vertical loop - unseen = {mv:+.3} +- {sv:.3} N",
+            100.0 * md,
+            100.0 * sd
+        );
+        // What the README states: no offset common to the rows, within 2 standard errors.
+        let se = sd / (rd.len() as f64).sqrt();
+        assert!(
+            md.abs() < 2.0 * se,
+            "the loop's beds differ from the data's by {md} on every row (standard error {se})"
+        );
+    }
 }

@@ -2019,7 +2019,7 @@ impl State<'_> {
                 continue;
             };
             centre = m_hat;
-            let h = sd.clamp(1e-4 * width, 0.25 * width);
+            let h = (FIT_STEP_SIGMAS * sd).clamp(1e-4 * width, 0.25 * width);
             let covered = |a: f64, b: f64| {
                 evals.iter().any(|(e, _)| {
                     e.magnitude >= a.min(b) - 1e-12 && e.magnitude <= a.max(b) + 1e-12
@@ -2274,6 +2274,15 @@ impl State<'_> {
         Some((sd, on_edge))
     }
 }
+
+/// How far from the surrogate's minimum the fit's next runs go, in the minimum's std from
+/// the surrogate's curvature: two, so that the runs bracket the magnitudes the stated
+/// interval spans and the final surrogate interpolates there. With one, on runs whose means
+/// scatter afresh at every magnitude (a DEM run's chaos), the runs crowded inside the
+/// interval, the quadratic's bend came from the far probes, and the truth fell outside 2
+/// stated sigmas more often than it should
+/// (`the_fit_follows_a_bending_response_through_chaotic_runs`, tests/loop_core.rs).
+const FIT_STEP_SIGMAS: f64 = 2.0;
 
 /// Draws of the parametric bootstrap of the fit.
 const BOOTSTRAP_DRAWS: usize = 200;

@@ -348,6 +348,22 @@ impl Bin {
             Some(p.measured - c[p.row][j])
         });
         let fit = o.fit.as_ref().map(|f| (f.effect.magnitude, f.effect.std));
+        if let Some(f) = &o.fit {
+            let mut ev: Vec<_> = f.evaluations.iter().collect();
+            ev.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
+            let ev: Vec<String> = ev
+                .iter()
+                .map(|e| {
+                    format!(
+                        "{:.4} -> {:.2}{}",
+                        e.magnitude,
+                        e.chi2,
+                        if e.fit_run { "" } else { " (known)" }
+                    )
+                })
+                .collect();
+            eprintln!("{}: fit evaluations {}", name.as_str(), ev.join(", "));
+        }
         match &o.fit {
             Some(f) => eprintln!(
                 "{}: fitted {:.4} +- {:.4} (true {truth:.4}, {:.1} stated sigmas off; curvature \
