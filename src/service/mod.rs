@@ -561,8 +561,15 @@ impl Shared {
                 }
             }
             Some(false) => {
-                // Cancelled meanwhile: keep the cancel, count the files.
+                // Cancelled meanwhile: keep the cancel, count the files. The canceller
+                // publishes the end and closes the channel, but this close may come first:
+                // say the end here too, so that no subscriber's stream ends without it.
                 let _ = self.store.set_disk_bytes(job.id, fin.disk_bytes);
+                if let Ok(Some(ended)) = self.store.get(job.id) {
+                    let view = self.job_view(&ended);
+                    self.hub
+                        .publish(job.id, JobEvent::new("state", &view).last());
+                }
             }
             None => {}
         }
@@ -773,4 +780,59 @@ pub fn serve_command(opts: ServeOptions) -> Result<std::process::ExitCode, Strin
     // Workers may be mid-run: leave without waiting for them.
     rt.shutdown_timeout(Duration::from_secs(1));
     Ok(std::process::ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Bug: a worker that found its job cancelled meanwhile closed the job's channel without
+    /// a word; when that came between the canceller's store write and its last event, a
+    /// subscriber's stream ended on a progress event, never hearing `cancelled` (seen as a
+    /// rare failure of `cancel_stops_queued_and_running_jobs_within_a_second` on a loaded
+    /// host). Here the two halves run in that order by hand.
+    #[test]
+    fn a_cancel_that_a_worker_closes_first_still_ends_the_stream_with_its_state() {
+        let d = std::env::temp_dir().join(format!("soilbin-cancel-race-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("temp dir");
+        let shared = Shared::open(Config::new(&d), None).expect("open");
+        let job = shared
+            .store
+            .insert(&NewJob {
+                id: Uuid::new_v4(),
+                owner: "ann".into(),
+                kind: JobKind::Run,
+                spec: json!({"scenario": {}, "seed": null}),
+                created_ms: 1,
+            })
+            .expect("insert");
+        assert!(shared.store.mark_running(job.id, 2, 1).expect("run"));
+        let mut rx = shared.hub.subscribe(job.id);
+        // The canceller records the end first ...
+        let cancelled = Finish {
+            state: JobState::Cancelled,
+            finished_ms: 3,
+            summary: None,
+            reason: Some("cancelled by its owner".into()),
+            note: None,
+            disk_bytes: 0,
+        };
+        assert!(shared.store.finish(job.id, &cancelled).expect("finish"));
+        // ... then the worker, seeing the flag, ends its run and lets go of the channel.
+        shared.finish(
+            &job,
+            Finish {
+                reason: Some("cancelled".into()),
+                finished_ms: 4,
+                ..cancelled
+            },
+        );
+        let ev = rx.try_recv().expect("an event before the channel closes");
+        assert!(ev.terminal, "the event ends the stream");
+        assert_eq!(ev.name, "state");
+        let data: Value = serde_json::from_str(&ev.data).expect("json");
+        assert_eq!(data["state"], "cancelled");
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }
