@@ -164,11 +164,13 @@ fn shaped(effect: Option<EffectSetting>, curve: Option<f64>) -> Option<EffectSet
 }
 
 /// A run's factor for `chaos` (see [`AnalyticBin::chaos`]): fresh per seed, condition,
-/// observable and magnitude (1 for the base run).
+/// observable, effect and magnitude (1 for the base run).
 fn chaos_factor(r: &RunRequest, obs: usize, sd: f64) -> f64 {
     match r.effect {
         Some(e) if sd > 0.0 => {
-            let h = e.magnitude.to_bits().wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ 0xc4a05;
+            let h = e.magnitude.to_bits().wrapping_mul(0x9e37_79b9_7f4a_7c15)
+                ^ (e.name as u64 + 1).wrapping_mul(0xc2b2_ae3d_27d4_eb4f)
+                ^ 0xc4a05;
             seed_factor_sd(r.seed ^ h, &r.condition, obs, sd)
         }
         _ => 1.0,
@@ -1242,14 +1244,15 @@ fn a_magnitude_beyond_the_probes_is_reached_by_the_fit() {
     assert_eq!(o.verdict, Verdict::Effect, "{}", o.reason);
 }
 
-/// Bug: the fit's runs went one stated sigma either side of the surrogate's minimum, so on
-/// runs whose means scatter afresh at every magnitude (a DEM run's chaos) they crowded inside
-/// the interval it states, the quadratic took its bend from the far probes, and on a response
-/// that bends the truth fell outside 2 stated sigmas too often. Here the slip acts as
-/// 0.25 tanh(m / 0.25) and every magnitude's runs carry a fresh 3% factor besides the seeds'
-/// 1%; over 40 draws (slip 0.08-0.2, fresh noise and loop packings each) the truth lies within
-/// 2 stated sigmas in at least 37 and the fits fall on both sides of it. Measured: 38 of 40
-/// with the runs two sigmas out, 35 with one (18 and 16 fits below the truth).
+/// Bug: the fit's side runs went one stated sigma either side of the surrogate's minimum, so
+/// on runs whose means scatter afresh at every magnitude (a DEM run's chaos) no run lay
+/// beyond the 2-sigma interval it states, the quadratic took its bend from the far probes,
+/// and on a response that bends the truth fell outside 2 stated sigmas too often. Here the
+/// slip acts as 0.25 tanh(m / 0.25) and every magnitude's runs carry a fresh 6% factor
+/// besides the seeds' 1%; over 40 draws (slip 0.08-0.2, fresh noise and loop packings each)
+/// the slip is fitted in at least 38, the truth lies within 2 stated sigmas in at least 35 of
+/// those, and the fits fall on both sides of it. Measured: 36 of 40 with the side runs two
+/// sigmas out, 32 with one (19 and 22 fits below the truth).
 #[test]
 fn the_fit_follows_a_bending_response_through_chaotic_runs() {
     const CURVE: f64 = 0.25;
@@ -1272,7 +1275,7 @@ fn the_fit_follows_a_bending_response_through_chaotic_runs() {
         );
         let mut sim = AnalyticBin::new();
         sim.curve = Some(CURVE);
-        sim.chaos = 0.03;
+        sim.chaos = 0.06;
         let opts = LoopOptions {
             seeds: (0..3).map(|k| 200 + 3 * draw + k).collect(),
             ..LoopOptions::default()
@@ -1308,7 +1311,7 @@ fn the_fit_follows_a_bending_response_through_chaotic_runs() {
         z.len()
     );
     assert!(z.len() >= 38, "slip fitted in {} of 40 draws", z.len());
-    assert!(inside >= 37, "within 2 sigmas in {inside} of {}", z.len());
+    assert!(inside >= 35, "within 2 sigmas in {inside} of {}", z.len());
     assert!(
         (12..=28).contains(&low),
         "{low} of {} fits below the truth",

@@ -11,7 +11,7 @@
 
 mod loop_harness;
 
-use loop_harness::Bin;
+use loop_harness::{Bin, REPLICATES, UNSEEN_SEED_BASE};
 use serde_json::{Value, json};
 use soilbin::study::dem_simulator::DemSimulator;
 use soilbin::study::effects::EffectName;
@@ -166,7 +166,8 @@ fn blade_scatter_against_rolling_resistance() {
 /// The loop's packings against the data's: per row, the mean draft and vertical force over
 /// the loop's seeds 1-3 and over the 3 unseen seeds the harness makes that row's data on, at
 /// the baseline and with tool adhesion at 4.95 kPa; printed with the rows' mean ratio, which
-/// must lie within 2 standard errors of 1 (no offset common to the rows).
+/// must lie within 2 standard errors of 1: no offset common to the rows beyond what eight
+/// rows resolve (2.5-3% here). The vertical force is printed only.
 #[test]
 #[ignore = "a measurement: about 90 s"]
 fn blade_loop_seeds_against_unseen_seeds() {
@@ -181,22 +182,25 @@ fn blade_loop_seeds_against_unseen_seeds() {
             .iter()
             .enumerate()
             .flat_map(|(row, c)| {
-                [1u64, 2, 3, 0, 1, 2]
+                // The loop's seeds, then the ones `Bin::clean` makes this row's data on.
+                let unseen =
+                    (0..REPLICATES).map(move |k| UNSEEN_SEED_BASE + REPLICATES * row as u64 + k);
+                [1u64, 2, 3]
                     .into_iter()
-                    .enumerate()
-                    .map(move |(k, s)| RunRequest {
+                    .chain(unseen)
+                    .map(move |seed| RunRequest {
                         row,
                         condition: *c,
                         observables: BLADE.observables.to_vec(),
                         effect,
-                        seed: if k < 3 { s } else { 7000 + 3 * row as u64 + s },
+                        seed,
                         numerics: None,
                     })
             })
             .collect();
         let runs = sim.simulate(&reqs);
         let (mut rd, mut rv) = (Vec::new(), Vec::new());
-        for (row, rs) in runs.chunks(6).enumerate() {
+        for (row, rs) in runs.chunks(3 + REPLICATES as usize).enumerate() {
             let get = |o: Observable| -> Vec<f64> {
                 rs.iter()
                     .map(|r| r.as_ref().expect("run").get(o).unwrap())

@@ -1931,9 +1931,11 @@ impl State<'_> {
     /// the means of the fitted points; a per-point quadratic in the magnitude, fitted by least
     /// squares to the magnitudes nearest the current estimate, is a smooth surrogate of the
     /// simulator whose chi^2 is minimised instead of the jagged chi^2 of single runs (a
-    /// re-simulated packing scatters). The next run goes to the surrogate's minimum, then one
-    /// estimated std either side of it, until the budget is spent or the minimum and both
-    /// sides are covered. The std comes from the surrogate's curvature (delta chi^2 = 1),
+    /// re-simulated packing scatters). The next run goes to the surrogate's minimum, then a
+    /// step h either side of it (h = [`FIT_STEP_SIGMAS`] estimated stds, at most a quarter of
+    /// the valid range), until the budget is spent or the minimum (a run within 0.3 h) and
+    /// both sides (a run 0.5-1.5 h out, probes included) are covered. The std comes from the
+    /// surrogate's curvature (delta chi^2 = 1),
     /// inflated by sqrt(chi^2/dof) when above 1, or from a parametric bootstrap of the data
     /// and the simulated means ([`bootstrap_std`]) when that is larger. The runs are placed
     /// with the baseline's weights; the final minimum, its chi^2 and its std use the weights
@@ -2275,13 +2277,13 @@ impl State<'_> {
     }
 }
 
-/// How far from the surrogate's minimum the fit's next runs go, in the minimum's std from
-/// the surrogate's curvature: two, so that the runs bracket the magnitudes the stated
-/// interval spans and the final surrogate interpolates there. With one, on runs whose means
-/// scatter afresh at every magnitude (a DEM run's chaos), the runs crowded inside the
-/// interval, the quadratic's bend came from the far probes, and the truth fell outside 2
-/// stated sigmas more often than it should
-/// (`the_fit_follows_a_bending_response_through_chaotic_runs`, tests/loop_core.rs).
+/// How far from the surrogate's minimum the fit's side runs go, in the minimum's std from
+/// the surrogate's curvature: two, so that on each side some run (a probe counts) lies one
+/// to three stds out and the stated 2-sigma interval is bracketed by runs. With one (a run
+/// half a std to a std and a half out), on runs whose means scatter afresh at every
+/// magnitude (a DEM run's chaos) and a response that bends, the truth fell outside 2 stated
+/// sigmas more often than it should (`the_fit_follows_a_bending_response_through_chaotic_runs`,
+/// tests/loop_core.rs).
 const FIT_STEP_SIGMAS: f64 = 2.0;
 
 /// Draws of the parametric bootstrap of the fit.
