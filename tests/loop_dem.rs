@@ -77,9 +77,10 @@ fn null_data_have_nothing_to_explain() {
 
 /// A change outside the catalogue (a worn, blunter tine: its tip wedge ground from 36 to
 /// 120 deg) gives `unexplained`, `nothing_to_explain` or an effect with confidence below 0.5.
-/// Measured on this bin: rolling resistance ranks first (a blunter tip raises the three
-/// forces much as a stiffer rolling contact does) and is fitted at 0.086, then rejected on
-/// the held-out points (chi^2/n 3.09 against its 2.41 bar): `unexplained`. That is one
+/// Measured on this bin (with the fit's side runs one sigma out, before they went two):
+/// rolling resistance ranks first (a blunter tip raises the three forces much as a stiffer
+/// rolling contact does) and is fitted at 0.086, then rejected on the held-out points
+/// (chi^2/n 3.09 against its 2.41 bar): `unexplained`. That is one
 /// realisation of the data: with the bin's earlier 0.2 m of travel the same case accepted
 /// rolling resistance (0.083 +- 0.020, held-out chi^2/n 2.07), so the margin is the held-out
 /// test's alone, as noisy as one set of packings makes it. About 4 minutes.
