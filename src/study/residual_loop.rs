@@ -2250,20 +2250,14 @@ impl State<'_> {
         let mut found = Vec::with_capacity(trace.len());
         let mut on_edge = false;
         for &out in trace {
-            // The trace seeds are every seed here, so the all-seed baseline and the trace
-            // seeds' are one mean.
-            let base = means(None, trace, out)?;
+            // The trace seeds are every seed here, so `chi2_of`'s all-seed baseline plus the
+            // response on the trace seeds is each evaluation's own mean.
             let mut ev = Vec::with_capacity(evals.len());
             for (e, _) in evals {
-                // The baseline's evaluation (magnitude 0, not a fit run) is its mean; every
-                // other one adds its response to it, as `chi2_of` does.
-                let y = if !e.fit_run && e.magnitude == 0.0 {
-                    base.clone()
-                } else {
-                    let on = means(Some((name, e.magnitude.to_bits())), trace, out)?;
-                    base.iter().zip(&on).map(|(a, m)| a + (m - a)).collect()
-                };
-                ev.push((*e, y));
+                // The baseline's evaluation: magnitude 0, not a fit run.
+                let effect =
+                    (e.fit_run || e.magnitude != 0.0).then(|| (name, e.magnitude.to_bits()));
+                ev.push((*e, means(effect, trace, out)?));
             }
             let sg = Surrogate::fit(&ev, centre)?;
             let (m, _, _) = sg.minimum(yd, w, range.0, range.1)?;

@@ -349,9 +349,9 @@ impl Bin {
         });
         let fit = o.fit.as_ref().map(|f| (f.effect.magnitude, f.effect.std));
         if let Some(f) = &o.fit {
-            let mut ev: Vec<_> = f.evaluations.iter().collect();
-            ev.sort_by(|a, b| a.magnitude.total_cmp(&b.magnitude));
-            let ev: Vec<String> = ev
+            // In order of magnitude, as the fit reports them.
+            let ev: Vec<String> = f
+                .evaluations
                 .iter()
                 .map(|e| {
                     format!(
