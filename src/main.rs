@@ -49,8 +49,8 @@ enum Cmd {
         /// The examples folder with study-tine.json and study-cone.json.
         #[arg(long, default_value = "examples")]
         examples: PathBuf,
-        /// Packing seeds per point.
-        #[arg(long, default_value_t = 2)]
+        /// Packing seeds per point (1 to 10).
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=10))]
         seeds: u32,
         /// `study` (the study's ball size) or `coarse` (1.5 times larger balls).
         #[arg(long, value_enum, default_value_t = soilbin::study::reproduction::Fidelity::Study)]
@@ -94,8 +94,9 @@ enum Cmd {
         /// ~/.local/share/soilbin).
         #[arg(long)]
         data_dir: Option<PathBuf>,
-        /// Jobs run at once (each gets the cores divided among the workers).
-        #[arg(long, default_value_t = 1)]
+        /// Jobs run at once (each gets the cores divided among the workers; 1 to 256).
+        #[arg(long, default_value_t = 1,
+              value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=256))]
         workers: usize,
         /// API tokens file, lines TOKEN=OWNER (or set SOILBIN_TOKENS="TOKEN=OWNER,...").
         #[arg(long)]
@@ -113,10 +114,10 @@ enum Cmd {
         #[arg(long, default_value_t = 5_000_000)]
         max_steps: u64,
         /// Megabytes of results one owner may keep.
-        #[arg(long, default_value_t = 2048.0)]
+        #[arg(long, default_value_t = 2048.0, value_parser = non_negative_finite)]
         max_disk_per_owner_mb: f64,
         /// Days finished jobs and their results are kept (0: for ever).
-        #[arg(long, default_value_t = 30.0)]
+        #[arg(long, default_value_t = 30.0, value_parser = non_negative_finite)]
         retention_days: f64,
         /// Largest request body in kilobytes.
         #[arg(long, default_value_t = 4096)]
@@ -155,6 +156,12 @@ enum Cmd {
         /// Effects to try, comma separated (default: the whole catalogue).
         #[arg(long, value_delimiter = ',')]
         effects: Option<Vec<String>>,
+        /// Parameters of the base that were calibrated on these same data (0 to 20; default
+        /// 0): each takes a degree of freedom from the chi^2 tests and counts towards the
+        /// points the data need.
+        #[arg(long, default_value_t = 0,
+              value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..=20))]
+        calibrated_parameters: usize,
         /// Numerical knobs the adequacy check halves and doubles, comma separated
         /// (`bin_width`, `particle_size`, `pass_length`; default: every knob the tool has, and
         /// a knob it lacks, such as a cone's pass length, is left out; `none` alone: no check).
@@ -182,8 +189,8 @@ enum Cmd {
         /// `default` (the study's ball size), `coarse` (balls x1.5) or `test`.
         #[arg(long, value_enum, default_value_t = soilbin::study::loop_cli::LoopFidelity::Coarse)]
         fidelity: soilbin::study::loop_cli::LoopFidelity,
-        /// Packing seeds per point.
-        #[arg(long, default_value_t = 2)]
+        /// Packing seeds per point (1 to 10).
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=10))]
         seeds: u64,
         /// Calibration grid: kn points, kn_bar points (at least 5 x 6).
         #[arg(long, value_delimiter = ',', default_values_t = vec![5usize, 6])]
@@ -215,8 +222,8 @@ enum Cmd {
         /// Bond stiffnesses kn_bar = ks_bar [Pa/m], comma separated (default 8 from 1e2 to 1e9).
         #[arg(long, value_delimiter = ',')]
         kn_bar: Vec<f64>,
-        /// Packing seeds per grid point.
-        #[arg(long, default_value_t = 2)]
+        /// Packing seeds per grid point (1 to 10).
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=10))]
         seeds: u64,
         /// Runs at once, one thread each (default: all cores).
         #[arg(long, default_value_t = 0, value_parser = parse_threads)]
@@ -259,6 +266,14 @@ fn parse_threads(s: &str) -> Result<usize, String> {
         ));
     }
     Ok(n)
+}
+
+/// A number >= 0 and finite (a size limit or a retention time; 0 has the option's meaning).
+fn non_negative_finite(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        _ => Err(format!("must be a finite number >= 0, got `{s}`")),
+    }
 }
 
 fn main() -> ExitCode {
@@ -329,8 +344,8 @@ fn main() -> ExitCode {
                 max_queued_per_owner,
                 max_balls,
                 max_steps,
-                max_disk_per_owner_bytes: (max_disk_per_owner_mb.max(0.0) * 1048576.0) as u64,
-                retention_days: retention_days.max(0.0),
+                max_disk_per_owner_bytes: (max_disk_per_owner_mb * 1048576.0) as u64,
+                retention_days,
                 max_body_bytes: max_body_kb.saturating_mul(1024),
             },
         }),
@@ -345,6 +360,7 @@ fn main() -> ExitCode {
             trace_seeds,
             adequacy_seeds,
             effects,
+            calibrated_parameters,
             knobs,
             threads,
             cache_dir,
@@ -359,6 +375,7 @@ fn main() -> ExitCode {
             trace_seeds,
             adequacy_seeds,
             effects,
+            calibrated_parameters,
             knobs,
             threads,
             cache_dir: cache_dir.unwrap_or_else(soilbin::study::bed_cache::default_dir),

@@ -649,6 +649,23 @@ fn measured_data_are_validated_and_the_field_summary_loads() {
     let e = parse_err("depth_from_m,draft_n\n0.1,200\n", GOOD_SIDECAR);
     assert_eq!(e.field.as_deref(), Some("depth_to_m"));
 
+    // Bug: a depth or speed past any tool's range was accepted here and refused only by the
+    // scenario, naming the preset's field instead of the data's line.
+    let e = parse_err(
+        "depth_m,draft_n,draft_n_sd\n0.1,200,5\n12,180,5\n",
+        GOOD_SIDECAR,
+    );
+    assert_eq!((e.line, e.field.as_deref()), (Some(3), Some("depth_m")));
+    assert!(e.message.contains("[0, 10] m"), "{e}");
+    let e = parse_err(
+        "depth_m,speed_m_s,draft_n,draft_n_sd\n0.1,80,200,5\n",
+        &GOOD_SIDECAR.replace(
+            r#""depth_m": "m","#,
+            r#""depth_m": "m", "speed_m_s": "m/s","#,
+        ),
+    );
+    assert_eq!((e.line, e.field.as_deref()), (Some(2), Some("speed_m_s")));
+
     // A quoted note with commas and quotes.
     let with_note = "depth_m,draft_n,draft_n_sd,note\n0.1,200,5,\"wet, \"\"sticky\"\" clay\"\n";
     let d = measured::parse("d.csv", with_note, "d.json", GOOD_SIDECAR).unwrap();
@@ -1317,4 +1334,30 @@ fn the_fit_follows_a_bending_response_through_chaotic_runs() {
         "{low} of {} fits below the truth",
         z.len()
     );
+}
+
+/// Bug: a fit whose minimum lay beyond the effect's valid range stopped on the range's edge
+/// and was accepted there, its magnitude biased and its sd read from the curvature of a
+/// constrained point. A tool adhesion of 30 kPa (valid range 0-20 kPa): now `unexplained`,
+/// saying the fit stops at the range's edge.
+#[test]
+fn a_fit_stopped_at_the_valid_range_edge_is_not_accepted() {
+    let s = synthetic(
+        Some(EffectSetting {
+            name: EffectName::ToolAdhesion,
+            magnitude: 30000.0,
+        }),
+        false,
+        &BOTH,
+        &DEPTHS,
+        5,
+    );
+    let o = run_loop(&mut AnalyticBin::new(), &s.data, &LoopOptions::default()).unwrap();
+    println!("{} ({})", o.verdict.as_str(), o.reason);
+    assert_eq!(
+        o.ranking.first().map(|r| r.name),
+        Some(EffectName::ToolAdhesion)
+    );
+    assert_eq!(o.verdict, Verdict::Unexplained, "{}", o.reason);
+    assert!(o.reason.contains("edge of the valid range"), "{}", o.reason);
 }

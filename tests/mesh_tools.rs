@@ -976,3 +976,26 @@ fn closed_mesh_pushes_a_penetrated_centre_out() {
         "force on ball {on_ball} vs {expect}"
     );
 }
+
+/// Bug: the mesh's search grid listed every triangle in every cell its bounding box met,
+/// with only the cell count capped, so a few thousand large triangles listed more than 2^32
+/// entries (the u32 offsets wrapped and a lookup panicked), and more of them ran the process
+/// out of memory. Coarser cells are now taken until the entries fit; a lookup still finds
+/// every triangle near the point.
+#[test]
+fn many_large_triangles_do_not_overflow_the_mesh_grid() {
+    let v = vec![
+        DVec3::new(0.0, 0.0, 0.0),
+        DVec3::new(1.0, 1.0, 0.0),
+        DVec3::new(1.0, 0.0, 1.0),
+    ];
+    let n = 3000;
+    let t = vec![[0u32, 1, 2]; n];
+    let mesh = TriMesh::new(v, t, 0.001);
+    let mut cands = Vec::new();
+    mesh.candidates(DVec3::new(0.5, 0.5, 0.0), 0.01, &mut cands);
+    assert_eq!(cands.len(), n, "every copy of the triangle is a candidate");
+    let mut ps = PointSet::default();
+    mesh.closest(DVec3::new(0.6, 0.4, 0.0), 0.5, &cands, &mut ps);
+    assert!(ps.len >= 1, "the triangle is found");
+}

@@ -771,3 +771,130 @@ fn balls_placed_inside_each_other_are_warned_of() {
     );
     assert!(!doc["sanity"]["warnings"].to_string().contains("first step"));
 }
+
+/// Bugs found by a review of hostile input, each refused now with exit 2 and the field it is
+/// about: a `box` packing reaching past the container put balls behind a wall (the run blew
+/// up at its first step); a LAMMPS data file's infinite diameter was blamed on the skin, and
+/// its atoms outside the container were shot in by a wall; a bond strength falling with
+/// depth was checked where the balls started and silently clamped to 0 where they settled;
+/// a box `count` in a huge box overflowed the lattice's capacity (a panic in a test build, a
+/// wrong "holds at most 0 balls" in a release build).
+#[test]
+fn inputs_a_review_found_unchecked_are_refused_with_the_field_named() {
+    let dir = tmp("review-inputs");
+    let mut cases: Vec<(&str, Value, &str)> = Vec::new();
+    let mut v = small_blade();
+    v["soil"]["packing"]["lo_m"] = json!([0.05, 0.0, 0.0]);
+    v["soil"]["packing"]["hi_m"] = json!([0.25, 0.06, 0.06]);
+    cases.push(("box past the container", v, "`soil.packing.hi_m[0]`"));
+    let data = |name: &str, atoms: &str| -> String {
+        let p = dir.join(name);
+        std::fs::write(
+            &p,
+            format!(
+                "test\n\n2 atoms\n1 atom types\n\n-0.1 0.2 xlo xhi\n-0.1 0.2 ylo yhi\n\
+                 -0.1 0.2 zlo zhi\n\nAtoms\n\n{atoms}\n"
+            ),
+        )
+        .unwrap();
+        p.to_string_lossy().into_owned()
+    };
+    let mut v = small_blade();
+    v["soil"]["packing"] = json!({"kind": "lammps_data", "path":
+        data("inf.data", "1 1 inf 2500 0.05 0.03 0.02\n2 1 0.01 2500 0.08 0.03 0.02")});
+    cases.push(("infinite diameter", v, "diameter must be in (0, 20] m"));
+    let mut v = small_blade();
+    v["soil"]["packing"] = json!({"kind": "lammps_data", "path":
+        data("out.data", "1 1 0.01 2500 0.05 0.03 0.02\n2 1 0.01 2500 0.08 0.09 0.02")});
+    cases.push((
+        "atom outside the container",
+        v,
+        "must lie inside the container",
+    ));
+    // The box starts 30 mm above the floor: the strength (zero 50 mm below z = 0.07 m) is
+    // positive where the balls start and negative where they can settle.
+    let mut v = small_blade();
+    v["soil"]["packing"]["lo_m"] = json!([0.0, 0.0, 0.03]);
+    v["soil"]["packing"]["hi_m"] = json!([0.15, 0.06, 0.09]);
+    v["bonds"] = json!({"kind": "parallel", "kn_pa_m": 1e6, "ks_pa_m": 1e6,
+        "tensile_pa": {"kind": "linear_depth", "at_surface": 1e5, "per_m": -2e6,
+                       "surface_z": 0.07},
+        "shear_pa": 1e5});
+    cases.push((
+        "bond strength negative after settling",
+        v,
+        "`bonds.tensile_pa`",
+    ));
+    for (what, v, want) in cases {
+        let d = tmp(&format!("review-{}", what.replace(' ', "-")));
+        let (code, err) = run_cli_err(&v, &d, &[]);
+        assert!(!err.contains("panicked"), "{what}: {err}");
+        assert_eq!(code, Some(2), "{what}: {err}");
+        assert!(err.contains(want), "{what}: wanted {want} in: {err}");
+    }
+    // A small count in a huge box (no container): ten balls, no overflow.
+    let mut v = small_blade();
+    v["soil"]["packing"] = json!({"kind": "box", "lo_m": [-1e4, -1e4, -1e4],
+        "hi_m": [1e4, 1e4, 1e4], "radius_m": {"min": 0.001, "max": 0.001}, "count": 10});
+    let o = v.as_object_mut().unwrap();
+    o.remove("container");
+    o.remove("tools");
+    o.remove("settle");
+    let sc = parse(v).expect("parses");
+    let built = scenario::build_world(&sc, Path::new(".")).expect("ten balls in a huge box");
+    assert_eq!(built.world.balls.len(), 10);
+}
+
+/// Bug: flags outside their range were silently clamped: `serve --workers 0` ran one worker,
+/// `--retention-days -1` kept results for ever, `--max-disk-per-owner-mb -5` refused every
+/// submission, `calibrate --seeds 0` ran one seed (and a huge count ran out of memory). Each
+/// is now refused by the command line (exit 2), naming the flag.
+#[test]
+fn command_line_values_out_of_range_are_refused_not_clamped() {
+    let cases: [(&[&str], &str); 6] = [
+        (&["serve", "--workers", "0"], "--workers"),
+        (&["serve", "--retention-days=-1"], "--retention-days"),
+        (
+            &["serve", "--max-disk-per-owner-mb", "NaN"],
+            "--max-disk-per-owner-mb",
+        ),
+        (
+            &[
+                "calibrate",
+                "--measured",
+                "m.csv",
+                "--scenario",
+                "s.json",
+                "--out",
+                "o",
+                "--seeds",
+                "0",
+            ],
+            "--seeds",
+        ),
+        (&["reproduce", "--seeds", "100000000000"], "--seeds"),
+        (
+            &[
+                "loop",
+                "--measured",
+                "m.csv",
+                "--scenario",
+                "s.json",
+                "--out",
+                "o",
+                "--calibrated-parameters",
+                "21",
+            ],
+            "--calibrated-parameters",
+        ),
+    ];
+    for (args, flag) in cases {
+        let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(flag), "{args:?}: wanted {flag} in: {err}");
+    }
+}

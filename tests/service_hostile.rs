@@ -332,6 +332,13 @@ fn path_tricks_in_ids_and_file_names_get_json_errors() {
     }
     let r = c.get("/api/jobs/not-a-uuid");
     assert_eq!(r.json()["field"], "id");
+    // Bug: any `limit` went into the query as written, even past SQLite's 64-bit integers;
+    // 0 and an overlong one are now refused, naming the parameter.
+    for bad in ["0", "18446744073709551615", "100001"] {
+        let r = c.get(&format!("/api/jobs?limit={bad}"));
+        assert_error(&r, 400, Some("limit"), "limit must be in [1, 100000]");
+    }
+    assert_eq!(c.get("/api/jobs?limit=5").status, 200);
     let ok = c.get(&format!("/api/jobs/{id}/files/result.json"));
     assert_eq!(ok.status, 200);
     assert_eq!(ok.header("content-type"), Some("application/json"));

@@ -247,6 +247,36 @@ fn check_bond_fields(s: &Scenario, world: &World) -> Result<(), FieldError> {
                 ));
             }
         }
+        // Bonds are installed after `settle`, where the balls have sunk: a field that changes
+        // with depth is checked down to the lowest centre the floor allows (a depth table's
+        // values are each checked, so only a linear one can leave the range).
+        if s.settle.is_some() && matches!(field, PropertyField::LinearDepth { .. }) {
+            let Some(c) = &s.container else {
+                return Err(field_err(
+                    name,
+                    "a field that changes with depth needs a container when the balls settle \
+                     before bonding (their depth after settling has no floor): give a \
+                     container or a depth_table",
+                ));
+            };
+            let r_min = world
+                .balls
+                .radius
+                .iter()
+                .copied()
+                .fold(f64::INFINITY, f64::min);
+            let z = c.lo_m[2] + r_min;
+            let v = field.at(DVec3::new(0.0, 0.0, z));
+            if !(0.0..=hi).contains(&v) {
+                return Err(field_err(
+                    name,
+                    format!(
+                        "evaluates to {v} at z = {z} m, as low as a ball can settle before \
+                         bonding; must be in [0, {hi:e}] {unit}"
+                    ),
+                ));
+            }
+        }
     }
     Ok(())
 }
@@ -576,10 +606,11 @@ pub fn install_bonds(world: &mut World, bonds: &PendingBonds) {
             basis,
         } => {
             world.install_parallel_bonds(*gap_tol, |p| BondProps {
-                kn: kn.at(p).max(0.0),
-                ks: ks.at(p).max(0.0),
-                tensile: tensile.at(p).max(0.0),
-                shear: shear.at(p).max(0.0),
+                // In range at every place a bond can be (`check_bond_fields`).
+                kn: kn.at(p),
+                ks: ks.at(p),
+                tensile: tensile.at(p),
+                shear: shear.at(p),
                 radius_mult: *radius_mult,
             });
             if *basis == StiffnessBasis::PerBond {
@@ -621,6 +652,14 @@ fn make_balls(s: &Scenario, base: &Path) -> Result<Vec<RawBall>, FieldError> {
                     format!("more than {MAX_BALLS} balls"),
                 ));
             }
+            for (k, a) in atoms.iter().enumerate() {
+                if let Some((_, msg)) = super::validate::outside_container(s, a.pos.to_array()) {
+                    return Err(field_err(
+                        "soil.packing.path",
+                        format!("`{path}`: atom {} (the {}th): {msg}", a.id, k + 1),
+                    ));
+                }
+            }
             let raw = atoms
                 .into_iter()
                 .map(|a| RawBall {
@@ -653,10 +692,7 @@ fn make_balls(s: &Scenario, base: &Path) -> Result<Vec<RawBall>, FieldError> {
             radius_m,
             count,
         } => {
-            let spacing = 2.0 * radius_m.max * 1.02;
-            let cap: usize = (0..3)
-                .map(|k| ((hi_m[k] - lo_m[k]) / spacing).floor().max(0.0) as usize)
-                .product();
+            let cap = super::validate::box_lattice_count(*lo_m, *hi_m, radius_m.max);
             let want = count.unwrap_or(cap);
             let raw = lattice_balls(s.seed, v3(*lo_m), v3(*hi_m), *radius_m, want, rho)?;
             Ok(in_ball_order(s, raw))
@@ -681,7 +717,8 @@ fn lattice_balls(
     let spacing = 2.0 * radius.max * 1.02;
     let n = ((hi - lo) / spacing).floor();
     let (nx, ny, nz) = (n.x as usize, n.y as usize, n.z as usize);
-    let cap = nx * ny * nz;
+    // Saturating: a huge box's lattice can hold more than usize counts.
+    let cap = nx.saturating_mul(ny).saturating_mul(nz);
     if want > cap {
         return Err(field_err(
             "soil.packing.count",

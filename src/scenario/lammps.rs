@@ -57,10 +57,30 @@ pub fn parse_granular_data(text: &str, field: &str) -> Result<Vec<DataAtom>, Fie
         let d = num(2)?;
         let rho = num(3)?;
         let p = DVec3::new(num(4)?, num(5)?, num(6)?);
-        if !(d > 0.0 && rho > 0.0 && p.is_finite()) {
+        // The bounds of a ball listed in the scenario (radius <= 10 m, |x| <= 1e4 m) and of
+        // a material's density.
+        if !(d > 0.0 && d <= 20.0) {
             return Err(field_err(
                 field,
-                format!("line {}: diameter and density must be > 0", ln + 1),
+                format!("line {}: diameter must be in (0, 20] m, got {d}", ln + 1),
+            ));
+        }
+        if !(rho > 0.0 && rho <= 1e5) {
+            return Err(field_err(
+                field,
+                format!(
+                    "line {}: density must be in (0, 1e5] kg/m^3, got {rho}",
+                    ln + 1
+                ),
+            ));
+        }
+        if !(p.is_finite() && p.abs().max_element() <= 1e4) {
+            return Err(field_err(
+                field,
+                format!(
+                    "line {}: position must be finite, each coordinate within +-1e4 m, got {p}",
+                    ln + 1
+                ),
             ));
         }
         atoms.push(DataAtom {

@@ -57,24 +57,37 @@ pub fn validate(s: &Scenario) -> Result<(), FieldError> {
     if let Packing::Bed(b) = &s.soil.packing {
         validate_bed(s, b)?;
     }
-    if let (Packing::List { balls }, Some(c)) = (&s.soil.packing, &s.container) {
-        // A ball placed outside the bin would be shot in by a wall's spring.
+    if let (Packing::Box { lo_m, hi_m, .. }, Some(c)) = (&s.soil.packing, &s.container) {
+        // The lattice fills the box: a box reaching past a wall would put balls behind it.
         let periodic = |k: usize| s.periodic.is_some_and(|p| if k == 0 { p.x } else { p.y });
+        for k in 0..3 {
+            if k < 2 && periodic(k) {
+                continue;
+            }
+            let low = lo_m[k] < c.lo_m[k];
+            if low || (k < 2 && hi_m[k] > c.hi_m[k]) {
+                return Err(field_err(
+                    format!("soil.packing.{}_m[{k}]", if low { "lo" } else { "hi" }),
+                    format!(
+                        "the box [{}, {}] m must lie inside the container, [{}, {}] m \
+                         (along {}; the top may rise above it)",
+                        lo_m[k],
+                        hi_m[k],
+                        c.lo_m[k],
+                        c.hi_m[k],
+                        ["x", "y", "z"][k]
+                    ),
+                ));
+            }
+        }
+    }
+    if let Packing::List { balls } = &s.soil.packing {
         for (i, b) in balls.iter().enumerate() {
-            for k in 0..3 {
-                let open_top = k == 2 && b.pos_m[2] >= c.lo_m[2];
-                if open_top || (k < 2 && periodic(k)) {
-                    continue;
-                }
-                if !(b.pos_m[k] >= c.lo_m[k] && b.pos_m[k] <= c.hi_m[k]) {
-                    return Err(field_err(
-                        format!("soil.packing.balls[{i}].pos_m[{k}]"),
-                        format!(
-                            "the ball's centre must lie inside the container, [{}, {}] m, got {}",
-                            c.lo_m[k], c.hi_m[k], b.pos_m[k]
-                        ),
-                    ));
-                }
+            if let Some((k, msg)) = outside_container(s, b.pos_m) {
+                return Err(field_err(
+                    format!("soil.packing.balls[{i}].pos_m[{k}]"),
+                    msg,
+                ));
             }
         }
     }
@@ -502,6 +515,13 @@ fn validate_shape(name: &str, s: &ShapeSpec) -> Result<(), FieldError> {
                     "a mesh needs at least 3 vertices and 1 triangle",
                 ));
             }
+            let most = crate::engine::geometry::MAX_MESH_TRIANGLES;
+            if triangles.len() > most {
+                return Err(field_err(
+                    format!("{name}.triangles"),
+                    format!("{} triangles; at most {most} allowed", triangles.len()),
+                ));
+            }
             for (k, v) in vertices_m.iter().enumerate() {
                 finite_vec(&format!("{name}.vertices_m[{k}]"), *v, 1e4, "m")?;
             }
@@ -861,6 +881,27 @@ fn validate_bed(s: &Scenario, b: &BedSpec) -> Result<(), FieldError> {
         ));
     }
     Ok(())
+}
+
+/// Where a ball centre lies outside the scenario's container (the axis and a message), if
+/// it does: a ball placed outside the bin would be shot in by a wall's spring. The top is
+/// open and periodic sides have no walls.
+pub fn outside_container(s: &Scenario, pos: [f64; 3]) -> Option<(usize, String)> {
+    let c = s.container.as_ref()?;
+    let periodic = |k: usize| s.periodic.is_some_and(|p| if k == 0 { p.x } else { p.y });
+    (0..3).find_map(|k| {
+        let open_top = k == 2 && pos[2] >= c.lo_m[2];
+        if open_top || (k < 2 && periodic(k)) || (pos[k] >= c.lo_m[k] && pos[k] <= c.hi_m[k]) {
+            return None;
+        }
+        Some((
+            k,
+            format!(
+                "the ball's centre must lie inside the container, [{}, {}] m, got {}",
+                c.lo_m[k], c.hi_m[k], pos[k]
+            ),
+        ))
+    })
 }
 
 /// How many balls of largest radius `r_max` the jittered lattice of a `box` packing holds

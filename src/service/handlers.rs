@@ -361,6 +361,9 @@ pub struct ListQuery {
     pub limit: Option<usize>,
 }
 
+/// The most jobs one `GET /api/jobs?limit=N` lists.
+pub const MAX_LIST_LIMIT: usize = 100_000;
+
 /// `GET /api/jobs`.
 pub async fn list(
     State(state): State<AppState>,
@@ -383,6 +386,15 @@ pub async fn list(
             .allowed(json!(JobState::ALL.map(|s| s.as_str())))
         })?),
     };
+    if let Some(n) = q.limit
+        && !(1..=MAX_LIST_LIMIT).contains(&n)
+    {
+        return Err(ApiError::bad_request(format!(
+            "limit must be in [1, {MAX_LIST_LIMIT}], got {n}"
+        ))
+        .field("limit")
+        .allowed(format!("1 to {MAX_LIST_LIMIT}")));
+    }
     let filter = JobFilter {
         owner: q.owner.clone(),
         state: st,

@@ -89,7 +89,8 @@ pub trait JobStore: Send + Sync {
     /// Queued or running -> a terminal state. False when it had already ended (a cancel won).
     fn finish(&self, id: Uuid, f: &Finish) -> StoreResult<bool>;
     /// At start-up: every job left `running` goes back to `queued`, with `requeued`
-    /// incremented and a note saying so. Returns the jobs re-queued.
+    /// incremented and a note saying so, unless it was re-queued [`MAX_REQUEUES`] times
+    /// already: then it fails with the reason. Returns the jobs re-queued.
     fn requeue_running(&self, note: &str) -> StoreResult<Vec<Job>>;
     /// Remove a job's record.
     fn delete(&self, id: Uuid) -> StoreResult<()>;
@@ -102,6 +103,10 @@ pub trait JobStore: Send + Sync {
     /// Record the bytes of a job's result folder.
     fn set_disk_bytes(&self, id: Uuid, bytes: u64) -> StoreResult<()>;
 }
+
+/// Times a running job is queued again after the server stopped under it; the next time it
+/// fails.
+pub const MAX_REQUEUES: i64 = 3;
 
 /// The embedded SQLite store (`jobs.sqlite3` in the data directory).
 pub struct SqliteStore {
@@ -284,8 +289,21 @@ impl JobStore for SqliteStore {
     }
 
     fn requeue_running(&self, note: &str) -> StoreResult<Vec<Job>> {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_millis() as i64)
+            .unwrap_or(0);
         let ids: Vec<String> = self.with(|c| {
             let tx = c.transaction()?;
+            // A job the server stopped under MAX_REQUEUES times already (one that may itself
+            // bring the server down) fails instead of running again.
+            tx.execute(
+                "UPDATE jobs SET state = 'failed', finished_ms = ?2, \
+                 reason = 'the server stopped while this job ran, ' || (requeued + 1) || \
+                 ' times: not run again (a job that brings the server down?)' \
+                 WHERE state = 'running' AND requeued >= ?1",
+                params![MAX_REQUEUES, now],
+            )?;
             let ids = {
                 let mut st = tx.prepare("SELECT id FROM jobs WHERE state = 'running'")?;
                 let rows = st.query_map([], |r| r.get::<_, String>(0))?;
@@ -374,6 +392,42 @@ mod tests {
         ));
         std::fs::create_dir_all(&d).expect("temp dir");
         d
+    }
+
+    /// Bug: a job the server stopped under was queued again at every start with no limit, so
+    /// a job that brings the server down did so at every restart. After MAX_REQUEUES
+    /// re-queues it fails with the reason.
+    #[test]
+    fn a_job_the_server_keeps_stopping_under_fails_after_max_requeues() {
+        let d = tmp("requeue-cap");
+        let s = SqliteStore::open(&d.join("jobs.sqlite3")).expect("open");
+        let a = s
+            .insert(&NewJob {
+                id: Uuid::new_v4(),
+                owner: "alice".into(),
+                kind: JobKind::Run,
+                spec: json!({}),
+                created_ms: 1,
+            })
+            .expect("insert");
+        for k in 0..MAX_REQUEUES {
+            assert!(s.mark_running(a.id, 5, k + 1).expect("run"));
+            let back = s.requeue_running("the server stopped").expect("requeue");
+            assert_eq!(back.len(), 1, "re-queue {}", k + 1);
+        }
+        assert!(s.mark_running(a.id, 5, MAX_REQUEUES + 1).expect("run"));
+        let back = s.requeue_running("the server stopped").expect("requeue");
+        assert!(back.is_empty());
+        let j = s.get(a.id).expect("get").expect("kept");
+        assert_eq!(j.state, JobState::Failed);
+        assert!(
+            j.reason
+                .as_deref()
+                .is_some_and(|r| r.contains("not run again")),
+            "{:?}",
+            j.reason
+        );
+        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[test]

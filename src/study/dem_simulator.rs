@@ -36,7 +36,7 @@
 
 use super::bed_cache::BedCache;
 use super::effects::EffectName;
-use super::measured::{Condition, Depth, Observable};
+use super::measured::{Condition, Depth, MeasuredData, Observable};
 use super::residual_loop::{
     EffectSetting, LoopProgress, NumericalKnob, NumericsChange, Observed, RunRequest, Simulator,
 };
@@ -1124,6 +1124,41 @@ impl Simulator for DemSimulator {
         self.windows.clear();
     }
 
+    /// A travelling tool works at one depth and gives forces, a cone gives a cone index.
+    fn check_data(&self, data: &MeasuredData) -> Option<String> {
+        let travelling = matches!(self.tool, ToolKind::RollingTine | ToolKind::Blade);
+        let tool = match self.tool {
+            ToolKind::RollingTine => "a rolling tine",
+            ToolKind::Blade => "a blade",
+            ToolKind::Cone => "a cone penetrometer",
+        };
+        for o in data.observables() {
+            let gives = if travelling {
+                o != Observable::ConeIndex
+            } else {
+                o == Observable::ConeIndex
+            };
+            if !gives {
+                return Some(format!(
+                    "column `{}`: the base scenario's tool is {tool}, which does not measure it",
+                    o.column()
+                ));
+            }
+        }
+        if travelling
+            && let Some(r) = data
+                .rows
+                .iter()
+                .find(|r| matches!(r.condition.depth, Depth::Band { .. }))
+        {
+            return Some(format!(
+                "line {}: `depth_from_m`/`depth_to_m`: {tool} works at one depth; give `depth_m`",
+                r.line
+            ));
+        }
+        None
+    }
+
     /// A knob run averaged over another kind of window than the base's run at its condition
     /// and seed (a pass-length knob that halves a one-pass travel leaves part of a pass,
     /// whose mean depends on where in the period it stops).
@@ -1292,6 +1327,42 @@ mod tests {
                           "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.42}},
             "tools": [{"name": "b", "preset": {"kind": "blade", "depth_m": 0.03, "speed_m_s": 0.5, "travel_m": 0.08}}],
             "run": {}})
+    }
+
+    /// Bug: data a tool cannot give (a cone index for a blade, a depth band for a travelling
+    /// tool) were found out only when the first baseline run finished, after its bed was
+    /// built; they are now refused before any run, naming the column or line.
+    #[test]
+    fn data_the_tool_cannot_give_are_refused_before_any_run() {
+        let dir = std::env::temp_dir().join(format!("soilbin-check-data-{}", std::process::id()));
+        let sim = DemSimulator::new(base(), Path::new("."), DemOptions::new(&dir)).unwrap();
+        let side = |cols: &str| {
+            format!(
+                r#"{{"tool": "blade", "soil": "test", "source": "test", "units": {{{cols}}},
+                "sd": {{}}}}"#
+            )
+        };
+        let data = |csv: &str, units: &str| {
+            crate::study::measured::parse("d.csv", csv, "d.json", &side(units)).unwrap()
+        };
+        let cone = data(
+            "depth_m,cone_index_kpa\n0.02,400\n",
+            r#""depth_m": "m", "cone_index_kpa": "kPa""#,
+        );
+        let e = sim.check_data(&cone).expect("a blade gives no cone index");
+        assert!(e.contains("`cone_index_kpa`"), "{e}");
+        let band = data(
+            "depth_from_m,depth_to_m,draft_n\n0.01,0.02,3\n",
+            r#""depth_from_m": "m", "depth_to_m": "m", "draft_n": "N""#,
+        );
+        let e = sim.check_data(&band).expect("a blade works at one depth");
+        assert!(e.contains("line 2") && e.contains("depth_m"), "{e}");
+        let ok = data(
+            "depth_m,draft_n\n0.02,3\n",
+            r#""depth_m": "m", "draft_n": "N""#,
+        );
+        assert_eq!(sim.check_data(&ok), None);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -132,6 +132,8 @@ pub struct LoopArgs {
     pub adequacy_seeds: Option<usize>,
     /// Effect names to try (None: all).
     pub effects: Option<Vec<String>>,
+    /// Parameters of the base calibrated on these data (0 to 20).
+    pub calibrated_parameters: usize,
     /// Knob names for the adequacy check (None: all the tool has; `none`: no check).
     pub knobs: Option<Vec<String>>,
     /// Runs at once (0: all cores).
@@ -273,6 +275,13 @@ fn cli_loop_options(a: &LoopArgs) -> Result<LoopOptions, String> {
     }
     o.trace_seeds = a.trace_seeds;
     o.adequacy_seeds = a.adequacy_seeds;
+    if a.calibrated_parameters > 20 {
+        return Err(format!(
+            "--calibrated-parameters: {}; must be in 0..=20",
+            a.calibrated_parameters
+        ));
+    }
+    o.calibrated_parameters = a.calibrated_parameters;
     if let Some(names) = &a.effects {
         let mut v = Vec::new();
         for n in names {

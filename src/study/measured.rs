@@ -22,6 +22,12 @@ use std::path::{Path, PathBuf};
 /// Version of the sidecar format.
 pub const SIDECAR_SCHEMA_VERSION: u32 = 1;
 
+/// The deepest stated depth a row may have [m] (a tool preset's limit).
+pub const MAX_DEPTH_M: f64 = 10.0;
+
+/// The fastest stated travel speed a row may have [m/s] (a tool preset's limit).
+pub const MAX_SPEED_M_S: f64 = 50.0;
+
 /// A measured quantity the loop can compare with a simulation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -727,24 +733,32 @@ fn parse_rows(
             }
         };
         let depth = if let Some(d) = required("depth_m")? {
-            if d < 0.0 {
+            if !(0.0..=MAX_DEPTH_M).contains(&d) {
                 return Err(err(
                     file,
                     Some(rec.line),
                     Some("depth_m"),
-                    format!("{d} m: a depth below the surface must be >= 0"),
+                    format!("{d} m: a depth below the surface must be in [0, {MAX_DEPTH_M}] m"),
                 ));
             }
             Depth::At { depth_m: d }
         } else {
             let from = required("depth_from_m")?.unwrap_or(0.0);
             let to = required("depth_to_m")?.unwrap_or(0.0);
-            if from < 0.0 {
+            if !(0.0..=MAX_DEPTH_M).contains(&from) {
                 return Err(err(
                     file,
                     Some(rec.line),
                     Some("depth_from_m"),
-                    format!("{from} m: a depth below the surface must be >= 0"),
+                    format!("{from} m: a depth below the surface must be in [0, {MAX_DEPTH_M}] m"),
+                ));
+            }
+            if to > MAX_DEPTH_M {
+                return Err(err(
+                    file,
+                    Some(rec.line),
+                    Some("depth_to_m"),
+                    format!("{to} m: a depth below the surface must be at most {MAX_DEPTH_M} m"),
                 ));
             }
             if to <= from {
@@ -762,13 +776,13 @@ fn parse_rows(
         };
         let speed = required("speed_m_s")?;
         if let Some(v) = speed
-            && v <= 0.0
+            && !(v > 0.0 && v <= MAX_SPEED_M_S)
         {
             return Err(err(
                 file,
                 Some(rec.line),
                 Some("speed_m_s"),
-                format!("{v} m/s: a speed must be > 0"),
+                format!("{v} m/s: a speed must be in (0, {MAX_SPEED_M_S}] m/s"),
             ));
         }
         let offset = required("offset_deg")?;

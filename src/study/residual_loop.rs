@@ -184,6 +184,13 @@ pub trait Simulator {
     /// unstable run). A result list of another length is an error of the loop.
     fn simulate(&mut self, runs: &[RunRequest]) -> Vec<Result<Observed, String>>;
 
+    /// Why these data cannot be simulated at all (say, a force the tool does not measure, or
+    /// a depth band for a tool that works at one depth), checked before any run; None when
+    /// they can (default).
+    fn check_data(&self, _data: &MeasuredData) -> Option<String> {
+        None
+    }
+
     /// Whether this simulator can switch `effect` on (default: yes). Unsupported effects are
     /// reported as not tried.
     fn supports(&self, _effect: EffectName) -> bool {
@@ -907,6 +914,9 @@ fn run_stages<S: Simulator + ?Sized>(
 ) -> Result<LoopOutcome, LoopError> {
     let start = Instant::now();
     check_options(options)?;
+    if let Some(why) = sim.check_data(data) {
+        return Err(LoopError::Data(why));
+    }
     let opts = options.clone();
     let mut notes = Vec::new();
     if opts.seeds.len() < 3 {
@@ -1472,6 +1482,12 @@ fn run_stages<S: Simulator + ?Sized>(
         let accepted: Result<Chi2Test, String> = match held_test {
             None => Err(format!(
                 "{name} was fitted, but no rows are held out: without the held-out test no effect is accepted"
+            )),
+            Some(h) if f.at_bound => Err(format!(
+                "{name} won the ranking, but its fit stops at the edge of the valid range, {:.4} [{}]: the minimum lies beyond the range, so neither the magnitude nor its sd is measured (held-out chi^2/n {:.3})",
+                f.effect.magnitude,
+                f.effect.unit,
+                h.value / h.n as f64
             )),
             Some(h)
                 if f.effect.std.is_nan()

@@ -221,10 +221,18 @@ pub fn expand(spec: &SweepSpec, base: &Value) -> Result<Vec<SweepRun>, String> {
             (0..n).map(|i| vec![i; lists.len()]).collect()
         }
         Combine::Grid => {
-            let total: usize = lists.iter().map(|(_, a)| a.len()).product();
+            // Saturating: many lists multiply past usize (a wrapped product would pass).
+            let total = lists
+                .iter()
+                .fold(1usize, |n, (_, a)| n.saturating_mul(a.len()));
             if total.saturating_mul(spec.replicates as usize) > MAX_SWEEP_RUNS {
+                let points = if total == usize::MAX {
+                    "more than 2^64".to_string()
+                } else {
+                    total.to_string()
+                };
                 return Err(format!(
-                    "vary: {total} points x {} replicates is more than {MAX_SWEEP_RUNS} runs",
+                    "vary: {points} points x {} replicates is more than {MAX_SWEEP_RUNS} runs",
                     spec.replicates
                 ));
             }
@@ -248,6 +256,17 @@ pub fn expand(spec: &SweepSpec, base: &Value) -> Result<Vec<SweepRun>, String> {
         return Err(format!("vary: more than {MAX_SWEEP_RUNS} runs"));
     }
     let base_seed = base.get("seed").and_then(Value::as_u64).unwrap_or(1);
+    if base_seed
+        .checked_add(u64::from(spec.replicates - 1))
+        .is_none()
+    {
+        return Err(format!(
+            "seed: with {} replicates (seeds seed .. seed + {}) must be at most {}, got {base_seed}",
+            spec.replicates,
+            spec.replicates - 1,
+            u64::MAX - u64::from(spec.replicates - 1)
+        ));
+    }
     let mut runs = Vec::new();
     for (p, c) in combos.iter().enumerate() {
         let mut doc = base.clone();
@@ -259,7 +278,7 @@ pub fn expand(spec: &SweepSpec, base: &Value) -> Result<Vec<SweepRun>, String> {
         }
         for r in 0..spec.replicates {
             let mut d = doc.clone();
-            set_path(&mut d, "seed", json!(base_seed.wrapping_add(u64::from(r))))?;
+            set_path(&mut d, "seed", json!(base_seed + u64::from(r)))?;
             let sc: Scenario = serde_json::from_value(d)
                 .map_err(|e| format!("point {p} ({}): {e}", Value::Object(params.clone())))?;
             crate::scenario::validate::validate(&sc)
@@ -504,8 +523,35 @@ pub fn execute_sweep(
 
 #[cfg(test)]
 mod tests {
-    use super::{SweepSpec, base_document, set_path};
+    use super::{SweepSpec, base_document, expand, set_path};
     use serde_json::json;
+
+    /// Bug: the grid's point count was a plain product, which wraps past usize: 64 lists of
+    /// two values gave 0 points, passed the run cap, and the expansion then tried to build
+    /// all 2^64 combinations (the process ran out of memory).
+    #[test]
+    fn a_grid_sweep_whose_lists_multiply_past_usize_is_refused() {
+        let mut vary = serde_json::Map::new();
+        for k in 0..64 {
+            vary.insert(format!("p{k}"), json!([0, 1]));
+        }
+        let spec: SweepSpec =
+            serde_json::from_value(json!({"kind": "sweep", "vary": vary})).unwrap();
+        let e = expand(&spec, &json!({"seed": 1})).expect_err("2^64 points");
+        assert!(e.contains("more than 2^64 points"), "{e}");
+    }
+
+    /// Bug: the replicates' seeds wrapped past u64 (seed u64::MAX, 2 replicates: seeds
+    /// u64::MAX and 0) without a word.
+    #[test]
+    fn a_sweep_whose_replicate_seeds_pass_u64_is_refused() {
+        let spec: SweepSpec = serde_json::from_value(
+            json!({"kind": "sweep", "vary": {"run.duration_s": [0.1]}, "replicates": 2}),
+        )
+        .unwrap();
+        let e = expand(&spec, &json!({"seed": u64::MAX})).expect_err("wrapped seed");
+        assert!(e.starts_with("seed:"), "{e}");
+    }
 
     /// Bug: a sweep whose `base_path` named the sweep file itself said "the base scenario
     /// has no `run`", which sent the user looking in the wrong file.

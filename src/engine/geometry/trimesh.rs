@@ -1,6 +1,13 @@
 use super::{PointSet, SurfacePoint};
 use glam::DVec3;
 
+/// Most triangles a mesh tool may have (a scenario with more is refused).
+pub const MAX_MESH_TRIANGLES: usize = 2_000_000;
+
+/// Most triangle entries the search grid holds (a triangle is listed in every cell its
+/// bounding box meets; coarser cells are taken until the entries fit).
+const MAX_GRID_ENTRIES: f64 = 1.6e7;
+
 /// A triangle mesh with a uniform grid over its triangles (body frame).
 #[derive(Clone, Debug, PartialEq)]
 pub struct TriMesh {
@@ -112,14 +119,33 @@ impl TriMesh {
         }
         let ext = hi - lo;
         let mut cell = cell.max(1e-9);
-        // At most ~2 million cells.
-        while (ext / cell)
-            .floor()
-            .to_array()
-            .iter()
-            .map(|x| x + 1.0)
-            .product::<f64>()
-            > 2e6
+        // At most ~2 million cells and MAX_GRID_ENTRIES triangle entries in them (a triangle
+        // is listed in every cell its bounding box meets, so many large triangles could
+        // otherwise list billions).
+        let cells_of = |c: f64| {
+            (ext / c)
+                .floor()
+                .to_array()
+                .iter()
+                .map(|x| x + 1.0)
+                .product::<f64>()
+        };
+        let entries_of = |c: f64| {
+            triangles
+                .iter()
+                .map(|t| {
+                    let vs = t.map(|k| vertices[k as usize]);
+                    let span = vs[0].max(vs[1]).max(vs[2]) - vs[0].min(vs[1]).min(vs[2]);
+                    ((span / c).floor() + DVec3::splat(2.0))
+                        .min((ext / c).floor() + DVec3::ONE)
+                        .to_array()
+                        .iter()
+                        .product::<f64>()
+                })
+                .sum::<f64>()
+        };
+        // (One cell lists each triangle once: scenarios hold at most MAX_MESH_TRIANGLES.)
+        while cells_of(cell) > 2e6 || (entries_of(cell) > MAX_GRID_ENTRIES && cells_of(cell) > 1.0)
         {
             cell *= 1.5;
         }

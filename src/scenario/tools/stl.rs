@@ -100,6 +100,11 @@ pub enum StlError {
     },
     /// More vertices than 32-bit indices can address.
     TooLarge,
+    /// More triangles than a mesh tool may have.
+    TooManyTriangles {
+        /// Triangles the file holds.
+        count: usize,
+    },
     /// The file could not be read (path and OS message).
     Io(String),
 }
@@ -137,6 +142,11 @@ impl fmt::Display for StlError {
                 write!(f, "ASCII STL syntax error on line {line}: {message}")
             }
             StlError::TooLarge => write!(f, "STL file has more vertices than 2^32"),
+            StlError::TooManyTriangles { count } => write!(
+                f,
+                "STL file holds {count} triangles; a mesh tool may have at most {}",
+                crate::engine::geometry::MAX_MESH_TRIANGLES
+            ),
             StlError::Io(m) => write!(f, "cannot read STL file: {m}"),
         }
     }
@@ -357,6 +367,11 @@ fn assemble(raw: RawTriangles, units: StlUnits, format: StlFormat) -> Result<Stl
     let triangles_read = raw.corners.len();
     if triangles_read == 0 {
         return Err(StlError::NoTriangles);
+    }
+    if triangles_read > crate::engine::geometry::MAX_MESH_TRIANGLES {
+        return Err(StlError::TooManyTriangles {
+            count: triangles_read,
+        });
     }
     let scale = units.scale_to_m();
     let mut index: HashMap<[u64; 3], u32> = HashMap::new();
