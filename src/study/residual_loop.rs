@@ -252,7 +252,8 @@ pub struct LoopOptions {
     pub calibrated_parameters: usize,
     /// A signature's response must exceed this many model sds at some point [-].
     pub response_factor: f64,
-    /// Times the probes are tripled when the response is too small.
+    /// Times the probes are raised when the response is too small (the upper tripled, the old
+    /// upper becoming the lower; or both scaled to end at the valid range's end).
     pub probe_escalations: usize,
     /// Monte Carlo draws of the best-of-K null.
     pub null_draws: usize,
@@ -1718,7 +1719,9 @@ impl State<'_> {
     }
 
     /// Step 3a: each candidate at two probe magnitudes on the fitted rows (the baseline's
-    /// seeds), probes tripled while the response stays below `response_factor` sds.
+    /// seeds); while the response stays below `response_factor` sds the upper probe is
+    /// tripled and the old upper probe becomes the lower one (its runs reused), or, where
+    /// tripling passes the valid range, the probes scale up to end there.
     fn signatures<S: Simulator + ?Sized>(
         &self,
         runner: &mut Runner<'_, S>,
@@ -1824,8 +1827,15 @@ impl State<'_> {
                     let hi = e.valid_range.1;
                     let can_grow = round < self.opts.probe_escalations && m2 < hi * (1.0 - 1e-9);
                     if can_grow {
-                        let n2 = (3.0 * m2).min(hi);
-                        probes[k] = [n2 * m1 / m2, n2];
+                        // The upper probe tripled; the old upper probe, whose runs are in the
+                        // memo, is the new lower one (no run repeated). Where tripling passes
+                        // the valid range, the range's end and the old ratio instead: two
+                        // probes crowded at the end would leave the fit nothing between.
+                        probes[k] = if 3.0 * m2 <= hi {
+                            [m2, 3.0 * m2]
+                        } else {
+                            [hi * m1 / m2, hi]
+                        };
                         next.push(k);
                     } else {
                         skipped.push(SkippedEffect {
