@@ -1361,3 +1361,41 @@ fn a_fit_stopped_at_the_valid_range_edge_is_not_accepted() {
     assert_eq!(o.verdict, Verdict::Unexplained, "{}", o.reason);
     assert!(o.reason.contains("edge of the valid range"), "{}", o.reason);
 }
+
+/// Bug: the best-of-K null drew every point's error independently, but a packing raises every
+/// force of its bed together (here a common factor of sd 3% on the data's one bed and on each
+/// of the loop's three), so a signature taking up the beds' common offset passed the 99% bar
+/// on null data in 23 of 40 draws (3 accepted as effects). A second null draws the model's
+/// and the data's packing parts from the baseline's per-seed deviations, correlated across the
+/// points as they are, and the bar is the higher of the two: 3 of 40 pass, none accepted (the
+/// correlated null with the model's part alone: 11 and 3).
+/// Over 40 draws (fresh data packings, noise and loop packings each) at most 4 may pass.
+#[test]
+fn a_common_bed_offset_is_not_taken_for_an_effect() {
+    const BED: f64 = 0.03;
+    let mut passed = 0;
+    let mut effects = 0;
+    for draw in 0..40u64 {
+        let bed = bed_factor(11_000 + draw, BED);
+        let s = synthetic_sd(None, false, &BOTH, &DEPTHS, 1_200 + draw, SEED_SCATTER, bed);
+        let mut sim = AnalyticBin::new();
+        sim.bed_scatter = BED;
+        let opts = LoopOptions {
+            seeds: (0..3).map(|k| 500 + 3 * draw + k).collect(),
+            ..LoopOptions::default()
+        };
+        let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+        let top = o.ranking.first();
+        passed += usize::from(top.is_some_and(|r| r.passes_null));
+        effects += usize::from(o.verdict == Verdict::Effect);
+        println!(
+            "draw {draw}: bed x{bed:.4}, {} ({:?} p_null {:.4})",
+            o.verdict.as_str(),
+            top.map(|r| r.name),
+            top.map(|r| r.p_null).unwrap_or(1.0)
+        );
+    }
+    println!("tops passing the null: {passed} of 40; verdict effect: {effects}");
+    assert!(passed <= 4, "{passed} of 40 null tops pass the 99% bar");
+    assert_eq!(effects, 0, "null data taken for an effect");
+}

@@ -288,6 +288,55 @@ impl NullDistribution {
         }
     }
 
+    /// As [`NullDistribution::simulate`], with residuals r_i = sd_i z_i + sum_s g_s m_s,i
+    /// (z, g standard normal, seeded): an independent part of sd `independent` and a part
+    /// correlated across the points, one vector `modes[s]` per packing seed; scored with the
+    /// weights `w` (1 / the total variance).
+    pub fn simulate_correlated(
+        signatures: &[(Vec<f64>, (f64, f64))],
+        w: &[f64],
+        independent: &[f64],
+        modes: &[Vec<f64>],
+        draws: usize,
+        seed: u64,
+    ) -> Self {
+        let mut rng = Rng::new(seed);
+        let mut r = vec![0.0; independent.len()];
+        let mut best = Vec::with_capacity(draws);
+        for _ in 0..draws {
+            for (ri, s) in r.iter_mut().zip(independent) {
+                *ri = s * gaussian(&mut rng);
+            }
+            for m in modes {
+                let g = gaussian(&mut rng);
+                for (ri, x) in r.iter_mut().zip(m) {
+                    *ri += g * x;
+                }
+            }
+            let b = signatures
+                .iter()
+                .map(|(sig, bounds)| loo_score(&r, sig, w, *bounds))
+                .fold(f64::NEG_INFINITY, f64::max);
+            best.push(if b.is_finite() { b } else { 0.0 });
+        }
+        best.sort_by(f64::total_cmp);
+        NullDistribution {
+            best,
+            candidates: signatures.len(),
+            seed,
+        }
+    }
+
+    /// The more demanding of two nulls of the same size at every quantile (the sorted
+    /// draws' element-wise maximum): its quantiles are the larger of the two, its p-values at
+    /// least the larger.
+    pub fn at_least(mut self, other: &NullDistribution) -> Self {
+        for (a, b) in self.best.iter_mut().zip(&other.best) {
+            *a = a.max(*b);
+        }
+        self
+    }
+
     /// Quantile `q` of the best-of-K score (q = 0.99 is the winner's bar).
     pub fn quantile(&self, q: f64) -> f64 {
         quantile_sorted(&self.best, q)

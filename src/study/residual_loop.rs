@@ -1121,6 +1121,67 @@ fn run_stages<S: Simulator + ?Sized>(
             .map_err(|m| LoopError::Simulator(format!("baseline run failed: {m}")))?;
         fit_idx.iter().map(|&i| mean_at(&stats, &pts[i])).collect()
     };
+    // The null's draws: the error of the model's mean is the seeds' deviations from it,
+    // correlated across the points (every row of a seed runs on that seed's beds), and the
+    // data, counted as on one packing (as the weights count one packing's scatter in each
+    // value, and as the fit's std does), carry one more such deviation. Each point's
+    // standardised deviations (sum of squares 1) carry the correlation; the pooled one-run sd
+    // times sqrt(1 + 1/n) their size, as in the weights. The measured sd stays independent.
+    let n_s = opts.seeds.len();
+    let sd_one: Vec<f64> = fit_idx
+        .iter()
+        .zip(&base_mean_fit)
+        .map(|(&i, &m)| sd_model(pts[i].obs, m))
+        .collect();
+    let null_sd_independent: Vec<f64> = fit_idx.iter().map(|&i| pts[i].sd.unwrap_or(0.0)).collect();
+    let per_seed: Option<Vec<Vec<f64>>> = opts
+        .seeds
+        .iter()
+        .map(|&seed| {
+            fit_idx
+                .iter()
+                .map(|&i| {
+                    let p = &pts[i];
+                    runner
+                        .cache
+                        .get(&RunKey {
+                            row: p.row,
+                            effect: None,
+                            seed,
+                            numerics: None,
+                        })
+                        .and_then(|o| o.get(p.obs))
+                })
+                .collect()
+        })
+        .collect();
+    let null_modes: Vec<Vec<f64>> = match per_seed {
+        Some(v) if n_s >= 2 => {
+            let dev: Vec<Vec<f64>> = v
+                .iter()
+                .map(|y| y.iter().zip(&base_mean_fit).map(|(a, m)| a - m).collect())
+                .collect();
+            let ss: Vec<f64> = (0..fit_idx.len())
+                .map(|k| dev.iter().map(|d| d[k] * d[k]).sum::<f64>())
+                .collect();
+            dev.iter()
+                .map(|d| {
+                    (0..fit_idx.len())
+                        .map(|k| {
+                            if ss[k] > 0.0 {
+                                sd_one[k]
+                                    * d[k]
+                                    * ((1.0 + n_s as f64) / (ss[k] * n_s as f64)).sqrt()
+                            } else {
+                                0.0
+                            }
+                        })
+                        .collect()
+                })
+                .collect()
+        }
+        _ => Vec::new(),
+    };
     let st = State {
         pts: &pts,
         fit_idx: &fit_idx,
@@ -1130,6 +1191,8 @@ fn run_stages<S: Simulator + ?Sized>(
         base_mean_fit: &base_mean_fit,
         base_trace_mean_fit: &base_trace_mean_fit,
         trace_seeds,
+        null_sd_independent,
+        null_modes,
     };
 
     let n_params = 1 + opts.calibrated_parameters;
@@ -1693,6 +1756,13 @@ struct State<'a> {
     base_trace_mean_fit: &'a [f64],
     /// Seeds of the signature and fit runs.
     trace_seeds: Vec<u64>,
+    /// The null's draws: each point's independent sd (the measured sd) [point unit].
+    null_sd_independent: Vec<f64>,
+    /// The null's correlated part: one vector over the fitted points per seed, so that
+    /// sum_s g_s m_s (g_s standard normal) has the error of the model's mean and of the data's
+    /// one packing, correlated across the points as shared beds make them (empty: the
+    /// independent draws of the weights' sigmas only).
+    null_modes: Vec<Vec<f64>>,
 }
 
 impl State<'_> {
@@ -1868,8 +1938,21 @@ impl State<'_> {
             .iter()
             .map(|c| (c.signature.clone(), c.effect.valid_range))
             .collect();
-        let null =
+        // Independent draws, and draws correlated as the seeds' shared beds make the errors;
+        // three seeds sample that correlation in two directions only (none elsewhere), so the
+        // bar is the higher of the two at every quantile.
+        let mut null =
             NullDistribution::simulate(&sigs, &sigma, self.opts.null_draws, self.opts.null_seed);
+        if !self.null_modes.is_empty() {
+            null = null.at_least(&NullDistribution::simulate_correlated(
+                &sigs,
+                self.w_fit,
+                &self.null_sd_independent,
+                &self.null_modes,
+                self.opts.null_draws,
+                self.opts.null_seed ^ 0xc0,
+            ));
+        }
         let threshold = null.quantile(self.opts.null_quantile);
         let mut ranked: Vec<(usize, RankedEffect)> = cands
             .iter()
