@@ -59,9 +59,8 @@ pub fn validate(s: &Scenario) -> Result<(), FieldError> {
     }
     if let (Packing::Box { lo_m, hi_m, .. }, Some(c)) = (&s.soil.packing, &s.container) {
         // The lattice fills the box: a box reaching past a wall would put balls behind it.
-        let periodic = |k: usize| s.periodic.is_some_and(|p| if k == 0 { p.x } else { p.y });
         for k in 0..3 {
-            if k < 2 && periodic(k) {
+            if periodic_axis(s, k) {
                 continue;
             }
             let low = lo_m[k] < c.lo_m[k];
@@ -883,15 +882,23 @@ fn validate_bed(s: &Scenario, b: &BedSpec) -> Result<(), FieldError> {
     Ok(())
 }
 
+/// Whether axis `k` (0 x, 1 y, 2 z) has periodic sides (z never has).
+fn periodic_axis(s: &Scenario, k: usize) -> bool {
+    s.periodic.is_some_and(|p| match k {
+        0 => p.x,
+        1 => p.y,
+        _ => false,
+    })
+}
+
 /// Where a ball centre lies outside the scenario's container (the axis and a message), if
 /// it does: a ball placed outside the bin would be shot in by a wall's spring. The top is
 /// open and periodic sides have no walls.
 pub fn outside_container(s: &Scenario, pos: [f64; 3]) -> Option<(usize, String)> {
     let c = s.container.as_ref()?;
-    let periodic = |k: usize| s.periodic.is_some_and(|p| if k == 0 { p.x } else { p.y });
     (0..3).find_map(|k| {
         let open_top = k == 2 && pos[2] >= c.lo_m[2];
-        if open_top || (k < 2 && periodic(k)) || (pos[k] >= c.lo_m[k] && pos[k] <= c.hi_m[k]) {
+        if open_top || periodic_axis(s, k) || (pos[k] >= c.lo_m[k] && pos[k] <= c.hi_m[k]) {
             return None;
         }
         Some((

@@ -289,10 +289,7 @@ impl JobStore for SqliteStore {
     }
 
     fn requeue_running(&self, note: &str) -> StoreResult<Vec<Job>> {
-        let now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_millis() as i64)
-            .unwrap_or(0);
+        let now = super::job::now_ms();
         let ids: Vec<String> = self.with(|c| {
             let tx = c.transaction()?;
             // A job the server stopped under MAX_REQUEUES times already (one that may itself
@@ -384,6 +381,17 @@ mod tests {
     use super::*;
     use serde_json::json;
 
+    /// A new run job of `owner`, created at `created_ms`.
+    fn run_job(owner: &str, spec: serde_json::Value, created_ms: i64) -> NewJob {
+        NewJob {
+            id: Uuid::new_v4(),
+            owner: owner.into(),
+            kind: JobKind::Run,
+            spec,
+            created_ms,
+        }
+    }
+
     fn tmp(name: &str) -> std::path::PathBuf {
         let d = std::env::temp_dir().join(format!(
             "soilbin-store-{name}-{}-{}",
@@ -401,15 +409,7 @@ mod tests {
     fn a_job_the_server_keeps_stopping_under_fails_after_max_requeues() {
         let d = tmp("requeue-cap");
         let s = SqliteStore::open(&d.join("jobs.sqlite3")).expect("open");
-        let a = s
-            .insert(&NewJob {
-                id: Uuid::new_v4(),
-                owner: "alice".into(),
-                kind: JobKind::Run,
-                spec: json!({}),
-                created_ms: 1,
-            })
-            .expect("insert");
+        let a = s.insert(&run_job("alice", json!({}), 1)).expect("insert");
         for k in 0..MAX_REQUEUES {
             assert!(s.mark_running(a.id, 5, k + 1).expect("run"));
             let back = s.requeue_running("the server stopped").expect("requeue");
@@ -435,23 +435,9 @@ mod tests {
         let d = tmp("basic");
         let s = SqliteStore::open(&d.join("jobs.sqlite3")).expect("open");
         let a = s
-            .insert(&NewJob {
-                id: Uuid::new_v4(),
-                owner: "ann".into(),
-                kind: JobKind::Run,
-                spec: json!({"scenario": {}, "seed": null}),
-                created_ms: 1,
-            })
+            .insert(&run_job("ann", json!({"scenario": {}, "seed": null}), 1))
             .expect("insert");
-        let b = s
-            .insert(&NewJob {
-                id: Uuid::new_v4(),
-                owner: "bob".into(),
-                kind: JobKind::Run,
-                spec: json!({}),
-                created_ms: 2,
-            })
-            .expect("insert");
+        let b = s.insert(&run_job("bob", json!({}), 2)).expect("insert");
         assert!(b.seq > a.seq);
         assert!(s.mark_running(a.id, 5, 1).expect("run"));
         assert!(!s.mark_running(a.id, 5, 1).expect("run twice"));

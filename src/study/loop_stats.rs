@@ -267,25 +267,7 @@ impl NullDistribution {
         seed: u64,
     ) -> Self {
         let w: Vec<f64> = sigma.iter().map(|s| 1.0 / (s * s)).collect();
-        let mut rng = Rng::new(seed);
-        let mut r = vec![0.0; sigma.len()];
-        let mut best = Vec::with_capacity(draws);
-        for _ in 0..draws {
-            for (ri, s) in r.iter_mut().zip(sigma) {
-                *ri = s * gaussian(&mut rng);
-            }
-            let b = signatures
-                .iter()
-                .map(|(sig, bounds)| loo_score(&r, sig, &w, *bounds))
-                .fold(f64::NEG_INFINITY, f64::max);
-            best.push(if b.is_finite() { b } else { 0.0 });
-        }
-        best.sort_by(f64::total_cmp);
-        NullDistribution {
-            best,
-            candidates: signatures.len(),
-            seed,
-        }
+        Self::simulate_correlated(signatures, &w, sigma, &[], draws, seed)
     }
 
     /// As [`NullDistribution::simulate`], with residuals r_i = sd_i z_i + sum_s g_s m_s,i
