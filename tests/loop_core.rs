@@ -135,6 +135,10 @@ struct AnalyticBin {
     chaos: f64,
     /// Saturation scale of the rolling slip's response (see [`shaped`]).
     curve: Option<f64>,
+    /// Runs of this effect above this magnitude fail, as an unstable DEM run would.
+    fails_above: Option<(EffectName, f64)>,
+    /// The magnitudes of the runs that failed.
+    failed: Vec<f64>,
 }
 
 impl AnalyticBin {
@@ -147,6 +151,8 @@ impl AnalyticBin {
             bed_scatter: 0.0,
             chaos: 0.0,
             curve: None,
+            fails_above: None,
+            failed: Vec::new(),
         }
     }
 }
@@ -182,6 +188,16 @@ impl Simulator for AnalyticBin {
         self.batches += 1;
         runs.iter()
             .map(|r| {
+                if let (Some(e), Some((name, above))) = (r.effect, self.fails_above)
+                    && e.name == name
+                    && e.magnitude > above
+                {
+                    self.failed.push(e.magnitude);
+                    return Err(format!(
+                        "unstable: kinetic energy ran away at {}",
+                        e.magnitude
+                    ));
+                }
                 let (dr, vt) = response(&r.condition, shaped(r.effect, self.curve));
                 let k = match (r.numerics, self.knob_bias) {
                     (Some(n), Some((knob, bias))) if n.knob == knob => 1.0 + bias * n.factor.log2(),
@@ -1398,4 +1414,60 @@ fn a_common_bed_offset_is_not_taken_for_an_effect() {
     println!("tops passing the null: {passed} of 40; verdict effect: {effects}");
     assert!(passed <= 4, "{passed} of 40 null tops pass the 99% bar");
     assert_eq!(effects, 0, "null data taken for an effect");
+}
+
+/// Bug: a signature run that failed (an unstable run at the upper probe, say) dropped its
+/// effect from the ranking, though smaller magnitudes run. Here tool adhesion at 2,500 Pa is
+/// in the data and every adhesion run above 3,000 Pa fails: the 4,000 Pa probe fails, the
+/// probes are retried at 1,000 and 2,500 Pa, the effect is named and fitted within 2 stated
+/// sigmas, no run goes beyond the failed probe again, and a note says so.
+#[test]
+fn a_probe_run_that_fails_is_retried_smaller() {
+    let truth = 2500.0;
+    let s = synthetic(
+        Some(EffectSetting {
+            name: EffectName::ToolAdhesion,
+            magnitude: truth,
+        }),
+        false,
+        &BOTH,
+        &DEPTHS,
+        7,
+    );
+    let mut sim = AnalyticBin::new();
+    sim.fails_above = Some((EffectName::ToolAdhesion, 3000.0));
+    let o = run_loop(&mut sim, &s.data, &LoopOptions::default()).unwrap();
+    println!(
+        "{}: {:?}; notes {:?}",
+        o.verdict.as_str(),
+        o.effect,
+        o.notes
+    );
+    assert!(
+        o.skipped.iter().all(|k| k.name != EffectName::ToolAdhesion),
+        "adhesion skipped: {:?}",
+        o.skipped
+    );
+    assert_eq!(o.verdict, Verdict::Effect, "{}", o.reason);
+    let e = o.effect.as_ref().expect("an effect");
+    assert_eq!(e.name, EffectName::ToolAdhesion);
+    assert!(
+        (e.magnitude - truth).abs() <= 2.0 * e.std && e.std <= 0.3 * truth,
+        "fitted {} +- {} for {truth}",
+        e.magnitude,
+        e.std
+    );
+    assert!(!sim.failed.is_empty(), "no run failed");
+    assert!(
+        sim.failed.iter().all(|&m| m == 4000.0),
+        "runs failed at {:?}: the loop went beyond the failed probe again",
+        sim.failed
+    );
+    assert!(
+        o.notes
+            .iter()
+            .any(|n| n.contains("tool_adhesion") && n.contains("failed")),
+        "notes {:?}",
+        o.notes
+    );
 }

@@ -21,7 +21,9 @@ use std::sync::{Mutex, MutexGuard, OnceLock};
 /// escalate its probes and skip it), `cohesion` (on an undamped blade bin of the same balls
 /// the bonds it installs all broke as the tool entered, leaving no signature) and
 /// `depth_gradient` (without bonds it scales only the contact stiffness, which leaves the
-/// failure forces unchanged).
+/// failure forces unchanged) and `tool_adhesion` (measured on this bin, draw seed 42: after
+/// both escalations, at 5 and 20 kPa, no force moved by 3 model sds, 2.87 at most, so the
+/// loop skipped it, with 120 of the bin's signature runs spent on it).
 const TINE: Bin = Bin {
     name: "tine",
     base,
@@ -32,7 +34,6 @@ const TINE: Bin = Bin {
         EffectName::OffsetAngle,
         EffectName::RollingSlip,
         EffectName::RollingResistance,
-        EffectName::ToolAdhesion,
     ],
     tool: "rolling tine, 80 mm tines (test)",
 };

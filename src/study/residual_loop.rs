@@ -253,7 +253,8 @@ pub struct LoopOptions {
     /// A signature's response must exceed this many model sds at some point [-].
     pub response_factor: f64,
     /// Times the probes are raised when the response is too small (the upper tripled, the old
-    /// upper becoming the lower; or both scaled to end at the valid range's end).
+    /// upper becoming the lower; or both scaled to end at the valid range's end), and times
+    /// they are lowered when a probe run fails (the range then ends below the failure).
     pub probe_escalations: usize,
     /// Monte Carlo draws of the best-of-K null.
     pub null_draws: usize,
@@ -1280,6 +1281,7 @@ fn run_stages<S: Simulator + ?Sized>(
             &applicable,
             &sd_model_fit,
             &mut outcome.skipped,
+            &mut outcome.notes,
         )?;
         let trace = st.rank(&cands, &r_fit);
         outcome.null = trace.null.clone();
@@ -1355,8 +1357,24 @@ fn run_stages<S: Simulator + ?Sized>(
             );
         } else {
             let top = &trace.ranking[0];
-            let eff = top.name.effect();
+            // A rival whose signature is nearly the winner's, beaten by the margin all the
+            // same (its amplitude held by its valid range, say): named, not hidden.
+            for r in trace.ranking.iter().skip(1) {
+                if r.cos_with_top.abs() > opts.confounded_cos {
+                    outcome.notes.push(format!(
+                        "{}'s signature is nearly {}'s (|cos| {:.3} > {}), yet it scores {:.2} lower (the margin is {:.2}): the data's size, not its shape, tells them apart",
+                        r.name,
+                        top.name,
+                        r.cos_with_top.abs(),
+                        opts.confounded_cos,
+                        top.score - r.score,
+                        opts.margin
+                    ));
+                }
+            }
             let cand = cands.iter().find(|c| c.effect.name == top.name);
+            // The candidate's own range: narrowed below a magnitude whose runs failed.
+            let eff = cand.map_or_else(|| top.name.effect(), |c| c.effect.clone());
             let mut known: Vec<Known> = cand.map(|c| c.known.clone()).unwrap_or_default();
             known.push((0.0, chi2_base, base_mean_fit.clone()));
             winner = Some((eff, top.amplitude, known));
@@ -1791,17 +1809,23 @@ impl State<'_> {
     /// Step 3a: each candidate at two probe magnitudes on the fitted rows (the baseline's
     /// seeds); while the response stays below `response_factor` sds the upper probe is
     /// tripled and the old upper probe becomes the lower one (its runs reused), or, where
-    /// tripling passes the valid range, the probes scale up to end there.
+    /// tripling passes the valid range, the probes scale up to end there. A probe run that
+    /// fails (an unstable run, say) is retried smaller, as often, and the effect's range (the
+    /// ranking's, the fit's) then ends halfway between the last probe that ran and the first
+    /// that failed.
     fn signatures<S: Simulator + ?Sized>(
         &self,
         runner: &mut Runner<'_, S>,
         applicable: &[Effect],
         sd_model_fit: &[f64],
         skipped: &mut Vec<SkippedEffect>,
+        notes: &mut Vec<String>,
     ) -> Result<Vec<Candidate>, LoopError> {
         let rows = self.fit_rows();
         let mut probes: Vec<[f64; 2]> = applicable.iter().map(|e| e.probes).collect();
         let mut pending: Vec<usize> = (0..applicable.len()).collect();
+        // The smallest magnitude whose signature run failed, per effect.
+        let mut ceiling: Vec<f64> = vec![f64::INFINITY; applicable.len()];
         let mut out: Vec<(usize, Candidate)> = Vec::new();
         for round in 0..=self.opts.probe_escalations {
             if pending.is_empty() {
@@ -1835,17 +1859,43 @@ impl State<'_> {
                         ));
                     }
                 };
+                let [m1, m2] = probes[k];
                 let (s1, s2) = match (r1, r2) {
                     (Ok(a), Ok(b)) => (a, b),
-                    (Err(m), _) | (_, Err(m)) => {
-                        skipped.push(SkippedEffect {
-                            name: e.name,
-                            why: SkipReason::Failed { message: m },
-                        });
+                    (r1, r2) => {
+                        let lower_ok = r1.is_ok();
+                        let (failed, m) = match (r1, r2) {
+                            (Err(m), _) => (m1, m),
+                            (_, Err(m)) => (m2, m),
+                            _ => unreachable!("one of the probes failed"),
+                        };
+                        if round < self.opts.probe_escalations {
+                            // Retried smaller, and no later probe or fit goes as far: the
+                            // upper probe halfway down to the lower one (whose runs are in
+                            // the memo), or both below a lower probe that failed.
+                            ceiling[k] = ceiling[k].min(failed);
+                            probes[k] = if lower_ok {
+                                [m1, 0.5 * (m1 + m2)]
+                            } else {
+                                [0.25 * m1, 0.5 * m1]
+                            };
+                            notes.push(format!(
+                                "{}: a signature run at {failed} [{}] failed ({m}); probed again at {} and {}, and nothing at or beyond {failed} is run",
+                                e.name,
+                                e.unit,
+                                probes[k][0],
+                                probes[k][1]
+                            ));
+                            next.push(k);
+                        } else {
+                            skipped.push(SkippedEffect {
+                                name: e.name,
+                                why: SkipReason::Failed { message: m },
+                            });
+                        }
                         continue;
                     }
                 };
-                let [m1, m2] = probes[k];
                 let (c1, y1) = self.chi2_of(&s1);
                 let (c2, y2) = self.chi2_of(&s2);
                 let d1: Vec<f64> = y1
@@ -1882,10 +1932,15 @@ impl State<'_> {
                     let u2: Vec<f64> = d2.iter().map(|d| d / m2).collect();
                     let diff: Vec<f64> = u1.iter().zip(&u2).map(|(a, b)| a - b).collect();
                     let nl = (chi2(&diff, self.w_fit) / chi2(&u2, self.w_fit).max(1e-300)).sqrt();
+                    let mut effect = e.clone();
+                    if ceiling[k] < effect.valid_range.1 {
+                        // Halfway between the last probe that ran and the first that failed.
+                        effect.valid_range.1 = 0.5 * (m2 + ceiling[k]);
+                    }
                     out.push((
                         k,
                         Candidate {
-                            effect: e.clone(),
+                            effect,
                             probes: [m1, m2],
                             signature: sig,
                             response_ratio: ratio,
@@ -1894,7 +1949,11 @@ impl State<'_> {
                         },
                     ));
                 } else {
-                    let hi = e.valid_range.1;
+                    let hi = if ceiling[k] < e.valid_range.1 {
+                        0.5 * (m2 + ceiling[k])
+                    } else {
+                        e.valid_range.1
+                    };
                     let can_grow = round < self.opts.probe_escalations && m2 < hi * (1.0 - 1e-9);
                     if can_grow {
                         // The upper probe tripled; the old upper probe, whose runs are in the
