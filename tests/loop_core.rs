@@ -135,10 +135,15 @@ struct AnalyticBin {
     chaos: f64,
     /// Saturation scale of the rolling slip's response (see [`shaped`]).
     curve: Option<f64>,
-    /// Runs of this effect above this magnitude fail, as an unstable DEM run would.
+    /// Runs of this effect above this magnitude fail, as an unstable DEM run would (or,
+    /// with [`AnalyticBin::fail_as_incomparable`], succeed but do not compare).
     fails_above: Option<(EffectName, f64)>,
+    /// Whether those runs succeed and are declared not comparable instead of failing.
+    fail_as_incomparable: bool,
     /// The magnitudes of the runs that failed.
     failed: Vec<f64>,
+    /// The magnitudes of every run of the `fails_above` effect.
+    seen: Vec<f64>,
 }
 
 impl AnalyticBin {
@@ -152,7 +157,9 @@ impl AnalyticBin {
             chaos: 0.0,
             curve: None,
             fails_above: None,
+            fail_as_incomparable: false,
             failed: Vec::new(),
+            seen: Vec::new(),
         }
     }
 }
@@ -190,13 +197,17 @@ impl Simulator for AnalyticBin {
             .map(|r| {
                 if let (Some(e), Some((name, above))) = (r.effect, self.fails_above)
                     && e.name == name
-                    && e.magnitude > above
                 {
-                    self.failed.push(e.magnitude);
-                    return Err(format!(
-                        "unstable: kinetic energy ran away at {}",
-                        e.magnitude
-                    ));
+                    self.seen.push(e.magnitude);
+                    if e.magnitude > above {
+                        self.failed.push(e.magnitude);
+                        if !self.fail_as_incomparable {
+                            return Err(format!(
+                                "unstable: kinetic energy ran away at {}",
+                                e.magnitude
+                            ));
+                        }
+                    }
                 }
                 let (dr, vt) = response(&r.condition, shaped(r.effect, self.curve));
                 let k = match (r.numerics, self.knob_bias) {
@@ -230,6 +241,13 @@ impl Simulator for AnalyticBin {
     }
 
     fn not_comparable(&self, run: &RunRequest) -> Option<String> {
+        if let (Some(e), Some((name, above)), true) =
+            (run.effect, self.fails_above, self.fail_as_incomparable)
+            && e.name == name
+            && e.magnitude > above
+        {
+            return Some("averaged over another window".to_string());
+        }
         let n = run.numerics?;
         (Some(n.knob) == self.incomparable).then(|| "averaged over another window".to_string())
     }
@@ -1417,17 +1435,97 @@ fn a_common_bed_offset_is_not_taken_for_an_effect() {
 }
 
 /// Bug: a signature run that failed (an unstable run at the upper probe, say) dropped its
-/// effect from the ranking, though smaller magnitudes run. Here tool adhesion at 2,500 Pa is
-/// in the data and every adhesion run above 3,000 Pa fails: the 4,000 Pa probe fails, the
-/// probes are retried at 1,000 and 2,500 Pa, the effect is named and fitted within 2 stated
-/// sigmas, no run goes beyond the failed probe again, and a note says so.
+/// effect from the ranking, though smaller magnitudes run. Here tool adhesion at 2,000 Pa is
+/// in the data and every adhesion run above 3,000 Pa fails (or, second, runs but does not
+/// compare with the base): the 4,000 Pa probe fails, the probes are retried at 1,000 and
+/// 2,500 Pa, the effect is named and fitted within 2 stated sigmas, no run goes past
+/// 2,500 Pa (the range's new end), and a note says so; at 2,300 Pa the fit stops on that
+/// end and the reason says why the range ends there. Third, every adhesion run above
+/// 800 Pa fails, the lower probe too: the probes go to 250 and 500 Pa, and nothing runs
+/// above 500 Pa but the two failed probes.
 #[test]
 fn a_probe_run_that_fails_is_retried_smaller() {
-    let truth = 2500.0;
+    for (truth, above, incomparable) in [
+        (2000.0, 3000.0, false),
+        (2000.0, 3000.0, true),
+        (400.0, 800.0, false),
+    ] {
+        let s = synthetic(
+            Some(EffectSetting {
+                name: EffectName::ToolAdhesion,
+                magnitude: truth,
+            }),
+            false,
+            &BOTH,
+            &DEPTHS,
+            7,
+        );
+        let mut sim = AnalyticBin::new();
+        sim.fails_above = Some((EffectName::ToolAdhesion, above));
+        sim.fail_as_incomparable = incomparable;
+        // Adhesion against a distinct signature only: at 2 kPa it and rolling resistance
+        // are a near tie on this bin (two of four noise draws fall within the margin),
+        // which is the ranking's business, not this test's.
+        let opts = LoopOptions {
+            effects: Some(vec![EffectName::ToolAdhesion, EffectName::RollingSlip]),
+            ..LoopOptions::default()
+        };
+        let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+        let case = format!("truth {truth}, failing above {above}, incomparable {incomparable}");
+        println!(
+            "{case}: {} {:?}; skipped {:?}; notes {:?}",
+            o.verdict.as_str(),
+            o.effect,
+            o.skipped,
+            o.notes
+        );
+        let end = if above > 1000.0 { 2500.0 } else { 500.0 };
+        let failed: Vec<f64> = if above > 1000.0 {
+            vec![4000.0]
+        } else {
+            vec![1000.0, 4000.0]
+        };
+        assert!(!sim.failed.is_empty(), "{case}: no run failed");
+        assert!(
+            sim.failed.iter().all(|m| failed.contains(m)),
+            "{case}: runs failed at {:?}: the loop went beyond the failed probe again",
+            sim.failed
+        );
+        assert!(
+            sim.seen.iter().all(|&m| m <= end || failed.contains(&m)),
+            "{case}: adhesion ran at {:?}, past the range's new end {end}",
+            sim.seen
+        );
+        assert!(
+            o.notes
+                .iter()
+                .any(|n| n.contains("tool_adhesion") && n.contains("failed")),
+            "{case}: notes {:?}",
+            o.notes
+        );
+        if above > 1000.0 {
+            assert!(
+                o.skipped.iter().all(|k| k.name != EffectName::ToolAdhesion),
+                "{case}: adhesion skipped: {:?}",
+                o.skipped
+            );
+            assert_eq!(o.verdict, Verdict::Effect, "{case}: {}", o.reason);
+            let e = o.effect.as_ref().expect("an effect");
+            assert_eq!(e.name, EffectName::ToolAdhesion);
+            assert!(
+                (e.magnitude - truth).abs() <= 2.0 * e.std && e.std <= 0.3 * truth,
+                "{case}: fitted {} +- {}",
+                e.magnitude,
+                e.std
+            );
+        }
+    }
+    // A truth between the retried upper probe (the range's new end) and the failure: the
+    // fit stops on that end and the reason says why the range ends there.
     let s = synthetic(
         Some(EffectSetting {
             name: EffectName::ToolAdhesion,
-            magnitude: truth,
+            magnitude: 2300.0,
         }),
         false,
         &BOTH,
@@ -1436,38 +1534,15 @@ fn a_probe_run_that_fails_is_retried_smaller() {
     );
     let mut sim = AnalyticBin::new();
     sim.fails_above = Some((EffectName::ToolAdhesion, 3000.0));
-    let o = run_loop(&mut sim, &s.data, &LoopOptions::default()).unwrap();
-    println!(
-        "{}: {:?}; notes {:?}",
-        o.verdict.as_str(),
-        o.effect,
-        o.notes
-    );
+    let opts = LoopOptions {
+        effects: Some(vec![EffectName::ToolAdhesion, EffectName::RollingSlip]),
+        ..LoopOptions::default()
+    };
+    let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+    assert_eq!(o.verdict, Verdict::Unexplained, "{}", o.reason);
     assert!(
-        o.skipped.iter().all(|k| k.name != EffectName::ToolAdhesion),
-        "adhesion skipped: {:?}",
-        o.skipped
-    );
-    assert_eq!(o.verdict, Verdict::Effect, "{}", o.reason);
-    let e = o.effect.as_ref().expect("an effect");
-    assert_eq!(e.name, EffectName::ToolAdhesion);
-    assert!(
-        (e.magnitude - truth).abs() <= 2.0 * e.std && e.std <= 0.3 * truth,
-        "fitted {} +- {} for {truth}",
-        e.magnitude,
-        e.std
-    );
-    assert!(!sim.failed.is_empty(), "no run failed");
-    assert!(
-        sim.failed.iter().all(|&m| m == 4000.0),
-        "runs failed at {:?}: the loop went beyond the failed probe again",
-        sim.failed
-    );
-    assert!(
-        o.notes
-            .iter()
-            .any(|n| n.contains("tool_adhesion") && n.contains("failed")),
-        "notes {:?}",
-        o.notes
+        o.reason.contains("ends below magnitudes whose runs failed"),
+        "{}",
+        o.reason
     );
 }

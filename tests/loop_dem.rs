@@ -12,7 +12,7 @@ use serde_json::{Value, json};
 use soilbin::study::dem_simulator::DemSimulator;
 use soilbin::study::effects::EffectName;
 use soilbin::study::measured::Observable;
-use soilbin::study::residual_loop::Verdict;
+use soilbin::study::residual_loop::{EffectSetting, RunRequest, Simulator, Verdict};
 use std::sync::{Mutex, MutexGuard, OnceLock};
 
 /// The effects the loop is told to try. Left out, from trials beside this test (not rerun on
@@ -114,7 +114,9 @@ fn a_worn_tine_is_not_forced_onto_an_effect() {
 /// touches a few particles, and one run's draft scatters by about 70% between packings
 /// (12 seeds at 40 mm: 1.75 +- 1.21 N), with a heavy tail (0.1 to 4.7 N), so the fitted
 /// magnitude wanders by more than its stated sigma between fits. The test prints both
-/// figures; a finer bed (more particles on the tine) is what they need.
+/// figures; a finer bed (more particles on the tine) is what they need. (With draw seed 42
+/// the offset angle and the rolling slip meet the magnitude bar, rolling resistance does
+/// not; the held-out RMSE stays several times the noise in all three.)
 fn recover(name: EffectName, range: (f64, f64), salt: u64) {
     let mut sim = sim();
     TINE.recover(&mut sim, name, range, salt, |_| 100 + salt);
@@ -133,4 +135,44 @@ fn undeclared_rolling_slip_is_named() {
 #[test]
 fn undeclared_rolling_resistance_is_named() {
     recover(EffectName::RollingResistance, (0.1, 0.16), 37);
+}
+
+/// Bug: a rolling slip large enough to lengthen the tine's pass past the travel (a quarter
+/// turn is 0.149 m without slip, 0.271 m at slip 0.45, against 0.25 m of travel) averaged its
+/// forces after the entry, not over whole passes as the base did, and the loop compared the
+/// two as if they were one measure (the slip fit took chi^2 14.2 at slip 0.5 from such runs).
+/// The run now does not compare, and the loop counts it as failed (and probes smaller).
+#[test]
+fn an_effect_run_averaged_over_another_window_is_not_comparable() {
+    let mut sim = sim();
+    sim.start_loop();
+    let condition = TINE.conditions()[0];
+    let run = |magnitude: Option<f64>| RunRequest {
+        row: 0,
+        condition,
+        observables: TINE.observables.to_vec(),
+        effect: magnitude.map(|m| EffectSetting {
+            name: EffectName::RollingSlip,
+            magnitude: m,
+        }),
+        seed: 1,
+        numerics: None,
+    };
+    let runs = [run(None), run(Some(0.1)), run(Some(0.45))];
+    for r in sim.simulate(&runs) {
+        r.expect("the runs themselves succeed");
+    }
+    assert_eq!(sim.not_comparable(&runs[0]), None);
+    assert_eq!(
+        sim.not_comparable(&runs[1]),
+        None,
+        "slip 0.1: one whole pass"
+    );
+    let why = sim
+        .not_comparable(&runs[2])
+        .expect("slip 0.45 is not comparable");
+    assert!(
+        why.contains("rolling_slip = 0.45") && why.contains("not the same measure"),
+        "{why}"
+    );
 }

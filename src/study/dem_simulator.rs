@@ -1163,7 +1163,11 @@ impl Simulator for DemSimulator {
     /// and seed (a pass-length knob that halves a one-pass travel leaves part of a pass,
     /// whose mean depends on where in the period it stops).
     fn not_comparable(&self, run: &RunRequest) -> Option<String> {
-        let n = run.numerics?;
+        let what = match (run.numerics, run.effect) {
+            (Some(n), _) => format!("{} x{}", n.knob.as_str(), n.factor),
+            (None, Some(e)) => format!("{} = {}", e.name, e.magnitude),
+            (None, None) => return None,
+        };
         let window = |r: &RunRequest| {
             let (doc, _) = self.scenarios_for(r).ok()?;
             self.windows.get(&scenario_key(&doc))
@@ -1171,14 +1175,13 @@ impl Simulator for DemSimulator {
         let changed = window(run)?;
         let base = window(&RunRequest {
             numerics: None,
+            effect: None,
             ..run.clone()
         })?;
         (changed.over != base.over).then(|| {
             format!(
-                "{} x{}: this run's forces are averaged {} while the base's travel of {} \
+                "{what}: this run's forces are averaged {} while the base's travel of {} \
                  averages {} (a pass is {:.3} m): not the same measure",
-                n.knob.as_str(),
-                n.factor,
                 window_words(&changed.over),
                 self.base_travel(),
                 window_words(&base.over),

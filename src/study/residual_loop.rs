@@ -206,10 +206,12 @@ pub trait Simulator {
     /// Called before each batch (default: nothing).
     fn progress(&mut self, _progress: &LoopProgress) {}
 
-    /// Why a run with a numerical knob changed (`run.numerics`) measures something other
-    /// than the base's run at its condition and seed, so that comparing the two would test
-    /// the definition rather than the numerics (say, a mean over part of a pass against one
-    /// over whole passes); None when they compare (default). Asked after the run.
+    /// Why a run with a numerical knob changed (`run.numerics`) or an effect on
+    /// (`run.effect`) measures something other than the base's run at its condition and
+    /// seed, so that comparing the two would test the definition rather than the numerics or
+    /// the physics (say, a mean over part of a pass against one over whole passes, when a
+    /// rolling slip lengthens the pass past the travel); None when they compare (default).
+    /// Asked after the run. An effect run that does not compare counts as failed.
     fn not_comparable(&self, _run: &RunRequest) -> Option<String> {
         None
     }
@@ -784,6 +786,18 @@ impl<S: Simulator + ?Sized> Runner<'_, S> {
                                     r.row,
                                     self.data.rows[r.row].line,
                                     r.seed
+                                ),
+                            );
+                        } else if let Some(why) = r
+                            .effect
+                            .filter(|_| r.numerics.is_none())
+                            .and_then(|_| self.sim.not_comparable(r))
+                        {
+                            failures.insert(
+                                k,
+                                format!(
+                                    "row {} (line {}), seed {}: {why}",
+                                    r.row, self.data.rows[r.row].line, r.seed
                                 ),
                             );
                         } else {
@@ -1560,13 +1574,22 @@ fn run_stages<S: Simulator + ?Sized>(
         });
         outcome.chi2_held_out_after = held_test;
         let name = f.effect.name;
+        // A bound inside the catalogue's range is one the signatures drew below failed runs.
+        let (lo, hi) = name.effect().valid_range;
+        let tol = 1e-9 * (hi - lo);
+        let edge_words = if f.effect.magnitude > lo + tol && f.effect.magnitude < hi - tol {
+            "its range, which ends below magnitudes whose runs failed (see the notes)"
+        } else {
+            "the valid range"
+        };
         // Each test the fit can fail gives its reason; the first that fails rejects it.
         let accepted: Result<Chi2Test, String> = match held_test {
             None => Err(format!(
                 "{name} was fitted, but no rows are held out: without the held-out test no effect is accepted"
             )),
             Some(h) if f.at_bound => Err(format!(
-                "{name} won the ranking, but its fit stops at the edge of the valid range, {:.4} [{}]: the minimum lies beyond the range, so neither the magnitude nor its sd is measured (held-out chi^2/n {:.3})",
+                "{name} won the ranking, but its fit stops at the edge of {}, {:.4} [{}]: the minimum lies beyond the range, so neither the magnitude nor its sd is measured (held-out chi^2/n {:.3})",
+                edge_words,
                 f.effect.magnitude,
                 f.effect.unit,
                 h.value / h.n as f64
@@ -1810,9 +1833,9 @@ impl State<'_> {
     /// seeds); while the response stays below `response_factor` sds the upper probe is
     /// tripled and the old upper probe becomes the lower one (its runs reused), or, where
     /// tripling passes the valid range, the probes scale up to end there. A probe run that
-    /// fails (an unstable run, say) is retried smaller, as often, and the effect's range (the
-    /// ranking's, the fit's) then ends halfway between the last probe that ran and the first
-    /// that failed.
+    /// fails (an unstable run, or one the simulator says does not compare) is retried
+    /// smaller, as often, the upper probe halfway from the largest that ran to the failure,
+    /// and the effect's range (the ranking's, the fit's) then ends at that upper probe.
     fn signatures<S: Simulator + ?Sized>(
         &self,
         runner: &mut Runner<'_, S>,
@@ -1824,8 +1847,10 @@ impl State<'_> {
         let rows = self.fit_rows();
         let mut probes: Vec<[f64; 2]> = applicable.iter().map(|e| e.probes).collect();
         let mut pending: Vec<usize> = (0..applicable.len()).collect();
-        // The smallest magnitude whose signature run failed, per effect.
-        let mut ceiling: Vec<f64> = vec![f64::INFINITY; applicable.len()];
+        // Per effect: where its range ends (the catalogue's end, or below a failed probe),
+        // and the probe magnitudes whose runs succeeded.
+        let mut cap: Vec<f64> = applicable.iter().map(|e| e.valid_range.1).collect();
+        let mut ran_ok: Vec<Vec<f64>> = vec![Vec::new(); applicable.len()];
         let mut out: Vec<(usize, Candidate)> = Vec::new();
         for round in 0..=self.opts.probe_escalations {
             if pending.is_empty() {
@@ -1869,22 +1894,33 @@ impl State<'_> {
                             (_, Err(m)) => (m2, m),
                             _ => unreachable!("one of the probes failed"),
                         };
+                        if lower_ok {
+                            ran_ok[k].push(m1);
+                        }
+                        // The largest probe below the failure that ran.
+                        let good = ran_ok[k]
+                            .iter()
+                            .copied()
+                            .filter(|&g| g < failed)
+                            .fold(f64::NAN, f64::max);
                         if round < self.opts.probe_escalations {
-                            // Retried smaller, and no later probe or fit goes as far: the
-                            // upper probe halfway down to the lower one (whose runs are in
-                            // the memo), or both below a lower probe that failed.
-                            ceiling[k] = ceiling[k].min(failed);
-                            probes[k] = if lower_ok {
-                                [m1, 0.5 * (m1 + m2)]
+                            // Retried smaller: the upper probe halfway from the largest probe
+                            // that ran (its runs in the memo) to the failure, or, where none
+                            // ran, both below the failure; the range then ends at that upper
+                            // probe, so neither a later probe nor the fit goes further.
+                            probes[k] = if good.is_finite() {
+                                [good, 0.5 * (good + failed)]
                             } else {
-                                [0.25 * m1, 0.5 * m1]
+                                [0.25 * failed, 0.5 * failed]
                             };
+                            cap[k] = cap[k].min(probes[k][1]);
                             notes.push(format!(
-                                "{}: a signature run at {failed} [{}] failed ({m}); probed again at {} and {}, and nothing at or beyond {failed} is run",
+                                "{}: a signature run at {failed} [{}] failed ({m}); probed again at {} and {}, and its range now ends at {} (nothing at or beyond {failed} is run)",
                                 e.name,
                                 e.unit,
                                 probes[k][0],
-                                probes[k][1]
+                                probes[k][1],
+                                cap[k]
                             ));
                             next.push(k);
                         } else {
@@ -1933,10 +1969,7 @@ impl State<'_> {
                     let diff: Vec<f64> = u1.iter().zip(&u2).map(|(a, b)| a - b).collect();
                     let nl = (chi2(&diff, self.w_fit) / chi2(&u2, self.w_fit).max(1e-300)).sqrt();
                     let mut effect = e.clone();
-                    if ceiling[k] < effect.valid_range.1 {
-                        // Halfway between the last probe that ran and the first that failed.
-                        effect.valid_range.1 = 0.5 * (m2 + ceiling[k]);
-                    }
+                    effect.valid_range.1 = cap[k];
                     out.push((
                         k,
                         Candidate {
@@ -1949,11 +1982,8 @@ impl State<'_> {
                         },
                     ));
                 } else {
-                    let hi = if ceiling[k] < e.valid_range.1 {
-                        0.5 * (m2 + ceiling[k])
-                    } else {
-                        e.valid_range.1
-                    };
+                    ran_ok[k].extend([m1, m2]);
+                    let hi = cap[k];
                     let can_grow = round < self.opts.probe_escalations && m2 < hi * (1.0 - 1e-9);
                     if can_grow {
                         // The upper probe tripled; the old upper probe, whose runs are in the
