@@ -1226,6 +1226,7 @@ fn a_draft_deficit_outside_the_catalogue_is_not_taken_for_an_offset_angle() {
         EffectName::ContactDamping,
     ];
     let mut verdicts = std::collections::BTreeMap::new();
+    let mut offset_fits = 0;
     for g in [-0.1, -0.2, -0.3, -0.4] {
         for draw in 1..=10u64 {
             let s = synthetic(
@@ -1243,6 +1244,20 @@ fn a_draft_deficit_outside_the_catalogue_is_not_taken_for_an_offset_angle() {
                 ..LoopOptions::default()
             };
             let o = run_loop(&mut AnalyticBin::new(), &s.data, &opts).unwrap();
+            // Draft alone is even in the angle: it ranks on magnitudes from 0 up only.
+            if let Some(r) = o.ranking.iter().find(|r| r.name == EffectName::OffsetAngle) {
+                assert!(
+                    r.amplitude >= 0.0,
+                    "g {g}, draw {draw}: offset ranked at {}",
+                    r.amplitude
+                );
+            }
+            if o.fit
+                .as_ref()
+                .is_some_and(|f| f.effect.name == EffectName::OffsetAngle)
+            {
+                offset_fits += 1;
+            }
             *verdicts.entry(o.verdict.as_str()).or_insert(0) += 1;
             if let Some(e) = &o.effect {
                 assert!(
@@ -1256,7 +1271,8 @@ fn a_draft_deficit_outside_the_catalogue_is_not_taken_for_an_offset_angle() {
             }
         }
     }
-    eprintln!("verdicts over 40 draws: {verdicts:?}");
+    eprintln!("verdicts over 40 draws: {verdicts:?}; offset angle fitted {offset_fits} times");
+    assert_eq!(offset_fits, 0, "a deficit fitted as an offset angle");
 }
 
 /// Bug: the fit searched only a quarter of the simulated span beyond it each run, so a tool

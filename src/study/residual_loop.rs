@@ -1278,7 +1278,7 @@ fn run_stages<S: Simulator + ?Sized>(
                 continue;
             }
             match e.applicability(&shape) {
-                Applicability::Applicable => applicable.push(e),
+                Applicability::Applicable => applicable.push(even_without_lateral(e, &observables)),
                 Applicability::NotApplicable { reason } => outcome.skipped.push(SkippedEffect {
                     name: e.name,
                     why: SkipReason::NotApplicable { reason },
@@ -1574,13 +1574,17 @@ fn run_stages<S: Simulator + ?Sized>(
         });
         outcome.chi2_held_out_after = held_test;
         let name = f.effect.name;
-        // A bound inside the catalogue's range is one the signatures drew below failed runs.
+        // A bound inside the catalogue's range: 0 for an angle whose sign the data cannot
+        // give, else one the signatures drew below failed runs.
         let (lo, hi) = name.effect().valid_range;
         let tol = 1e-9 * (hi - lo);
-        let edge_words = if f.effect.magnitude > lo + tol && f.effect.magnitude < hi - tol {
-            "its range, which ends below magnitudes whose runs failed (see the notes)"
-        } else {
+        let m = f.effect.magnitude;
+        let edge_words = if m <= lo + tol || m >= hi - tol {
             "the valid range"
+        } else if m.abs() <= tol {
+            "its range, which starts at 0 (without a lateral force the data do not give the angle's sign)"
+        } else {
+            "its range, which ends below magnitudes whose runs failed (see the notes)"
         };
         // Each test the fit can fail gives its reason; the first that fails rejects it.
         let accepted: Result<Chi2Test, String> = match held_test {
@@ -1665,6 +1669,18 @@ fn run_stages<S: Simulator + ?Sized>(
 /// the ranking's linearised amplitude said (an offset angle, even in its draft, can rank
 /// on a draft deficit a negative angle seems to explain, then fit near 0).
 pub const MIN_MAGNITUDE_SDS: f64 = 2.0;
+
+/// An offset angle raises the draft and the vertical force whichever way the tool turns
+/// (about as 1 / cos theta): only the lateral force, odd in it, tells its sign. Without a
+/// lateral force in the data its magnitudes are those from 0 up (the probes' side), so a
+/// negative linearised amplitude, a deficit no angle explains, ranks as none rather than as a
+/// negative angle that a fit would then bring back to 0.
+fn even_without_lateral(mut e: Effect, observables: &[Observable]) -> Effect {
+    if e.name == EffectName::OffsetAngle && !observables.contains(&Observable::Lateral) {
+        e.valid_range.0 = e.valid_range.0.max(0.0);
+    }
+    e
+}
 
 /// The start of a reason when the adequacy check flagged a numerical problem.
 fn numerics_first(problem: bool, z: f64) -> String {
