@@ -368,6 +368,21 @@ fn synthetic_sd(
 
 const BOTH: [Observable; 2] = [Observable::Draft, Observable::Vertical];
 
+/// Draft and vertical force at every depth with tool adhesion `pa` [Pa] in the truth, noise
+/// from `noise_seed`.
+fn adhesion_data(pa: f64, noise_seed: u64) -> Synthetic {
+    synthetic(
+        Some(EffectSetting {
+            name: EffectName::ToolAdhesion,
+            magnitude: pa,
+        }),
+        false,
+        &BOTH,
+        &DEPTHS,
+        noise_seed,
+    )
+}
+
 fn run(data: &MeasuredData) -> LoopOutcome {
     let mut sim = AnalyticBin::new();
     run_loop(&mut sim, data, &LoopOptions::default()).unwrap_or_else(|e| panic!("loop failed: {e}"))
@@ -946,16 +961,7 @@ fn the_report_follows_the_contract() {
 #[test]
 fn signatures_on_one_seed_find_the_same_effect() {
     let truth = 3000.0;
-    let s = synthetic(
-        Some(EffectSetting {
-            name: EffectName::ToolAdhesion,
-            magnitude: truth,
-        }),
-        false,
-        &BOTH,
-        &DEPTHS,
-        77,
-    );
+    let s = adhesion_data(truth, 77);
     let full = run(&s.data);
     let opts = LoopOptions {
         trace_seeds: Some(1),
@@ -1284,16 +1290,7 @@ fn a_draft_deficit_outside_the_catalogue_is_not_taken_for_an_offset_angle() {
 #[test]
 fn a_magnitude_beyond_the_probes_is_reached_by_the_fit() {
     let truth = 19000.0;
-    let s = synthetic(
-        Some(EffectSetting {
-            name: EffectName::ToolAdhesion,
-            magnitude: truth,
-        }),
-        false,
-        &[Observable::Draft, Observable::Vertical],
-        &DEPTHS,
-        5,
-    );
+    let s = adhesion_data(truth, 5);
     let opts = LoopOptions {
         max_fit_evaluations: 4,
         ..LoopOptions::default()
@@ -1392,16 +1389,7 @@ fn the_fit_follows_a_bending_response_through_chaotic_runs() {
 /// saying the fit stops at the range's edge.
 #[test]
 fn a_fit_stopped_at_the_valid_range_edge_is_not_accepted() {
-    let s = synthetic(
-        Some(EffectSetting {
-            name: EffectName::ToolAdhesion,
-            magnitude: 30000.0,
-        }),
-        false,
-        &BOTH,
-        &DEPTHS,
-        5,
-    );
+    let s = adhesion_data(30000.0, 5);
     let o = run_loop(&mut AnalyticBin::new(), &s.data, &LoopOptions::default()).unwrap();
     println!("{} ({})", o.verdict.as_str(), o.reason);
     assert_eq!(
@@ -1450,6 +1438,28 @@ fn a_common_bed_offset_is_not_taken_for_an_effect() {
     assert_eq!(effects, 0, "null data taken for an effect");
 }
 
+/// The loop on [`adhesion_data`] at `truth` [Pa] (noise seed 7), on a bin whose adhesion runs
+/// above `above` [Pa] fail (or, `incomparable`, do not compare), trying adhesion against a
+/// distinct signature only: at 2 kPa it and rolling resistance are a near tie on this bin
+/// (two of four noise draws fall within the margin), which is the ranking's business, not
+/// that of the tests using this.
+fn adhesion_loop_failing_above(
+    truth: f64,
+    above: f64,
+    incomparable: bool,
+) -> (LoopOutcome, AnalyticBin) {
+    let s = adhesion_data(truth, 7);
+    let mut sim = AnalyticBin::new();
+    sim.fails_above = Some((EffectName::ToolAdhesion, above));
+    sim.fail_as_incomparable = incomparable;
+    let opts = LoopOptions {
+        effects: Some(vec![EffectName::ToolAdhesion, EffectName::RollingSlip]),
+        ..LoopOptions::default()
+    };
+    let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+    (o, sim)
+}
+
 /// Bug: a signature run that failed (an unstable run at the upper probe, say) dropped its
 /// effect from the ranking, though smaller magnitudes run. Here tool adhesion at 2,000 Pa is
 /// in the data and every adhesion run above 3,000 Pa fails (or, second, runs but does not
@@ -1466,27 +1476,7 @@ fn a_probe_run_that_fails_is_retried_smaller() {
         (2000.0, 3000.0, true),
         (400.0, 800.0, false),
     ] {
-        let s = synthetic(
-            Some(EffectSetting {
-                name: EffectName::ToolAdhesion,
-                magnitude: truth,
-            }),
-            false,
-            &BOTH,
-            &DEPTHS,
-            7,
-        );
-        let mut sim = AnalyticBin::new();
-        sim.fails_above = Some((EffectName::ToolAdhesion, above));
-        sim.fail_as_incomparable = incomparable;
-        // Adhesion against a distinct signature only: at 2 kPa it and rolling resistance
-        // are a near tie on this bin (two of four noise draws fall within the margin),
-        // which is the ranking's business, not this test's.
-        let opts = LoopOptions {
-            effects: Some(vec![EffectName::ToolAdhesion, EffectName::RollingSlip]),
-            ..LoopOptions::default()
-        };
-        let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+        let (o, sim) = adhesion_loop_failing_above(truth, above, incomparable);
         let case = format!("truth {truth}, failing above {above}, incomparable {incomparable}");
         println!(
             "{case}: {} {:?}; skipped {:?}; notes {:?}",
@@ -1538,23 +1528,7 @@ fn a_probe_run_that_fails_is_retried_smaller() {
     }
     // A truth between the retried upper probe (the range's new end) and the failure: the
     // fit stops on that end and the reason says why the range ends there.
-    let s = synthetic(
-        Some(EffectSetting {
-            name: EffectName::ToolAdhesion,
-            magnitude: 2300.0,
-        }),
-        false,
-        &BOTH,
-        &DEPTHS,
-        7,
-    );
-    let mut sim = AnalyticBin::new();
-    sim.fails_above = Some((EffectName::ToolAdhesion, 3000.0));
-    let opts = LoopOptions {
-        effects: Some(vec![EffectName::ToolAdhesion, EffectName::RollingSlip]),
-        ..LoopOptions::default()
-    };
-    let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+    let (o, _) = adhesion_loop_failing_above(2300.0, 3000.0, false);
     assert_eq!(o.verdict, Verdict::Unexplained, "{}", o.reason);
     assert!(
         o.reason.contains("ends below magnitudes whose runs failed"),

@@ -769,6 +769,13 @@ impl<S: Simulator + ?Sized> Runner<'_, S> {
             }
             self.runs += todo.len();
             *self.by_stage.entry(stage).or_insert(0) += todo.len();
+            // A failure's message, prefixed with the run it came from.
+            let at = |r: &RunRequest, m: &str| {
+                format!(
+                    "row {} (line {}), seed {}: {m}",
+                    r.row, self.data.rows[r.row].line, r.seed
+                )
+            };
             for (r, o) in todo.iter().zip(out) {
                 let k = RunKey::of(r);
                 match o {
@@ -788,30 +795,17 @@ impl<S: Simulator + ?Sized> Runner<'_, S> {
                                     r.seed
                                 ),
                             );
-                        } else if let Some(why) = r
-                            .effect
-                            .filter(|_| r.numerics.is_none())
-                            .and_then(|_| self.sim.not_comparable(r))
+                        } else if let Some(why) = (r.effect.is_some() && r.numerics.is_none())
+                            .then(|| self.sim.not_comparable(r))
+                            .flatten()
                         {
-                            failures.insert(
-                                k,
-                                format!(
-                                    "row {} (line {}), seed {}: {why}",
-                                    r.row, self.data.rows[r.row].line, r.seed
-                                ),
-                            );
+                            failures.insert(k, at(r, &why));
                         } else {
                             self.cache.insert(k, obs);
                         }
                     }
                     Err(m) => {
-                        failures.insert(
-                            k,
-                            format!(
-                                "row {} (line {}), seed {}: {m}",
-                                r.row, self.data.rows[r.row].line, r.seed
-                            ),
-                        );
+                        failures.insert(k, at(r, &m));
                     }
                 }
             }
