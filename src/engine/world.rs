@@ -1649,10 +1649,13 @@ impl PairPass<'_> {
         }
     }
 
-    /// The lane path's screen of pairs `p0..p1`: four listed pairs at a time, their test of
-    /// touching in lanes, and the pairs put into the plain and the bonded groups without a
-    /// branch per pair. The groups fill, and are evaluated, in the same order as in the
-    /// general screen (`run_plain`), so the state comes out the same bit for bit.
+    /// The lane path's screen of pairs `p0..p1` in a world without bonds: four listed pairs
+    /// at a time, their test of touching in lanes, and the touching ones put into groups by
+    /// counting rather than by a branch per pair (in a loose bed the outcome follows no
+    /// order). Groups fill, and are evaluated, in the same order as in the general screen
+    /// (`run_plain`), so the state comes out the same bit for bit. A bonded world keeps the
+    /// general screen: nearly all its touching pairs are bonded, found by the bond's flag
+    /// before any distance, and the lanes' test measured slower there.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     fn screen_lanes(&self, p0: usize, p1: usize, out: &mut Vec<(u32, BreakMode, u32)>) {
@@ -1660,15 +1663,6 @@ impl PairPass<'_> {
         let list = self.pairs;
         let mut plain = [0u32; 2 * LANE_W];
         let mut np = 0usize;
-        let mut bonded = [0u32; 2 * LANE_W];
-        let mut nbd = 0usize;
-        // The lane (0-based) of the (m + 1)-th set bit of `bits`.
-        let nth = |mut bits: u32, m: usize| {
-            for _ in 0..m {
-                bits &= bits - 1;
-            }
-            bits.trailing_zeros()
-        };
         let mut k = p0;
         while k < p1 {
             let n = (p1 - k).min(LANE_W);
@@ -1695,27 +1689,13 @@ impl PairPass<'_> {
                 f4!(|l| rad(ii[l])),
                 f4!(|l| rad(jj[l])),
             ) & valid;
-            let mut intact = 0u32;
-            if self.has_bonds {
-                for (l, &q) in kk.iter().enumerate() {
-                    let bidx = list.bond[q];
-                    // SAFETY: each bond belongs to exactly one pair of this task.
-                    let ok =
-                        bidx != NO_BOND && unsafe { self.bp.at(bidx as usize) }.broken.is_none();
-                    intact |= u32::from(ok) << l;
-                }
-                intact &= valid;
-            }
-            let touching_plain = touch & !intact;
-            // Pairs apart (and without an intact bond) that touched at the last step lose
-            // their history.
-            let apart = valid & !touch & !intact;
+            // Pairs apart that touched at the last step lose their history.
             let mut was = 0u32;
             for (l, &q) in kk.iter().enumerate() {
                 // SAFETY: pair q belongs to this task only.
                 was |= u32::from(unsafe { *self.active.at(q) } != 0) << l;
             }
-            let reset = apart & was;
+            let reset = valid & !touch & was;
             if reset != 0 {
                 for (l, &q) in kk.iter().enumerate() {
                     if reset >> l & 1 != 0 {
@@ -1727,47 +1707,22 @@ impl PairPass<'_> {
                     }
                 }
             }
-            let (np0, nbd0) = (np, nbd);
             for (l, &q) in kk.iter().enumerate() {
                 plain[np] = q as u32;
-                np += (touching_plain >> l & 1) as usize;
-                bonded[nbd] = q as u32;
-                nbd += (intact >> l & 1) as usize;
+                np += (touch >> l & 1) as usize;
             }
-            let plain_full = np >= LANE_W;
-            let bonded_full = nbd >= LANE_W;
-            if plain_full || bonded_full {
-                // A group goes as soon as it fills; two that fill in these four pairs go in
-                // the order they filled.
-                let plain_first = !bonded_full
-                    || (plain_full
-                        && nth(touching_plain, LANE_W - 1 - np0) < nth(intact, LANE_W - 1 - nbd0));
-                macro_rules! flush {
-                    ($buf:ident, $cnt:ident, $bonded:expr) => {{
-                        let g = [$buf[0], $buf[1], $buf[2], $buf[3]];
-                        self.group_lanes(&g, $bonded, out);
-                        // What is left past the group (at most three) moves to the front.
-                        for q in 0..LANE_W {
-                            $buf[q] = $buf[q + LANE_W];
-                        }
-                        $cnt -= LANE_W;
-                    }};
+            if np >= LANE_W {
+                let g = [plain[0], plain[1], plain[2], plain[3]];
+                self.group_lanes(&g, false, out);
+                // What is left past the group (at most three) moves to the front.
+                for q in 0..LANE_W {
+                    plain[q] = plain[q + LANE_W];
                 }
-                if plain_first {
-                    flush!(plain, np, false);
-                    if bonded_full {
-                        flush!(bonded, nbd, true);
-                    }
-                } else {
-                    flush!(bonded, nbd, true);
-                    if plain_full {
-                        flush!(plain, np, false);
-                    }
-                }
+                np -= LANE_W;
             }
             k += n;
         }
-        for &k in plain[..np].iter().chain(&bonded[..nbd]) {
+        for &k in &plain[..np] {
             self.scalar_pair::<false>(k as usize, out);
         }
     }
@@ -1792,7 +1747,7 @@ impl PairPass<'_> {
             return out;
         }
         #[cfg(target_arch = "x86_64")]
-        if LANES {
+        if LANES && !self.has_bonds {
             self.screen_lanes(p0, p1, &mut out);
             return out;
         }
