@@ -369,8 +369,9 @@ fn energy_balance_over_a_tool_run() {
     );
 }
 
-/// One bonded-bed run cut by a moving box mesh; returns (hash, breaks, rebuilds, balls).
-fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize) {
+/// One bonded-bed run cut by a moving box mesh; returns (hash, breaks, rebuilds, balls, the
+/// most balls touching the blade at once).
+fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize, u32) {
     let mut rng = Rng(21);
     let r = 0.005;
     // 21 x 20 x 5 = 2100 balls, exactly touching on a cubic lattice.
@@ -424,13 +425,23 @@ fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize) {
         shear: 2e4,
         radius_mult: 0.5,
     });
-    w.run(steps).unwrap();
-    (w.state_hash(), w.breaks.len(), w.rebuilds, w.balls.len())
+    let mut blade_contacts = 0;
+    for _ in 0..steps {
+        w.step().unwrap();
+        blade_contacts = blade_contacts.max(w.part_loads[1].iter().map(|l| l.contacts).sum());
+    }
+    (
+        w.state_hash(),
+        w.breaks.len(),
+        w.rebuilds,
+        w.balls.len(),
+        blade_contacts,
+    )
 }
 
 /// Bitwise determinism: the full-state hash of a 2100-ball bonded bed cut by a moving box
-/// mesh over 2000 steps (bonds breaking, many neighbour rebuilds) is the same on 1, 2 and 3
-/// threads (exact equality).
+/// mesh over 2000 steps (the blade in the bed, bonds breaking, many neighbour rebuilds) is the
+/// same on 1, 2 and 3 threads (exact equality).
 #[test]
 fn state_hash_same_on_1_2_3_threads() {
     let steps = 2000;
@@ -443,17 +454,23 @@ fn state_hash_same_on_1_2_3_threads() {
         let t0 = std::time::Instant::now();
         let res = pool.install(|| bonded_cut_run(steps));
         println!(
-            "{threads} threads: hash {:016x}, {} breaks, {} rebuilds, {} balls, {:.2} s",
+            "{threads} threads: hash {:016x}, {} breaks, {} rebuilds, {} balls, up to {} on \
+             the blade, {:.2} s",
             res.0,
             res.1,
             res.2,
             res.3,
+            res.4,
             t0.elapsed().as_secs_f64()
         );
         results.push(res);
     }
-    let (h1, breaks, rebuilds, n) = results[0];
+    let (h1, breaks, rebuilds, n, blade) = results[0];
     assert!(n >= 2000, "{n} balls");
+    assert!(
+        blade >= 10,
+        "the blade touched at most {blade} balls at once"
+    );
     assert!(breaks > 0, "no bond broke");
     assert!(rebuilds >= 6, "only {rebuilds} neighbour builds");
     for (k, r) in results.iter().enumerate() {
@@ -493,6 +510,54 @@ fn benchmark_bed_kinetic_energy_matches_liggghts() {
     assert!(
         e1000.abs() <= 0.04,
         "KE after 1000 steps {ke1000:.4e} J vs 1.42e-4 J"
+    );
+}
+
+/// `soilbin bench` itself, as a user runs it on the canonical bed: it prints the contact law
+/// it ran, the step-0 contact count (the benchmark's 49,350, within 1%), the final kinetic
+/// energy (after 200 steps within 2% of the LIGGGHTS reference 2.32e-3 J) and, as its last
+/// line, `particle_steps_per_s=` with a positive number; `--bonded` reports its bonds.
+#[test]
+fn the_bench_command_prints_the_law_the_contacts_the_energy_and_the_speed_last() {
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/bed.data");
+    let bench = |extra: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_soilbin"))
+            .args(["bench", "--data", data.to_str().unwrap(), "--threads", "2"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let value = |text: &str, key: &str| -> f64 {
+        let at = text
+            .find(&format!("{key}="))
+            .unwrap_or_else(|| panic!("no {key}= in:\n{text}"));
+        let rest = &text[at + key.len() + 1..];
+        let end = rest.find(|c: char| c.is_whitespace()).unwrap_or(rest.len());
+        rest[..end].parse().unwrap()
+    };
+    let out = bench(&["--steps", "200"]);
+    assert!(
+        out.starts_with("law: linear spring") && out.contains("Coulomb mu 0.5"),
+        "{out}"
+    );
+    let contacts = value(&out, "step0_ball_ball_contacts");
+    assert!((contacts / 49_350.0 - 1.0).abs() <= 0.01, "{out}");
+    let ke = value(&out, "kinetic_energy_j");
+    assert!((ke / 2.32e-3 - 1.0).abs() <= 0.02, "{out}");
+    let last = out.lines().last().unwrap();
+    assert!(last.starts_with("particle_steps_per_s="), "{out}");
+    assert!(value(last, "particle_steps_per_s") > 0.0, "{out}");
+    let bonded = bench(&["--steps", "20", "--bonded"]);
+    assert!(value(&bonded, "bonds") > 40_000.0, "{bonded}");
+    assert!(
+        bonded
+            .lines()
+            .last()
+            .unwrap()
+            .starts_with("particle_steps_per_s="),
+        "{bonded}"
     );
 }
 

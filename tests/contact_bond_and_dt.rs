@@ -128,3 +128,65 @@ fn auto_step_includes_the_dashpot_factor() {
     let want = 0.8 * f * t_rot;
     assert!((w.dt_info.dt - want).abs() <= 1e-12 * want);
 }
+
+/// The automatic step counts a ball's bonds and its rolling spring beside its contacts
+/// (physics.md: k_t = sum K^n + kn_bar A, k_r = sum K^s R^2 + kn_bar I + ks_bar J + the
+/// rolling stiffness K^s R_e^2): two touching balls, bonded with R_bar = R, at three settings;
+/// the critical estimate min(sqrt(m / k_t), sqrt(I / k_r)) and the term that set it, to 1e-12.
+#[test]
+fn the_automatic_step_counts_the_bond_and_rolling_stiffness() {
+    use std::f64::consts::PI;
+    let (a, i_bar, j_bar) = (PI * R * R, 0.25 * PI * R.powi(4), 0.5 * PI * R.powi(4));
+    let (kn, ks) = (0.5 * KN, 0.5 * KN); // one contact, series springs
+    // (bond kn_bar, ks_bar [Pa/m] or none, rolling mu, expected k_t, k_r, term)
+    let cases = [
+        (
+            Some((1e8, 5e7)),
+            0.0,
+            kn + 1e8 * a,
+            ks * R * R + 1e8 * i_bar + 5e7 * j_bar,
+            "rotation",
+        ),
+        (
+            Some((1e9, 0.0)),
+            0.0,
+            kn + 1e9 * a,
+            ks * R * R + 1e9 * i_bar,
+            "translation",
+        ),
+        (
+            None,
+            0.1,
+            kn,
+            ks * R * R + ks * (0.5 * R).powi(2),
+            "rotation",
+        ),
+    ];
+    for (case, (bond, rolling_mu, kt, kr, term)) in cases.into_iter().enumerate() {
+        let mut w = pair_world(-1e-5);
+        w.params.time_step = TimeStep::Auto { safety: 0.8 };
+        w.params.law.rolling_mu = rolling_mu;
+        if let Some((kn_bar, ks_bar)) = bond {
+            w.install_parallel_bonds(1e-4, |_| BondProps {
+                kn: kn_bar,
+                ks: ks_bar,
+                tensile: 1e12,
+                shear: 1e12,
+                radius_mult: 1.0,
+            });
+            assert_eq!(w.bonds.len(), 1);
+        }
+        w.prime();
+        let m = w.balls.mat[0].mass;
+        let (t_trans, t_rot) = ((m / kt).sqrt(), (0.4 * m * R * R / kr).sqrt());
+        let want = t_trans.min(t_rot);
+        let info = w.dt_info;
+        assert!(
+            (info.critical_dt - want).abs() <= 1e-12 * want,
+            "case {case}: critical step {} s where the stiffness sums give {want} s",
+            info.critical_dt
+        );
+        assert_eq!(info.term.as_str(), term, "case {case}");
+        assert!((info.dt - 0.8 * want).abs() <= 1e-12 * want, "case {case}");
+    }
+}

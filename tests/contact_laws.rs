@@ -706,3 +706,48 @@ fn auto_dt_counts_ball_wall_contacts_present_at_start() {
         "first step dt {dt1} s, expected {expected} s (ball-wall contact not counted?)"
     );
 }
+
+/// The dashpot given as an absolute coefficient c [N s/m] (as LIGGGHTS and LAMMPS inputs give
+/// it) rather than as a ratio: the unequal pair of the ratio tests with c = 2 beta
+/// sqrt(m_eff K) worked out by hand rebounds as the closed form at that beta says, in both
+/// modes. Tolerance 0.5 %.
+fn check_absolute_dashpot_pair(beta: f64, mode: DashpotMode) {
+    let expected = match mode {
+        DashpotMode::Full => e_full(beta),
+        DashpotMode::NoTension => e_no_tension(beta),
+    };
+    let (ra, ka, rb, kb, rho_b) = (0.01, 1e4, 0.014, 3e4, 1500.0);
+    let ma = CL_RHO * 4.0 / 3.0 * PI * ra * ra * ra;
+    let mb = rho_b * 4.0 / 3.0 * PI * rb * rb * rb;
+    let m_eff = ma * mb / (ma + mb);
+    let k = ka * kb / (ka + kb);
+    let law = ContactLaw {
+        dashpot: Dashpot::Absolute {
+            cn: 2.0 * beta * (m_eff * k).sqrt(),
+            cs: 0.0,
+        },
+        mode,
+        rolling_mu: 0.0,
+    };
+    let (imp, _, p0, p1) = ball_ball_impact(ra, ka, rb, kb, rho_b, 0.4, law, None, 2000.0);
+    assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
+    let e = imp.v_out / imp.v_in;
+    eprintln!("absolute dashpot (beta {beta}) {mode:?}: e = {e:.5}, expected {expected:.5}");
+    assert!(
+        cl_rel(e, expected) < TOL,
+        "absolute dashpot (beta {beta}) {mode:?}: e = {e}, expected {expected}"
+    );
+    assert!((p1 - p0).length() < 1e-12, "momentum {p0} -> {p1}");
+}
+
+#[test]
+fn restitution_absolute_dashpot_full_unequal_balls() {
+    // e = exp(-pi b / sqrt(1 - b^2)) at b = c / (2 sqrt(m_eff K)) = 0.3: 0.372.
+    check_absolute_dashpot_pair(0.3, DashpotMode::Full);
+}
+
+#[test]
+fn restitution_absolute_dashpot_no_tension_unequal_balls() {
+    // e = exp(-b (pi - 2 asin b) / sqrt(1 - b^2)) at b = 0.3.
+    check_absolute_dashpot_pair(0.3, DashpotMode::NoTension);
+}

@@ -354,7 +354,7 @@ fn adhesive(c_a: f64, rupture_gap: f64) -> ToolMaterial {
 
 #[test]
 fn adhesion_pull_off_force_equals_c_a_pi_r_squared() {
-    // Tolerance 1 %: a ball stuck to a plate (plane z = 0, normal +z) is pulled off by a body
+    // Tolerance 0.5 %: a ball stuck to a plate (plane z = 0, normal +z) is pulled off by a body
     // force ramped slowly from 0 to 2 F_a over 2 s (gravity along +z, away from the plate).
     // The pull-off force (body force when the overlap first reaches zero) and the largest
     // tensile load on the plate both equal F_a = c_a pi R^2.
@@ -383,11 +383,11 @@ fn adhesion_pull_off_force_equals_c_a_pi_r_squared() {
         "adhesion: pull-off {pull_off:.5} N, max plate tension {max_tension:.5} N, F_a {f_a:.5} N"
     );
     assert!(
-        cl_rel(pull_off, f_a) < 0.01,
+        cl_rel(pull_off, f_a) < 0.005,
         "pull-off {pull_off} N, F_a {f_a} N"
     );
     assert!(
-        cl_rel(max_tension, f_a) < 0.01,
+        cl_rel(max_tension, f_a) < 0.005,
         "max tension {max_tension} N, F_a {f_a} N"
     );
     // Past the rupture gap the plate lets go.

@@ -1028,3 +1028,128 @@ fn many_large_triangles_do_not_overflow_the_mesh_grid() {
     mesh.closest(DVec3::new(0.6, 0.4, 0.0), 0.5, &cands, &mut ps);
     assert!(ps.len >= 1, "the triangle is found");
 }
+
+/// A ball held against a fixed finite cylinder (radius 0.05 m, length 0.2 m along z) on its
+/// side, on an end face and on the rim between them feels the linear contact of physics.md:
+/// F = K^n U along the outward normal of the closest surface point (radial, axial, and from
+/// the rim circle through the centre), U = R - distance, K^n the series stiffness; the force on
+/// the tool is its opposite. Gravity off and the ball at rest, so one step's force is the spring
+/// alone. 1e-9 relative.
+#[test]
+fn a_ball_on_a_finite_cylinder_feels_the_linear_contact_on_its_side_end_and_rim() {
+    let (rc, len, r, kn_ball, kn_tool) = (0.05, 0.2, 0.01, 1e5, 1e7);
+    let u = 1e-4;
+    let rim_dir = DVec3::new(1.0, 0.0, 1.0).normalize();
+    // (ball centre, outward normal at the closest point)
+    let cases = [
+        (DVec3::new(rc + r - u, 0.0, 0.1), DVec3::X),
+        (DVec3::new(0.01, 0.02, len + r - u), DVec3::Z),
+        (DVec3::new(0.0, 0.0, -(r - u)), -DVec3::Z),
+        (DVec3::new(rc, 0.0, len) + rim_dir * (r - u), rim_dir),
+    ];
+    let k = series(kn_ball, kn_tool);
+    for (case, (centre, n)) in cases.iter().enumerate() {
+        let params = SimParams {
+            gravity: DVec3::ZERO,
+            // So short that the ball moves by ~1e-16 m in the step: the overlap stays U.
+            time_step: TimeStep::Fixed(1e-8),
+            ..SimParams::default()
+        };
+        let ball = BallSpec::new(*centre, r, 2650.0, kn_ball, kn_ball, 0.5);
+        let cyl = tool(
+            "cylinder",
+            vec![part(
+                "body",
+                Shape::Revolved(Revolved::cylinder(DVec3::ZERO, DVec3::Z, rc, len)),
+                kn_tool,
+                kn_tool,
+                0.5,
+            )],
+            Motion::fixed(),
+        );
+        let mut w = World::new(params, &[ball], vec![cyl], None).unwrap();
+        w.step().unwrap();
+        let load = w.part_loads[0][0];
+        let want = -*n * (k * u);
+        assert_eq!(load.contacts, 1, "case {case}: contacts");
+        assert!(
+            rel(load.force, want, want.length()) <= 1e-9,
+            "case {case}: force on the tool {} where the linear contact gives {want}",
+            load.force
+        );
+        assert!(
+            rel(w.balls.force[0], -want, want.length()) <= 1e-9,
+            "case {case}: force on the ball {}",
+            w.balls.force[0]
+        );
+    }
+}
+
+/// The tool candidates are rebuilt when a tool's surface has moved by the skin, even while no
+/// ball moves: a floor mesh rises at 0.5 m/s toward a ball at rest (gravity off) from ten skins
+/// below it. The ball first feels it at the first step at which the floor has closed the gap
+/// (overlap between 0 and v dt), with the linear contact's K^n U (1e-9 relative); on the way
+/// the candidates were rebuilt at least once per skin travelled, the ball-ball lists never.
+#[test]
+fn a_moving_tool_is_found_by_rebuilding_its_candidates_while_the_balls_rest() {
+    let (r, kn, v, dt) = (0.01, 1e4, 0.5, 1e-5);
+    let params = SimParams {
+        gravity: DVec3::ZERO,
+        time_step: TimeStep::Fixed(dt),
+        ..SimParams::default()
+    };
+    let gap = 10.0 * params.skin;
+    let (mut verts, tris) = irregular_floor(4, 0.025, 3, &[]);
+    for p in &mut verts {
+        p.z = -gap;
+    }
+    let ball = BallSpec::new(DVec3::new(0.05, 0.05, r), r, RHO, kn, kn, 0.5);
+    let floor = tool(
+        "floor",
+        vec![part(
+            "floor",
+            Shape::Mesh(TriMesh::new(verts, tris, 0.02)),
+            TOOL_K,
+            TOOL_K,
+            0.5,
+        )],
+        Motion::translation(DVec3::new(0.0, 0.0, v)),
+    );
+    let mut w = World::new(params, &[ball], vec![floor], None).unwrap();
+    w.prime();
+    let builds0 = w.rebuilds;
+    let mut first = None;
+    for _ in 0..4000 {
+        w.step().unwrap();
+        if w.balls.force[0].z > 0.0 {
+            first = Some((w.time, w.balls.force[0].z));
+            break;
+        }
+        assert_eq!(
+            w.balls.pos[0],
+            DVec3::new(0.05, 0.05, r),
+            "the ball moved untouched"
+        );
+    }
+    let (t, f) = first.expect("the rising floor never touched the ball");
+    let overlap = v * t - gap;
+    assert!(
+        overlap > 0.0 && overlap <= v * dt * (1.0 + 1e-9),
+        "first contact at t = {t} s with overlap {overlap} m (one step closes {} m)",
+        v * dt
+    );
+    let want = series(kn, TOOL_K) * overlap;
+    assert!(
+        (f - want).abs() <= 1e-9 * want,
+        "force {f} N where K^n U = {want} N"
+    );
+    assert!(
+        w.tool_rebuilds >= 9,
+        "{} candidate builds over ten skins of travel",
+        w.tool_rebuilds
+    );
+    assert_eq!(
+        w.rebuilds, builds0,
+        "the resting balls needed no pair-list build"
+    );
+}

@@ -77,3 +77,100 @@ fn turntable_drags_a_ball_with_its_surface_velocity_and_feels_the_moment() {
         "table force {f:?}"
     );
 }
+
+/// A table that translates and turns at once (translation u along x, rotation omega about the
+/// vertical through a pivot that moves with it): a ball resting on it slides toward the
+/// table's surface velocity u + omega x (x - pivot(t)) at the contact point, relative to the
+/// ball's own contact-point velocity (spin included), with the sliding friction mu F_n; and
+/// the table's moment is taken about its reference point, which moves and turns with it.
+///
+/// Checks: the ball's change of velocity over 1000 steps against the sum of mu g dt along the
+/// closed-form slip direction at each step (1e-4 relative: the sum tracks the
+/// step's own leapfrog velocities); the horizontal force on the table equal
+/// to mu times its normal force at every step (1e-9 relative); its moment equal to
+/// (x_c - ref(t)) x F with ref(t) = pivot0 + u t + R_z(omega t) (ref0 - pivot0) (1e-6
+/// relative, the contact point being half an overlap inside the ball).
+#[test]
+fn a_translating_turntable_drags_a_ball_along_its_surface_velocity_about_a_moving_pivot() {
+    let (r, mu, g, omega, x0): (f64, f64, f64, f64, f64) = (0.01, 0.4, 9.81, 2.0, 0.2);
+    let u = DVec3::new(0.3, 0.0, 0.0);
+    let (pivot0, ref0) = (DVec3::new(0.05, -0.02, 0.0), DVec3::new(-0.1, 0.05, 0.0));
+    let dt = 2e-6;
+    let params = SimParams {
+        gravity: DVec3::new(0.0, 0.0, -g),
+        time_step: TimeStep::Fixed(dt),
+        ..SimParams::default()
+    };
+    let kn = 1e6;
+    let m = 2650.0 * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+    let ball = BallSpec::new(
+        DVec3::new(x0, 0.0, r - m * g / (0.5 * kn)),
+        r,
+        2650.0,
+        kn,
+        kn,
+        mu,
+    );
+    let table = Tool {
+        name: "table".into(),
+        parts: vec![ToolPart {
+            name: "top".into(),
+            shape: Shape::Plane(Plane::new(DVec3::ZERO, DVec3::Z)),
+            material: ToolMaterial::new(kn, kn, mu),
+        }],
+        motion: Motion {
+            velocity: u,
+            angular_velocity: DVec3::new(0.0, 0.0, omega),
+            pivot: pivot0,
+            ..Motion::fixed()
+        },
+        reference: ref0,
+    };
+    let mut w = World::new(params, &[ball], vec![table], None).unwrap();
+    w.run(200).unwrap();
+    let v0 = w.balls.vel[0];
+    let mut dv_want = DVec3::ZERO;
+    for _ in 0..1000 {
+        // The slip direction at the start of the step: the surface velocity at the contact
+        // point minus the ball's contact-point velocity.
+        let (x, v, w_b, t) = (w.balls.pos[0], w.balls.vel[0], w.balls.omega[0], w.time);
+        let lever = r - 0.5 * (r - x.z);
+        let xc = x - DVec3::Z * lever;
+        let pivot = pivot0 + u * t;
+        let surface = u + DVec3::new(0.0, 0.0, omega).cross(xc - pivot);
+        let ball_point = v + w_b.cross(-DVec3::Z * lever);
+        let slip = (surface - ball_point) * DVec3::new(1.0, 1.0, 0.0);
+        dv_want += slip.normalize() * (mu * g * dt);
+        w.step().unwrap();
+
+        let load = w.part_loads[0][0];
+        let f_h = (load.force * DVec3::new(1.0, 1.0, 0.0)).length();
+        let f_n = -load.force.z;
+        assert!(
+            (f_h - mu * f_n).abs() <= 1e-9 * mu * f_n,
+            "horizontal force {f_h} N against mu F_n = {} N",
+            mu * f_n
+        );
+        let t = w.time;
+        let x = w.balls.pos[0];
+        let xc = x - DVec3::Z * (r - 0.5 * (r - x.z));
+        let (s, c) = (omega * t).sin_cos();
+        let d = ref0 - pivot0;
+        let reference = pivot0 + u * t + DVec3::new(c * d.x - s * d.y, s * d.x + c * d.y, d.z);
+        let want = (xc - reference).cross(load.force);
+        assert!(
+            (load.torque - want).length() <= 1e-6 * want.length(),
+            "moment {} about the moving reference where (x_c - ref) x F = {want}",
+            load.torque
+        );
+    }
+    let dv = w.balls.vel[0] - v0;
+    println!(
+        "change of velocity {dv}, closed form {dv_want}: {:.2e} relative",
+        (dv - dv_want).length() / dv_want.length()
+    );
+    assert!(
+        (dv - dv_want).length() <= 1e-4 * dv_want.length(),
+        "change of velocity {dv} where sliding toward the surface velocity gives {dv_want}"
+    );
+}
