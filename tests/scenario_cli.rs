@@ -931,3 +931,38 @@ fn command_line_values_out_of_range_are_refused_not_clamped() {
         assert!(err.contains(flag), "{args:?}: wanted {flag} in: {err}");
     }
 }
+
+/// A cone run writes the cone index where the result contract names it, at the top level (a
+/// list of {depth_m, kpa} at 25 mm steps of base depth, and the full series), the same as the
+/// summary's copies, and the document passes the result schema. The study's cone scenario made
+/// tiny: about 160 balls of 8-12 mm, the cone pushed 50 mm at 0.1 m/s.
+#[test]
+fn a_cone_run_writes_the_cone_index_at_the_top_level_as_the_contract_names_it() {
+    let mut sc: Value =
+        serde_json::from_str(include_str!("../examples/study-cone.json")).expect("example");
+    sc["soil"]["packing"]["radius_m"] = json!({"min": 0.008, "max": 0.012});
+    sc["soil"]["packing"]["depth_m"] = json!(0.1);
+    sc["container"]["hi_m"] = json!([0.12, 0.12, 0.3]);
+    let cone = &mut sc["tools"][0]["preset"]["cone"];
+    cone["depth_m"] = json!(0.05);
+    cone["push_speed_m_s"] = json!(0.1);
+    cone["shaft_length_m"] = json!(0.1);
+    let dir = tmp("cone");
+    let (code, doc, _) = run_cli(&sc, &dir, 2);
+    assert_eq!(code, 0, "exit code");
+    let errors = result_schema::result_schema_errors(&doc);
+    assert!(errors.is_empty(), "{errors:?}");
+    let steps = doc["cone_index"].as_array().expect("a top-level cone_index list");
+    let depths: Vec<f64> = steps.iter().map(|s| s["depth_m"].as_f64().unwrap()).collect();
+    assert!(!depths.is_empty(), "{doc}");
+    for (k, d) in depths.iter().enumerate() {
+        assert!(
+            (d - 0.025 * (k + 1) as f64).abs() < 1e-9,
+            "readings at 25 mm steps: {depths:?}"
+        );
+        assert!(steps[k]["kpa"].as_f64().unwrap() >= 0.0);
+    }
+    assert_eq!(doc["cone_index"], doc["summary"]["cone_index"]);
+    assert!(!doc["cone_index_series"].as_array().unwrap().is_empty());
+    assert_eq!(doc["cone_index_series"], doc["summary"]["cone_index_series"]);
+}

@@ -565,6 +565,8 @@ impl World {
                 };
                 stiff[i].kt += kn;
                 stiff[j].kt += kn;
+                // The lever taken as the radius, at least the contact's lever R - U / 2: a
+                // rotational stiffness no smaller than with the lever, so a step no longer.
                 stiff[i].kr += ks * ri * ri + kr_roll;
                 stiff[j].kr += ks * rj * rj + kr_roll;
                 if let Dashpot::Absolute { cn, cs } = law.dashpot {

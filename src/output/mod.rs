@@ -225,7 +225,7 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
             arr.push(json!(wmsg));
         }
     }
-    json!({
+    let mut doc = json!({
         "schema_version": RESULT_SCHEMA_VERSION,
         "status": status,
         "reason": reason,
@@ -240,7 +240,15 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
             "state_hash": format!("{:016x}", w.state_hash()),
             "scenario": prov.scenario,
         },
-    })
+    });
+    // A cone's readings also at the top level, where the result contract names them (the
+    // summary keeps its copies for readers that look there).
+    for key in ["cone_index", "cone_index_series"] {
+        if let Some(v) = doc["summary"].get(key).cloned() {
+            doc[key] = v;
+        }
+    }
+    doc
 }
 
 /// The analytical draft beside the DEM result (Reece's wedge with the Godwin-Spoor width and
