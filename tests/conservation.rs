@@ -370,7 +370,7 @@ fn energy_balance_over_a_tool_run() {
 }
 
 /// One bonded-bed run cut by a moving box mesh; returns (hash, breaks, rebuilds, balls, the
-/// most balls touching the blade at once).
+/// most contacts on the blade at once).
 fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize, u32) {
     let mut rng = Rng(21);
     let r = 0.005;
@@ -454,8 +454,8 @@ fn state_hash_same_on_1_2_3_threads() {
         let t0 = std::time::Instant::now();
         let res = pool.install(|| bonded_cut_run(steps));
         println!(
-            "{threads} threads: hash {:016x}, {} breaks, {} rebuilds, {} balls, up to {} on \
-             the blade, {:.2} s",
+            "{threads} threads: hash {:016x}, {} breaks, {} rebuilds, {} balls, up to {} \
+             contacts on the blade, {:.2} s",
             res.0,
             res.1,
             res.2,
@@ -514,7 +514,7 @@ fn benchmark_bed_kinetic_energy_matches_liggghts() {
 }
 
 /// `soilbin bench` itself, as a user runs it on the canonical bed: it prints the contact law
-/// it ran, the step-0 contact count (the benchmark's 49,350, within 1%), the final kinetic
+/// it ran, the step-0 contact count (the benchmark's 49,350, exactly), the final kinetic
 /// energy (after 200 steps within 2% of the LIGGGHTS reference 2.32e-3 J) and, as its last
 /// line, `particle_steps_per_s=` with a positive number; `--bonded` reports its bonds.
 #[test]
@@ -542,8 +542,7 @@ fn the_bench_command_prints_the_law_the_contacts_the_energy_and_the_speed_last()
         out.starts_with("law: linear spring") && out.contains("Coulomb mu 0.5"),
         "{out}"
     );
-    let contacts = value(&out, "step0_ball_ball_contacts");
-    assert!((contacts / 49_350.0 - 1.0).abs() <= 0.01, "{out}");
+    assert_eq!(value(&out, "step0_ball_ball_contacts"), 49_350.0, "{out}");
     let ke = value(&out, "kinetic_energy_j");
     assert!((ke / 2.32e-3 - 1.0).abs() <= 0.02, "{out}");
     let last = out.lines().last().unwrap();
@@ -737,5 +736,30 @@ fn a_bonded_bed_without_simd_lanes_gets_the_same_state_bit_for_bit() {
         general.state_hash(),
         lanes.state_hash(),
         "the general pair path departs from the lanes"
+    );
+}
+
+/// The four-lane screen (a world without bonds on a processor with AVX2) and the general
+/// screen fill the same groups in the same order: the canonical bed, unbonded, 300 steps,
+/// gives the same state either way. (On a processor without the lanes both runs take the
+/// general path and the test says nothing more than the pinned hashes.)
+#[test]
+fn an_unbonded_bed_without_simd_lanes_gets_the_same_state_bit_for_bit() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/bed.data");
+    let sc = soilbin::cli::bench_scenario(&path, 300, false);
+    let built = soilbin::scenario::build_world(&sc, std::path::Path::new("."))
+        .expect("bench scenario builds");
+    let mut lanes = built.world;
+    assert!(lanes.bonds.is_empty());
+    let mut general = lanes.clone();
+    general.set_simd_lanes(false);
+    for w in [&mut lanes, &mut general] {
+        w.prime();
+        w.run(300).unwrap();
+    }
+    assert_eq!(
+        general.state_hash(),
+        lanes.state_hash(),
+        "the general screen departs from the four-lane one"
     );
 }

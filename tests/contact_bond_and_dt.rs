@@ -130,9 +130,11 @@ fn auto_step_includes_the_dashpot_factor() {
 }
 
 /// The automatic step counts a ball's bonds and its rolling spring beside its contacts
-/// (physics.md: k_t = sum K^n + kn_bar A, k_r = sum K^s R^2 + kn_bar I + ks_bar J + the
-/// rolling stiffness K^s R_e^2): two touching balls, bonded with R_bar = R, at three settings;
-/// the critical estimate min(sqrt(m / k_t), sqrt(I / k_r)) and the term that set it, to 1e-12.
+/// (physics.md: k_t = sum K^n + kn_bar A, k_r = sum K^s l^2 + kn_bar I + ks_bar J + the
+/// rolling stiffness K^s R_e^2, with the engine's lever l taken as the radius R, which can
+/// only shorten the step): two touching balls, bonded with R_bar = R at two settings and
+/// unbonded with rolling resistance at a third; the critical estimate
+/// min(sqrt(m / k_t), sqrt(I / k_r)) and the term that set it, to 1e-12.
 #[test]
 fn the_automatic_step_counts_the_bond_and_rolling_stiffness() {
     use std::f64::consts::PI;

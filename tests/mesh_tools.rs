@@ -1051,8 +1051,9 @@ fn a_ball_on_a_finite_cylinder_feels_the_linear_contact_on_its_side_end_and_rim(
     for (case, (centre, n)) in cases.iter().enumerate() {
         let params = SimParams {
             gravity: DVec3::ZERO,
-            // So short that the ball moves by ~1e-16 m in the step: the overlap stays U.
-            time_step: TimeStep::Fixed(1e-8),
+            // So short that the ball moves by ~5e-18 m in the step (a = K^n U / m ~ 900
+            // m/s^2): the overlap stays U to 1e-13.
+            time_step: TimeStep::Fixed(1e-10),
             ..SimParams::default()
         };
         let ball = BallSpec::new(*centre, r, 2650.0, kn_ball, kn_ball, 0.5);
@@ -1098,7 +1099,8 @@ fn a_moving_tool_is_found_by_rebuilding_its_candidates_while_the_balls_rest() {
         time_step: TimeStep::Fixed(dt),
         ..SimParams::default()
     };
-    let gap = 10.0 * params.skin;
+    // Ten skins and half a step: the floor does not close the gap on a step boundary.
+    let gap = 10.0 * params.skin + 0.5 * v * dt;
     let (mut verts, tris) = irregular_floor(4, 0.025, 3, &[]);
     for p in &mut verts {
         p.z = -gap;
@@ -1134,7 +1136,7 @@ fn a_moving_tool_is_found_by_rebuilding_its_candidates_while_the_balls_rest() {
     let (t, f) = first.expect("the rising floor never touched the ball");
     let overlap = v * t - gap;
     assert!(
-        overlap > 0.0 && overlap <= v * dt * (1.0 + 1e-9),
+        overlap > 0.0 && overlap <= v * dt,
         "first contact at t = {t} s with overlap {overlap} m (one step closes {} m)",
         v * dt
     );

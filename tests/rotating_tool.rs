@@ -88,8 +88,9 @@ fn turntable_drags_a_ball_with_its_surface_velocity_and_feels_the_moment() {
 /// closed-form slip direction at each step (1e-4 relative: the sum tracks the
 /// step's own leapfrog velocities); the horizontal force on the table equal
 /// to mu times its normal force at every step (1e-9 relative); its moment equal to
-/// (x_c - ref(t)) x F with ref(t) = pivot0 + u t + R_z(omega t) (ref0 - pivot0) (1e-6
-/// relative, the contact point being half an overlap inside the ball).
+/// (x_c - ref(t)) x F with x_c half an overlap inside the ball and ref(t) = pivot0 + u t +
+/// R_z(omega t) (ref0 - pivot0), at the step's new time (1e-10 relative: a pose a step old,
+/// or the radius for the lever, is off by 3e-6 and 1.4e-7).
 #[test]
 fn a_translating_turntable_drags_a_ball_along_its_surface_velocity_about_a_moving_pivot() {
     let (r, mu, g, omega, x0): (f64, f64, f64, f64, f64) = (0.01, 0.4, 9.81, 2.0, 0.2);
@@ -159,7 +160,7 @@ fn a_translating_turntable_drags_a_ball_along_its_surface_velocity_about_a_movin
         let reference = pivot0 + u * t + DVec3::new(c * d.x - s * d.y, s * d.x + c * d.y, d.z);
         let want = (xc - reference).cross(load.force);
         assert!(
-            (load.torque - want).length() <= 1e-6 * want.length(),
+            (load.torque - want).length() <= 1e-10 * want.length(),
             "moment {} about the moving reference where (x_c - ref) x F = {want}",
             load.torque
         );

@@ -952,8 +952,13 @@ fn a_cone_run_writes_the_cone_index_at_the_top_level_as_the_contract_names_it() 
     assert_eq!(code, 0, "exit code");
     let errors = result_schema::result_schema_errors(&doc);
     assert!(errors.is_empty(), "{errors:?}");
-    let steps = doc["cone_index"].as_array().expect("a top-level cone_index list");
-    let depths: Vec<f64> = steps.iter().map(|s| s["depth_m"].as_f64().unwrap()).collect();
+    let steps = doc["cone_index"]
+        .as_array()
+        .expect("a top-level cone_index list");
+    let depths: Vec<f64> = steps
+        .iter()
+        .map(|s| s["depth_m"].as_f64().unwrap())
+        .collect();
     assert!(!depths.is_empty(), "{doc}");
     for (k, d) in depths.iter().enumerate() {
         assert!(
@@ -964,5 +969,8 @@ fn a_cone_run_writes_the_cone_index_at_the_top_level_as_the_contract_names_it() 
     }
     assert_eq!(doc["cone_index"], doc["summary"]["cone_index"]);
     assert!(!doc["cone_index_series"].as_array().unwrap().is_empty());
-    assert_eq!(doc["cone_index_series"], doc["summary"]["cone_index_series"]);
+    assert_eq!(
+        doc["cone_index_series"],
+        doc["summary"]["cone_index_series"]
+    );
 }
