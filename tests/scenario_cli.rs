@@ -974,3 +974,31 @@ fn a_cone_run_writes_the_cone_index_at_the_top_level_as_the_contract_names_it() 
         doc["summary"]["cone_index_series"]
     );
 }
+
+/// A bed that is not generated (here a box lattice) has no cache key; its provenance names it
+/// by a hash of its starting balls: the same scenario gives the same `bed_hash`, a lattice of
+/// other radii another one.
+#[test]
+fn a_bed_that_is_not_generated_is_named_by_a_hash_of_its_balls() {
+    let mut v = small_blade();
+    v["settle"]["max_s"] = json!(0.01);
+    v["run"]["duration_s"] = json!(0.005);
+    let mut other = v.clone();
+    other["soil"]["packing"]["radius_m"]["min"] = json!(0.0052);
+    let hashes: Vec<String> = [&v, &v, &other]
+        .iter()
+        .enumerate()
+        .map(|(k, sc)| {
+            let (code, doc, _) = run_cli(sc, &tmp(&format!("bedhash{k}")), 1);
+            assert_eq!(code, 0);
+            let h = doc["provenance"]["bed_hash"].as_str().expect("a bed hash");
+            assert!(
+                h.len() == 16 && h.chars().all(|c| c.is_ascii_hexdigit()),
+                "{h}"
+            );
+            h.to_string()
+        })
+        .collect();
+    assert_eq!(hashes[0], hashes[1]);
+    assert_ne!(hashes[0], hashes[2]);
+}

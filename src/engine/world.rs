@@ -1261,6 +1261,24 @@ impl World {
         }
     }
 
+    /// A bit-for-bit hash of the balls as they are: positions, velocities, spins, radii and
+    /// materials (stiffnesses, friction, mass), in storage order. Names a bed that was not
+    /// generated (a lattice, a data file) the way a generated bed's cache key does.
+    pub fn ball_set_hash(&self) -> u64 {
+        let mut h = Fnv::new();
+        for k in 0..self.balls.len() {
+            h.v(self.balls.pos[k]);
+            h.v(self.balls.vel[k]);
+            h.v(self.balls.omega[k]);
+            h.f(self.balls.radius[k]);
+            let m = &self.balls.mat[k];
+            for x in [m.kn, m.ks, m.mu, m.mass] {
+                h.f(x);
+            }
+        }
+        h.0
+    }
+
     /// A hash (FNV-1a, 64 bits) of the state: time and step, positions, velocities, spins and
     /// force sums, the pairs with their contact history, the bonds with their loads and
     /// breaks, the tool contacts' shear and normals, and the tool loads. The moment sums and

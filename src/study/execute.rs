@@ -94,6 +94,11 @@ pub fn execute_scenario(
     };
     let built =
         scenario::build::build_world_on_bed(sc, base, bed.as_ref()).map_err(|e| e.to_string())?;
+    // A bed that is not generated (a lattice, a data file) has no cache key: its provenance
+    // names it by a hash of its starting balls.
+    let start_hash = bed
+        .is_none()
+        .then(|| format!("{:016x}", built.world.ball_set_hash()));
     let vtk = match sc.run.vtk_every {
         Some(_) => {
             let size = sc
@@ -135,6 +140,10 @@ pub fn execute_scenario(
     if let (Some(b), Some(cached)) = (&bed, bed_from_cache) {
         doc["provenance"]["bed_hash"] = serde_json::json!(b.hash);
         doc["provenance"]["bed_from_cache"] = serde_json::json!(cached);
+        crate::output::write_result(out, &doc)
+            .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    } else if let Some(h) = start_hash {
+        doc["provenance"]["bed_hash"] = serde_json::json!(h);
         crate::output::write_result(out, &doc)
             .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
     }
