@@ -480,16 +480,26 @@ fn state_hash_same_on_1_2_3_threads() {
     }
 }
 
+/// The canonical benchmark bed (benches/data/bed.data) built as `soilbin bench` builds it,
+/// for `steps` steps, every contact bonded when `bonded`.
+fn canonical_bed(steps: u64, bonded: bool) -> World {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/bed.data");
+    let sc = soilbin::cli::bench_scenario(&path, steps, bonded);
+    let built = soilbin::scenario::build_world(&sc, std::path::Path::new("."))
+        .expect("bench scenario builds");
+    let mut world = built.world;
+    if let Some(b) = &built.bonds {
+        soilbin::scenario::build::install_bonds(&mut world, b);
+    }
+    world
+}
+
 /// The canonical benchmark bed (20,216 balls, benches/data/bed.data) through the bench's own
 /// scenario path reproduces the LIGGGHTS reference kinetic energy (README: 2.319e-3 J after
 /// 200 steps, 1.418e-4 J after 1000): within 2% at 200 and 4% at 1000 steps.
 #[test]
 fn benchmark_bed_kinetic_energy_matches_liggghts() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/bed.data");
-    let sc = soilbin::cli::bench_scenario(&path, 1000, false);
-    let built = soilbin::scenario::build_world(&sc, std::path::Path::new("."))
-        .expect("bench scenario builds");
-    let mut world = built.world;
+    let mut world = canonical_bed(1000, false);
     assert_eq!(world.balls.len(), 20216);
     world.prime();
     world.run(200).unwrap();
@@ -571,18 +581,11 @@ fn the_canonical_bed_state_is_pinned_bit_for_bit_for_this_physics_version() {
         2,
         "the physics changed: record the new hashes below"
     );
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/bed.data");
     for (bonded, want) in [
         (false, 0x0b14_ba4b_df8d_3917u64),
         (true, 0x8725_f8b1_3fac_77e8),
     ] {
-        let sc = soilbin::cli::bench_scenario(&path, 300, bonded);
-        let built = soilbin::scenario::build_world(&sc, std::path::Path::new("."))
-            .expect("bench scenario builds");
-        let mut world = built.world;
-        if let Some(b) = &built.bonds {
-            soilbin::scenario::build::install_bonds(&mut world, b);
-        }
+        let mut world = canonical_bed(300, bonded);
         world.prime();
         world.run(300).unwrap();
         assert_eq!(
@@ -713,18 +716,7 @@ fn a_damped_adhesive_tool_run_is_pinned_bit_for_bit_for_this_physics_version() {
 /// (new contacts form meanwhile), gives the same state either way.
 #[test]
 fn a_bonded_bed_without_simd_lanes_gets_the_same_state_bit_for_bit() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/bed.data");
-    let sc = soilbin::cli::bench_scenario(&path, 300, true);
-    let built = soilbin::scenario::build_world(&sc, std::path::Path::new("."))
-        .expect("bench scenario builds");
-    let mut lanes = built.world;
-    soilbin::scenario::build::install_bonds(&mut lanes, built.bonds.as_ref().expect("bonds"));
-    let mut general = lanes.clone();
-    general.set_simd_lanes(false);
-    for w in [&mut lanes, &mut general] {
-        w.prime();
-        w.run(300).unwrap();
-    }
+    let lanes = lanes_against_general(true);
     let unbonded = (0..lanes.pairs.len())
         .filter(|&k| {
             lanes.pair_overlap(k) > 0.0 && lanes.pairs.bond[k] == soilbin::engine::neighbor::NO_BOND
@@ -732,11 +724,25 @@ fn a_bonded_bed_without_simd_lanes_gets_the_same_state_bit_for_bit() {
         .count();
     assert!(unbonded > 0, "no unbonded contact formed");
     println!("{unbonded} touching pairs without a bond after 300 steps");
+}
+
+/// The canonical bed, 300 steps, with the SIMD lanes (where the processor has them) and
+/// without: asserts the two states are the same bit for bit and returns the lanes' world.
+fn lanes_against_general(bonded: bool) -> World {
+    let mut lanes = canonical_bed(300, bonded);
+    assert_eq!(lanes.bonds.is_empty(), !bonded);
+    let mut general = lanes.clone();
+    general.set_simd_lanes(false);
+    for w in [&mut lanes, &mut general] {
+        w.prime();
+        w.run(300).unwrap();
+    }
     assert_eq!(
         general.state_hash(),
         lanes.state_hash(),
-        "the general pair path departs from the lanes"
+        "bonded = {bonded}: the general pair path departs from the lanes"
     );
+    lanes
 }
 
 /// The four-lane screen (a world without bonds on a processor with AVX2) and the general
@@ -745,21 +751,5 @@ fn a_bonded_bed_without_simd_lanes_gets_the_same_state_bit_for_bit() {
 /// general path and the test says nothing more than the pinned hashes.)
 #[test]
 fn an_unbonded_bed_without_simd_lanes_gets_the_same_state_bit_for_bit() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/data/bed.data");
-    let sc = soilbin::cli::bench_scenario(&path, 300, false);
-    let built = soilbin::scenario::build_world(&sc, std::path::Path::new("."))
-        .expect("bench scenario builds");
-    let mut lanes = built.world;
-    assert!(lanes.bonds.is_empty());
-    let mut general = lanes.clone();
-    general.set_simd_lanes(false);
-    for w in [&mut lanes, &mut general] {
-        w.prime();
-        w.run(300).unwrap();
-    }
-    assert_eq!(
-        general.state_hash(),
-        lanes.state_hash(),
-        "the general screen departs from the four-lane one"
-    );
+    lanes_against_general(false);
 }

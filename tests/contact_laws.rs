@@ -385,34 +385,34 @@ fn check_dashpot_wall(beta: f64, mode: DashpotMode) {
     );
 }
 
-fn check_dashpot_pair(beta: f64, mode: DashpotMode) {
+/// The unequal pair of the dashpot tests: radii 10 and 14 mm, densities 2650 and 1500
+/// kg/m^3, stiffness 1e4 and 3e4 N/m.
+const PAIR: (f64, f64, f64, f64, f64) = (0.01, 1e4, 0.014, 3e4, 1500.0);
+
+/// The unequal pair colliding under `law` rebounds with the closed-form restitution at
+/// `beta` in `mode` (0.5 %), with at least 200 steps per contact and momentum kept.
+fn check_pair_restitution(law: ContactLaw, beta: f64, mode: DashpotMode, what: &str) {
     let expected = match mode {
         DashpotMode::Full => e_full(beta),
         DashpotMode::NoTension => e_no_tension(beta),
     };
-    // Unequal balls: radii 10 and 14 mm, densities 2650 and 1500 kg/m^3, stiffness 1e4 and 3e4.
-    let (imp, _, p0, p1) = ball_ball_impact(
-        0.01,
-        1e4,
-        0.014,
-        3e4,
-        1500.0,
-        0.4,
-        dashpot_law(beta, mode),
-        None,
-        2000.0,
-    );
+    let (ra, ka, rb, kb, rho_b) = PAIR;
+    let (imp, _, p0, p1) = ball_ball_impact(ra, ka, rb, kb, rho_b, 0.4, law, None, 2000.0);
     assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
     let e = imp.v_out / imp.v_in;
     eprintln!(
-        "ball-ball beta {beta} {mode:?}: e = {e:.5}, expected {expected:.5}, {} steps",
+        "{what} beta {beta} {mode:?}: e = {e:.5}, expected {expected:.5}, {} steps",
         imp.steps
     );
     assert!(
         cl_rel(e, expected) < TOL,
-        "ball-ball beta {beta} {mode:?}: e = {e}, expected {expected}"
+        "{what} beta {beta} {mode:?}: e = {e}, expected {expected}"
     );
     assert!((p1 - p0).length() < 1e-12, "momentum {p0} -> {p1}");
+}
+
+fn check_dashpot_pair(beta: f64, mode: DashpotMode) {
+    check_pair_restitution(dashpot_law(beta, mode), beta, mode, "ball-ball");
 }
 
 #[test]
@@ -712,11 +712,7 @@ fn auto_dt_counts_ball_wall_contacts_present_at_start() {
 /// sqrt(m_eff K) worked out by hand rebounds as the closed form at that beta says, in both
 /// modes. Tolerance 0.5 %.
 fn check_absolute_dashpot_pair(beta: f64, mode: DashpotMode) {
-    let expected = match mode {
-        DashpotMode::Full => e_full(beta),
-        DashpotMode::NoTension => e_no_tension(beta),
-    };
-    let (ra, ka, rb, kb, rho_b) = (0.01, 1e4, 0.014, 3e4, 1500.0);
+    let (ra, ka, rb, kb, rho_b) = PAIR;
     let ma = CL_RHO * 4.0 / 3.0 * PI * ra * ra * ra;
     let mb = rho_b * 4.0 / 3.0 * PI * rb * rb * rb;
     let m_eff = ma * mb / (ma + mb);
@@ -729,15 +725,7 @@ fn check_absolute_dashpot_pair(beta: f64, mode: DashpotMode) {
         mode,
         rolling_mu: 0.0,
     };
-    let (imp, _, p0, p1) = ball_ball_impact(ra, ka, rb, kb, rho_b, 0.4, law, None, 2000.0);
-    assert!(imp.steps >= 200, "{} steps per contact", imp.steps);
-    let e = imp.v_out / imp.v_in;
-    eprintln!("absolute dashpot (beta {beta}) {mode:?}: e = {e:.5}, expected {expected:.5}");
-    assert!(
-        cl_rel(e, expected) < TOL,
-        "absolute dashpot (beta {beta}) {mode:?}: e = {e}, expected {expected}"
-    );
-    assert!((p1 - p0).length() < 1e-12, "momentum {p0} -> {p1}");
+    check_pair_restitution(law, beta, mode, "absolute dashpot, ball-ball");
 }
 
 #[test]

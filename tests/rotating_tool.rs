@@ -5,42 +5,54 @@ use glam::DVec3;
 use soilbin::engine::geometry::Plane;
 use soilbin::engine::*;
 
-#[test]
-fn turntable_drags_a_ball_with_its_surface_velocity_and_feels_the_moment() {
-    let (r, mu, g, omega, x0): (f64, f64, f64, f64, f64) = (0.01, 0.4, 9.81, 2.0, 0.2);
+/// Ball radius [m], friction, gravity [m/s^2], table spin [rad/s], the ball's distance from
+/// the spin axis at the start [m] and both stiffnesses [N/m].
+const R: f64 = 0.01;
+const MU: f64 = 0.4;
+const G: f64 = 9.81;
+const OMEGA: f64 = 2.0;
+const X0: f64 = 0.2;
+const KN: f64 = 1e6;
+
+/// A ball (2650 kg/m^3) resting at its static overlap at (X0, 0) on a table, the plane z = 0,
+/// that moves as `motion`, its moments taken about `reference`; gravity on, step `dt`.
+fn ball_on_table(dt: f64, motion: Motion, reference: DVec3) -> World {
     let params = SimParams {
-        gravity: DVec3::new(0.0, 0.0, -g),
-        time_step: TimeStep::Fixed(2e-6),
+        gravity: DVec3::new(0.0, 0.0, -G),
+        time_step: TimeStep::Fixed(dt),
         ..SimParams::default()
     };
-    let kn = 1e6;
+    let m = 2650.0 * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3);
     let ball = BallSpec::new(
-        DVec3::new(
-            x0,
-            0.0,
-            r - 2650.0 * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3) * g / (0.5 * kn),
-        ),
-        r,
+        DVec3::new(X0, 0.0, R - m * G / (0.5 * KN)),
+        R,
         2650.0,
-        kn,
-        kn,
-        mu,
+        KN,
+        KN,
+        MU,
     );
-    // A plane z = 0 spinning about the z axis through the origin: surface speed omega x0 in +y.
     let table = Tool {
-        name: "turntable".into(),
+        name: "table".into(),
         parts: vec![ToolPart {
-            name: "table".into(),
+            name: "top".into(),
             shape: Shape::Plane(Plane::new(DVec3::ZERO, DVec3::Z)),
-            material: ToolMaterial::new(kn, kn, mu),
+            material: ToolMaterial::new(KN, KN, MU),
         }],
-        motion: Motion {
-            angular_velocity: DVec3::new(0.0, 0.0, omega),
-            ..Motion::fixed()
-        },
-        reference: DVec3::ZERO,
+        motion,
+        reference,
     };
-    let mut w = World::new(params, &[ball], vec![table], None).unwrap();
+    World::new(params, &[ball], vec![table], None).unwrap()
+}
+
+#[test]
+fn turntable_drags_a_ball_with_its_surface_velocity_and_feels_the_moment() {
+    let (r, mu, g) = (R, MU, G);
+    // A plane z = 0 spinning about the z axis through the origin: surface speed omega x0 in +y.
+    let motion = Motion {
+        angular_velocity: DVec3::new(0.0, 0.0, OMEGA),
+        ..Motion::fixed()
+    };
+    let mut w = ball_on_table(2e-6, motion, DVec3::ZERO);
     // Let the normal contact settle in a few steps, then measure the sliding acceleration over
     // 2 ms, while the ball still slides (it needs ~ 2 omega x0 / (7 mu g) = 29 ms to stick).
     w.run(200).unwrap();
@@ -93,41 +105,17 @@ fn turntable_drags_a_ball_with_its_surface_velocity_and_feels_the_moment() {
 /// or the radius for the lever, is off by 3e-6 and 1.4e-7).
 #[test]
 fn a_translating_turntable_drags_a_ball_along_its_surface_velocity_about_a_moving_pivot() {
-    let (r, mu, g, omega, x0): (f64, f64, f64, f64, f64) = (0.01, 0.4, 9.81, 2.0, 0.2);
+    let (r, mu, g, omega) = (R, MU, G, OMEGA);
     let u = DVec3::new(0.3, 0.0, 0.0);
     let (pivot0, ref0) = (DVec3::new(0.05, -0.02, 0.0), DVec3::new(-0.1, 0.05, 0.0));
     let dt = 2e-6;
-    let params = SimParams {
-        gravity: DVec3::new(0.0, 0.0, -g),
-        time_step: TimeStep::Fixed(dt),
-        ..SimParams::default()
+    let motion = Motion {
+        velocity: u,
+        angular_velocity: DVec3::new(0.0, 0.0, omega),
+        pivot: pivot0,
+        ..Motion::fixed()
     };
-    let kn = 1e6;
-    let m = 2650.0 * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
-    let ball = BallSpec::new(
-        DVec3::new(x0, 0.0, r - m * g / (0.5 * kn)),
-        r,
-        2650.0,
-        kn,
-        kn,
-        mu,
-    );
-    let table = Tool {
-        name: "table".into(),
-        parts: vec![ToolPart {
-            name: "top".into(),
-            shape: Shape::Plane(Plane::new(DVec3::ZERO, DVec3::Z)),
-            material: ToolMaterial::new(kn, kn, mu),
-        }],
-        motion: Motion {
-            velocity: u,
-            angular_velocity: DVec3::new(0.0, 0.0, omega),
-            pivot: pivot0,
-            ..Motion::fixed()
-        },
-        reference: ref0,
-    };
-    let mut w = World::new(params, &[ball], vec![table], None).unwrap();
+    let mut w = ball_on_table(dt, motion, ref0);
     w.run(200).unwrap();
     let v0 = w.balls.vel[0];
     let mut dv_want = DVec3::ZERO;

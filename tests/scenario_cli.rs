@@ -1,6 +1,7 @@
 //! The scenario format and the `soilbin run` command: validation messages, outputs, the
 //! result schema, instability, property fields and reruns.
 
+mod common_service;
 mod result_schema;
 
 use serde_json::{Value, json};
@@ -935,18 +936,10 @@ fn command_line_values_out_of_range_are_refused_not_clamped() {
 /// A cone run writes the cone index where the result contract names it, at the top level (a
 /// list of {depth_m, kpa} at 25 mm steps of base depth, and the full series), the same as the
 /// summary's copies, and the document passes the result schema. The study's cone scenario made
-/// tiny: about 160 balls of 8-12 mm, the cone pushed 50 mm at 0.1 m/s.
+/// tiny (`tiny_cone`: about 160 balls, the cone pushed 50 mm).
 #[test]
 fn a_cone_run_writes_the_cone_index_at_the_top_level_as_the_contract_names_it() {
-    let mut sc: Value =
-        serde_json::from_str(include_str!("../examples/study-cone.json")).expect("example");
-    sc["soil"]["packing"]["radius_m"] = json!({"min": 0.008, "max": 0.012});
-    sc["soil"]["packing"]["depth_m"] = json!(0.1);
-    sc["container"]["hi_m"] = json!([0.12, 0.12, 0.3]);
-    let cone = &mut sc["tools"][0]["preset"]["cone"];
-    cone["depth_m"] = json!(0.05);
-    cone["push_speed_m_s"] = json!(0.1);
-    cone["shaft_length_m"] = json!(0.1);
+    let sc = common_service::tiny_cone();
     let dir = tmp("cone");
     let (code, doc, _) = run_cli(&sc, &dir, 2);
     assert_eq!(code, 0, "exit code");

@@ -19,22 +19,6 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant, SystemTime};
 
-/// The study's cone scenario made tiny: a 0.12 m square bin, a 0.1 m bed of 8-12 mm balls
-/// (about 160), the cone pushed 50 mm at 0.1 m/s (a quarter of a second per run).
-fn tiny_cone() -> Value {
-    let mut sc: Value =
-        serde_json::from_str(include_str!("../examples/study-cone.json")).expect("example");
-    sc["name"] = json!("a tiny cone bed");
-    sc["soil"]["packing"]["radius_m"] = json!({"min": 0.008, "max": 0.012});
-    sc["soil"]["packing"]["depth_m"] = json!(0.1);
-    sc["container"]["hi_m"] = json!([0.12, 0.12, 0.3]);
-    let cone = &mut sc["tools"][0]["preset"]["cone"];
-    cone["depth_m"] = json!(0.05);
-    cone["push_speed_m_s"] = json!(0.1);
-    cone["shaft_length_m"] = json!(0.1);
-    sc
-}
-
 const CONE_CSV: &str = "depth_from_m,depth_to_m,cone_index_kpa\n0,0.05,45\n";
 
 fn cone_sidecar() -> Value {

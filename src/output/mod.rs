@@ -21,6 +21,10 @@ pub struct Provenance {
     pub threads: usize,
     /// The scenario as resolved (reruns bit for bit).
     pub scenario: Scenario,
+    /// The bed's name: a generated bed's cache key, else a hash of the starting balls.
+    pub bed_hash: Option<String>,
+    /// Whether a generated bed came from the cache.
+    pub bed_from_cache: Option<bool>,
 }
 
 fn v(x: glam::DVec3) -> Value {
@@ -241,6 +245,12 @@ pub fn result_json(out: &RunOutput, prov: &Provenance) -> Value {
             "scenario": prov.scenario,
         },
     });
+    if let Some(h) = &prov.bed_hash {
+        doc["provenance"]["bed_hash"] = json!(h);
+    }
+    if let Some(cached) = prov.bed_from_cache {
+        doc["provenance"]["bed_from_cache"] = json!(cached);
+    }
     // A cone's readings also at the top level, where the result contract names them (the
     // summary keeps its copies for readers that look there).
     for key in ["cone_index", "cone_index_series"] {

@@ -740,6 +740,8 @@ fn run_watched(
         &Provenance {
             threads: 1,
             scenario: run.clone(),
+            bed_hash: None,
+            bed_from_cache: None,
         },
     );
     Ok(doc.get("summary").cloned().unwrap_or(Value::Null))

@@ -94,11 +94,12 @@ pub fn execute_scenario(
     };
     let built =
         scenario::build::build_world_on_bed(sc, base, bed.as_ref()).map_err(|e| e.to_string())?;
-    // A bed that is not generated (a lattice, a data file) has no cache key: its provenance
-    // names it by a hash of its starting balls.
-    let start_hash = bed
-        .is_none()
-        .then(|| format!("{:016x}", built.world.ball_set_hash()));
+    // A generated bed is named by its cache key; any other (a lattice, a data file) by a hash
+    // of its starting balls.
+    let bed_hash = match &bed {
+        Some(b) => b.hash.clone(),
+        None => format!("{:016x}", built.world.ball_set_hash()),
+    };
     let vtk = match sc.run.vtk_every {
         Some(_) => {
             let size = sc
@@ -134,19 +135,11 @@ pub fn execute_scenario(
     let prov = Provenance {
         threads,
         scenario: sc.clone(),
+        bed_hash: Some(bed_hash),
+        bed_from_cache,
     };
-    let mut doc = write_outputs(out, &res, &prov)
+    let doc = write_outputs(out, &res, &prov)
         .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
-    if let (Some(b), Some(cached)) = (&bed, bed_from_cache) {
-        doc["provenance"]["bed_hash"] = serde_json::json!(b.hash);
-        doc["provenance"]["bed_from_cache"] = serde_json::json!(cached);
-        crate::output::write_result(out, &doc)
-            .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
-    } else if let Some(h) = start_hash {
-        doc["provenance"]["bed_hash"] = serde_json::json!(h);
-        crate::output::write_result(out, &doc)
-            .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
-    }
     Ok(Executed {
         status: res.status,
         doc,
