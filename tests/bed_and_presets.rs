@@ -542,6 +542,24 @@ fn field_bulk_density_label_does_not_change_the_bed_hash() {
     assert_ne!(ha, soilbin::scenario::bed::bed_hash(&c).unwrap());
 }
 
+/// The time step's dashpot-factor rule: `largest` written out is the default left out (the
+/// same bed and cache key, so beds cached before the rule existed are still found), while
+/// `per_term` settles the bed with another step and so keys another bed.
+#[test]
+fn the_default_dashpot_factor_rule_keeps_the_bed_hash() {
+    let hash = |rule: Option<&str>| {
+        let mut v = small_bed(3);
+        if let Some(r) = rule {
+            v["run"]["time_step"] = json!({"kind": "auto", "safety": 0.8, "dashpot_factor": r});
+        }
+        let s: soilbin::scenario::Scenario = serde_json::from_value(v).unwrap();
+        soilbin::scenario::bed::bed_hash(&s).unwrap()
+    };
+    let none = hash(None);
+    assert_eq!(none, hash(Some("largest")));
+    assert_ne!(none, hash(Some("per_term")));
+}
+
 /// With `auto_phase` on, a stated `geometry.phase_deg` is refused by name rather than
 /// silently replaced; with it off (the default) the phase is taken as given.
 #[test]

@@ -544,8 +544,8 @@ fn beta_1_pair(mode: DashpotMode, time_step: TimeStep) -> Result<(f64, f64, f64,
 }
 
 fn check_beta_1_bounded(mode: DashpotMode) {
-    let (dt, e0, e_max, e_end) = beta_1_pair(mode, TimeStep::Auto { safety: 0.8 })
-        .unwrap_or_else(|u| panic!("{mode:?}: {u}"));
+    let (dt, e0, e_max, e_end) =
+        beta_1_pair(mode, TimeStep::auto(0.8)).unwrap_or_else(|u| panic!("{mode:?}: {u}"));
     // omega0 dt of the contact at the automatic step (stable up to 2 (sqrt(2) - 1) = 0.83).
     let ma = BallSpec::new(DVec3::ZERO, 0.01, CL_RHO, 1.0, 0.0, 0.0).mass();
     let mb = BallSpec::new(DVec3::ZERO, 0.014, 1500.0, 1.0, 0.0, 0.0).mass();
@@ -621,8 +621,8 @@ fn beta_1_stack(
 }
 
 fn check_beta_1_stack(mode: DashpotMode) {
-    let (dt, de_max, de_end, u_ab, u_aw) = beta_1_stack(mode, TimeStep::Auto { safety: 0.8 })
-        .unwrap_or_else(|u| panic!("{mode:?}: {u}"));
+    let (dt, de_max, de_end, u_ab, u_aw) =
+        beta_1_stack(mode, TimeStep::auto(0.8)).unwrap_or_else(|u| panic!("{mode:?}: {u}"));
     let ma = BallSpec::new(DVec3::ZERO, 0.01, CL_RHO, 1.0, 0.0, 0.0).mass();
     let mb = BallSpec::new(DVec3::ZERO, 0.014, 1500.0, 1.0, 0.0, 0.0).mass();
     let k_ab = 1e4 * 3e4 / 4e4;
@@ -661,6 +661,81 @@ fn critical_dashpot_beta_1_no_tension_loaded_stack_bounded_at_auto_dt() {
     check_beta_1_stack(DashpotMode::NoTension);
 }
 
+/// A ball (r 10 mm, 2650 kg/m^3, K^n = K^s = 1e4 N/m) resting on a plane (1e9 N/m both ways),
+/// gravity on, friction 10 (it never slips), pushed sideways at 5 mm/s: it rolls on, its
+/// normal bounce critically damped (beta_n = 1) and the shear spring's swing against its spin
+/// (omega^2 = K^s (1 / m + R^2 / I) = 3.5 K^s / m) with no dashpot at all (beta_s = 0). Runs
+/// 1e5 steps at the automatic step with `safety` and `rule`; returns (dt, the largest
+/// horizontal force on the ball over the first and over the last 10,000 steps [N]) or the
+/// instability.
+fn rocking_ball(safety: f64, rule: DashpotRule) -> Result<(f64, f64, f64), Unstable> {
+    let law = dashpot_law(1.0, DashpotMode::NoTension);
+    let r = 0.01;
+    let mut a = BallSpec::new(DVec3::new(0.0, 0.0, r - 1e-7), r, CL_RHO, 1e4, 1e4, 10.0);
+    a.vel = DVec3::new(5e-3, 0.0, 0.0);
+    let wall = cl_plane(DVec3::ZERO, DVec3::Z, ToolMaterial::new(1e9, 1e9, 10.0));
+    let p = params(
+        DVec3::new(0.0, 0.0, -CL_G),
+        0.0,
+        law,
+        TimeStep::Auto { safety, rule },
+    );
+    let mut w = World::new(p, &[a], vec![wall], None).unwrap();
+    let (mut first, mut last) = (0.0f64, 0.0f64);
+    for k in 0..100_000 {
+        w.step()?;
+        let f = w.balls.force[0].x.abs();
+        assert!(f.is_finite());
+        if k < 10_000 {
+            first = first.max(f);
+        } else if k >= 90_000 {
+            last = last.max(f);
+        }
+    }
+    Ok((w.dt_info.dt, first, last))
+}
+
+/// The per-term rule's longer step keeps an undamped shear-and-spin mode bounded. On the
+/// rocking ball (beta_n = 1, beta_s = 0) the per-term step is 1 / sqrt(0.4) = 1.58 times the
+/// largest-ratio rule's (the rotation term loses the normal dashpot's factor 0.414, and the
+/// normal translation sets the step: omega dt 0.62 for the swing, stable to 2); over 1e5
+/// steps the swing's force amplitude stays within 1% of its first, at either step (2e-5
+/// and 1e-4 measured). The
+/// check can fail: at safety 2.6 (the normal bounce's limit is 2, the swing's 2.58) the
+/// same ball goes unstable.
+#[test]
+fn the_per_term_step_keeps_an_undamped_rocking_mode_bounded() {
+    let (dt_l, first_l, last_l) =
+        rocking_ball(0.8, DashpotRule::Largest).unwrap_or_else(|u| panic!("largest: {u}"));
+    let (dt_p, first_p, last_p) =
+        rocking_ball(0.8, DashpotRule::PerTerm).unwrap_or_else(|u| panic!("per term: {u}"));
+    eprintln!(
+        "largest: dt {dt_l:.4e} s, swing {first_l:.4e} -> {last_l:.4e} N; per term: dt \
+         {dt_p:.4e} s, swing {first_p:.4e} -> {last_p:.4e} N"
+    );
+    assert!(
+        (dt_p / dt_l - 1.0 / 0.4f64.sqrt()).abs() < 1e-9,
+        "step ratio {}",
+        dt_p / dt_l
+    );
+    for (rule, first, last) in [("largest", first_l, last_l), ("per term", first_p, last_p)] {
+        assert!(
+            first > 1e-4,
+            "{rule}: the push did not swing the ball ({first} N)"
+        );
+        assert!(
+            (last / first - 1.0).abs() < 0.01,
+            "{rule}: swing {first} N at first, {last} N at the end"
+        );
+    }
+    let blown = rocking_ball(2.6, DashpotRule::PerTerm);
+    let grew = match &blown {
+        Err(_) => true,
+        Ok((_, f, l)) => *l > 10.0 * f,
+    };
+    assert!(grew, "at safety 2.6 the ball should go unstable: {blown:?}");
+}
+
 #[test]
 fn auto_dt_counts_ball_wall_contacts_present_at_start() {
     // Tolerance 0.5 %: physics.md, "Integration and time step": dt = s f min sqrt(m / k_t),
@@ -683,12 +758,7 @@ fn auto_dt_counts_ball_wall_contacts_present_at_start() {
     let (ma, mb) = (a.mass(), b.mass());
     let wall = cl_plane(DVec3::ZERO, DVec3::Z, ToolMaterial::new(1e9, 0.0, 0.5));
     let law = dashpot_law(1.0, DashpotMode::NoTension);
-    let p = params(
-        DVec3::new(0.0, 0.0, -CL_G),
-        0.0,
-        law,
-        TimeStep::Auto { safety: 0.8 },
-    );
+    let p = params(DVec3::new(0.0, 0.0, -CL_G), 0.0, law, TimeStep::auto(0.8));
     let mut w = World::new(p, &[a, b], vec![wall], None).unwrap();
     // The step the first step actually takes.
     w.step().unwrap();

@@ -26,7 +26,7 @@ pub mod world;
 
 pub use balls::{BallSpec, Balls};
 pub use parallel_bond::{BondProps, BreakMode, ContactBondProps, ParallelBond};
-pub use params::{ContactLaw, Dashpot, DashpotMode, SimParams, TimeStep};
+pub use params::{ContactLaw, Dashpot, DashpotMode, DashpotRule, SimParams, TimeStep};
 pub use periodic::PeriodicBox;
 pub use property_field::PropertyField;
 pub use tool::{Adhesion, Motion, PartLoad, Pose, Shape, Tool, ToolMaterial, ToolPart};

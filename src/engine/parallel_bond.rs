@@ -185,6 +185,15 @@ impl ParallelBond {
             self.props.kn * self.inertia() + self.props.ks * self.polar(),
         )
     }
+
+    /// The bond's shear stiffness in translation, ks_bar A [N/m] (0 once broken): the time
+    /// step's shear term.
+    pub fn shear_stiffness_term(&self) -> f64 {
+        if self.broken.is_some() {
+            return 0.0;
+        }
+        self.props.ks * self.area()
+    }
 }
 
 /// Strengths of PFC's contact bond: a point bond with no moment.

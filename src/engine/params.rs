@@ -47,6 +47,21 @@ pub struct ContactLaw {
     pub rolling_mu: f64,
 }
 
+/// Which dashpot ratio scales which term of the automatic time step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum DashpotRule {
+    /// One factor f(beta_max), beta_max the largest ratio, normal or shear, on every term
+    /// (physics.md's rule; the default).
+    #[default]
+    Largest,
+    /// Each term its own dashpot's factor: f(beta_n) on the normal translation
+    /// sqrt(m / k_t), f(beta_s) on the shear translation sqrt(m / k_ts) and on the rotation
+    /// sqrt(I / k_r). A sphere's spin is driven by the shear springs alone, so a normal
+    /// dashpot does not bear on the rotational term's stability; with beta_s below beta_n the
+    /// step is longer.
+    PerTerm,
+}
+
 /// How the time step is chosen.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum TimeStep {
@@ -54,14 +69,26 @@ pub enum TimeStep {
     Auto {
         /// Safety factor s (0.8 by default).
         safety: f64,
+        /// Which dashpot factor scales which term.
+        rule: DashpotRule,
     },
     /// A fixed step [s], checked against the automatic estimate.
     Fixed(f64),
 }
 
+impl TimeStep {
+    /// The automatic step with safety factor `safety` and physics.md's dashpot rule.
+    pub fn auto(safety: f64) -> Self {
+        TimeStep::Auto {
+            safety,
+            rule: DashpotRule::Largest,
+        }
+    }
+}
+
 impl Default for TimeStep {
     fn default() -> Self {
-        TimeStep::Auto { safety: 0.8 }
+        TimeStep::auto(0.8)
     }
 }
 

@@ -1,4 +1,7 @@
-//! The automatic time step: dt = s f min over balls of sqrt(m / k_t) and sqrt(I / k_r).
+//! The automatic time step: dt = s f min over balls of sqrt(m / k_t) and sqrt(I / k_r)
+//! (physics.md), or, with [`DashpotRule::PerTerm`], each term with its own dashpot's factor.
+
+use super::params::DashpotRule;
 
 /// Which term set the time step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -7,6 +10,8 @@ pub enum TimeStepTerm {
     Translation,
     /// sqrt(I / k_r): rotation.
     Rotation,
+    /// sqrt(m / k_ts): translation on the shear springs ([`DashpotRule::PerTerm`] only).
+    Shear,
 }
 
 impl TimeStepTerm {
@@ -15,6 +20,7 @@ impl TimeStepTerm {
         match self {
             TimeStepTerm::Translation => "translation",
             TimeStepTerm::Rotation => "rotation",
+            TimeStepTerm::Shear => "shear",
         }
     }
 }
@@ -30,10 +36,17 @@ pub struct TimeStepInfo {
     pub critical_dt: f64,
     /// Safety factor s.
     pub safety: f64,
-    /// Dashpot factor f = sqrt(1 + beta_max^2) - beta_max.
+    /// Dashpot factor f = sqrt(1 + beta^2) - beta on the term that set the estimate (beta
+    /// the largest ratio, or that term's own with [`DashpotRule::PerTerm`]).
     pub dashpot_factor: f64,
-    /// Largest critical-damping ratio among contacts.
+    /// Largest critical-damping ratio among contacts, normal or shear.
     pub beta_max: f64,
+    /// Largest normal ratio.
+    pub beta_n_max: f64,
+    /// Largest shear ratio.
+    pub beta_s_max: f64,
+    /// Which dashpot factor scaled which term.
+    pub rule: DashpotRule,
     /// The term that set the estimate.
     pub term: TimeStepTerm,
     /// The ball that set it.
@@ -51,44 +64,97 @@ pub fn dashpot_factor(beta: f64) -> f64 {
 /// Per-ball stiffness sums (translational [N/m], rotational [N m/rad]).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct BallStiffness {
-    /// k_t.
+    /// k_t: normal springs (contacts' K^n, bonds' kn_bar A).
     pub kt: f64,
-    /// k_r.
+    /// k_r: rotation (contacts' K^s R^2, bonds' kn_bar I + ks_bar J, rolling).
     pub kr: f64,
+    /// k_ts: shear springs in translation (contacts' K^s, bonds' ks_bar A); read by
+    /// [`DashpotRule::PerTerm`] only.
+    pub kts: f64,
 }
 
-/// Minimum over balls. `mass`, `inertia` and the stiffness sums are per ball; a ball whose
-/// sums are zero uses `own_kn` and `own_ks * R^2`.
+/// The largest dashpot ratios among the contacts, normal and shear.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DashpotRatios {
+    /// Normal [-].
+    pub beta_n: f64,
+    /// Shear [-].
+    pub beta_s: f64,
+}
+
+/// What [`estimate`] found: (critical step f min(...) [s], automatic step s f min(...) [s],
+/// the term, the ball, the factor on that term).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    /// f min(...) [s].
+    pub critical: f64,
+    /// s f min(...) [s].
+    pub auto: f64,
+    /// The term that set it.
+    pub term: TimeStepTerm,
+    /// The ball that set it.
+    pub ball: usize,
+    /// The dashpot factor on that term.
+    pub factor: f64,
+}
+
+/// Minimum over balls. `mass` yields (m, I, kn, ks, R) per ball; a ball whose sums are zero
+/// uses `kn` and `ks R^2` (and `ks` for the shear term).
 pub fn estimate(
     mass: impl Iterator<Item = (f64, f64, f64, f64, f64)>,
     stiff: &[BallStiffness],
-    beta_max: f64,
+    beta: DashpotRatios,
+    rule: DashpotRule,
     safety: f64,
-) -> (f64, f64, TimeStepTerm, usize) {
-    let f = dashpot_factor(beta_max);
+) -> Estimate {
+    let largest = dashpot_factor(beta.beta_n.max(beta.beta_s));
+    let (f_t, f_s, f_r) = match rule {
+        DashpotRule::Largest => (largest, largest, largest),
+        DashpotRule::PerTerm => {
+            let fs = dashpot_factor(beta.beta_s);
+            (dashpot_factor(beta.beta_n), fs, fs)
+        }
+    };
+    // The terms compare as f sqrt(...); under one factor, as sqrt(...) alone (the same
+    // order, and the same arithmetic as the single-factor rule always had).
+    let per_term = rule == DashpotRule::PerTerm;
+    let mut best_key = f64::INFINITY;
     let mut best = f64::INFINITY;
     let mut term = TimeStepTerm::Translation;
+    let mut factor = f_t;
     let mut ball = 0;
+    let mut consider = |t: f64, f: f64, which: TimeStepTerm, b: usize| {
+        let key = if per_term { f * t } else { t };
+        if key < best_key {
+            best_key = key;
+            best = t;
+            term = which;
+            factor = f;
+            ball = b;
+        }
+    };
     for (b, (m, inertia, kn, ks, r)) in mass.enumerate() {
         let s = stiff[b];
         let kt = if s.kt > 0.0 { s.kt } else { kn };
         let kr = if s.kr > 0.0 { s.kr } else { ks * r * r };
         if kt > 0.0 {
-            let t = (m / kt).sqrt();
-            if t < best {
-                best = t;
-                term = TimeStepTerm::Translation;
-                ball = b;
-            }
+            consider((m / kt).sqrt(), f_t, TimeStepTerm::Translation, b);
         }
         if kr > 0.0 {
-            let t = (inertia / kr).sqrt();
-            if t < best {
-                best = t;
-                term = TimeStepTerm::Rotation;
-                ball = b;
+            consider((inertia / kr).sqrt(), f_r, TimeStepTerm::Rotation, b);
+        }
+        if per_term {
+            let kts = if s.kts > 0.0 { s.kts } else { ks };
+            if kts > 0.0 {
+                consider((m / kts).sqrt(), f_s, TimeStepTerm::Shear, b);
             }
         }
     }
-    (f * best, safety * f * best, term, ball)
+    Estimate {
+        critical: factor * best,
+        auto: safety * factor * best,
+        term,
+        ball,
+        factor,
+    }
 }

@@ -32,9 +32,9 @@ use super::math::sgn0;
 use super::neighbor::{BuildInput, NO_BOND, PairList, build_pairs};
 use super::pair_kernel::{PairBalls, PairDissipation, PairForce, pair_interaction};
 use super::parallel_bond::{BondProps, BreakMode, ContactBondProps, ParallelBond};
-use super::params::{Dashpot, SimParams, TimeStep};
+use super::params::{Dashpot, DashpotRule, SimParams, TimeStep};
 use super::periodic::PeriodicBox;
-use super::timestep::{self, BallStiffness, TimeStepInfo, TimeStepTerm};
+use super::timestep::{self, BallStiffness, DashpotRatios, TimeStepInfo, TimeStepTerm};
 use super::tool::{PartLoad, Pose, Shape, Tool};
 use super::tool_contacts::{
     BallState, ToolContactList, ToolEnergy, ToolSlot, build_tool_candidates, tool_interaction,
@@ -331,6 +331,9 @@ impl World {
                 safety: 0.8,
                 dashpot_factor: 1.0,
                 beta_max: 0.0,
+                beta_n_max: 0.0,
+                beta_s_max: 0.0,
+                rule: DashpotRule::Largest,
                 term: TimeStepTerm::Translation,
                 ball: 0,
                 fixed: false,
@@ -542,10 +545,10 @@ impl World {
         let n = self.balls.len();
         let mut stiff = vec![BallStiffness::default(); n];
         let law = self.params.law;
-        let mut beta_max: f64 = match law.dashpot {
-            Dashpot::None => 0.0,
-            Dashpot::Critical { beta_n, beta_s } => beta_n.max(beta_s),
-            Dashpot::Absolute { .. } => 0.0,
+        // The largest ratios, normal and shear (an absolute coefficient's per contact).
+        let mut beta = match law.dashpot {
+            Dashpot::Critical { beta_n, beta_s } => DashpotRatios { beta_n, beta_s },
+            Dashpot::None | Dashpot::Absolute { .. } => DashpotRatios::default(),
         };
         let mut any_contact = false;
         for k in 0..self.pairs.len() {
@@ -569,6 +572,8 @@ impl World {
                 // rotational stiffness no smaller than with the lever, so a step no longer.
                 stiff[i].kr += ks * ri * ri + kr_roll;
                 stiff[j].kr += ks * rj * rj + kr_roll;
+                stiff[i].kts += ks;
+                stiff[j].kts += ks;
                 if let Dashpot::Absolute { cn, cs } = law.dashpot {
                     let meff = mi.mass * mj.mass / (mi.mass + mj.mass);
                     let bn = cn / (2.0 * (meff * kn).sqrt());
@@ -577,17 +582,21 @@ impl World {
                     } else {
                         0.0
                     };
-                    beta_max = beta_max.max(bn).max(bs);
+                    beta.beta_n = beta.beta_n.max(bn);
+                    beta.beta_s = beta.beta_s.max(bs);
                 }
             }
             let b = self.pairs.bond[k];
             if b != NO_BOND {
                 let bd = &self.bonds[b as usize];
                 let (ka, kr) = bd.stiffness_terms();
+                let kas = bd.shear_stiffness_term();
                 stiff[i].kt += ka;
                 stiff[j].kt += ka;
                 stiff[i].kr += kr;
                 stiff[j].kr += kr;
+                stiff[i].kts += kas;
+                stiff[j].kts += kas;
             }
         }
         for (c, st) in self.tool_list.cands.iter().zip(&self.tool_list.state) {
@@ -602,26 +611,33 @@ impl World {
             let r = self.balls.radius[b];
             stiff[b].kt += kn;
             stiff[b].kr += ks * r * r * if law.rolling_mu > 0.0 { 2.0 } else { 1.0 };
+            stiff[b].kts += ks;
             if let Dashpot::Absolute { cn, .. } = law.dashpot {
-                beta_max = beta_max.max(cn / (2.0 * (m.mass * kn / st.len as f64).sqrt()));
+                beta.beta_n = beta
+                    .beta_n
+                    .max(cn / (2.0 * (m.mass * kn / st.len as f64).sqrt()));
             }
         }
         if let (Dashpot::Absolute { cn, .. }, false) = (law.dashpot, any_contact) {
             // No contacts yet: two equal balls of each size.
             for m in &self.balls.mat {
-                beta_max = beta_max.max(cn / (2.0 * (0.5 * m.mass * 0.5 * m.kn).sqrt()));
+                beta.beta_n = beta
+                    .beta_n
+                    .max(cn / (2.0 * (0.5 * m.mass * 0.5 * m.kn).sqrt()));
             }
         }
+        let beta_max = beta.beta_n.max(beta.beta_s);
         let balls = &self.balls;
         let iter = (0..n).map(|b| {
             let m = &balls.mat[b];
             (m.mass, m.inertia, m.kn, m.ks, balls.radius[b])
         });
-        let safety = match self.params.time_step {
-            TimeStep::Auto { safety } => safety,
-            TimeStep::Fixed(_) => 0.8,
+        let (safety, rule) = match self.params.time_step {
+            TimeStep::Auto { safety, rule } => (safety, rule),
+            TimeStep::Fixed(_) => (0.8, DashpotRule::Largest),
         };
-        let (crit, auto, term, ball) = timestep::estimate(iter, &stiff, beta_max, safety);
+        let est = timestep::estimate(iter, &stiff, beta, rule, safety);
+        let (crit, auto, term, ball) = (est.critical, est.auto, est.term, est.ball);
         let (dt, fixed) = match self.params.time_step {
             TimeStep::Auto { .. } => (auto, false),
             TimeStep::Fixed(dt) => (dt, true),
@@ -637,8 +653,11 @@ impl World {
             auto_dt: auto,
             critical_dt: crit,
             safety,
-            dashpot_factor: timestep::dashpot_factor(beta_max),
+            dashpot_factor: est.factor,
             beta_max,
+            beta_n_max: beta.beta_n,
+            beta_s_max: beta.beta_s,
+            rule,
             term,
             ball,
             fixed,

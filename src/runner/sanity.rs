@@ -2,7 +2,7 @@
 
 use crate::engine::World;
 use crate::engine::contact::series;
-use crate::engine::{Dashpot, DashpotMode};
+use crate::engine::{Dashpot, DashpotMode, DashpotRule};
 use serde_json::{Value, json};
 
 /// Ratios and warnings for a world (at the end of its run).
@@ -97,6 +97,12 @@ pub fn sanity(world: &World, moving_tool: bool) -> Value {
         "dt_fixed": info.fixed,
         "dashpot_factor": info.dashpot_factor,
         "dashpot_beta_max": info.beta_max,
+        "dashpot_beta_n_max": info.beta_n_max,
+        "dashpot_beta_s_max": info.beta_s_max,
+        "dt_dashpot_factor_rule": match info.rule {
+            DashpotRule::Largest => "largest",
+            DashpotRule::PerTerm => "per_term",
+        },
         "balls": b.len(),
         "steps_per_shortest_contact": steps_per_contact,
         "overlap_over_radius_mean": mean,

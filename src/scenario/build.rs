@@ -7,8 +7,9 @@ use super::validate::{MAX_BALLS, validate};
 use super::*;
 use crate::engine::geometry::{Plane, Revolved, TriMesh};
 use crate::engine::{
-    Adhesion, BallSpec, BondProps, ContactBondProps, ContactLaw, Dashpot, DashpotMode, Motion,
-    PeriodicBox, PropertyField, Shape, SimParams, TimeStep, Tool, ToolMaterial, ToolPart, World,
+    Adhesion, BallSpec, BondProps, ContactBondProps, ContactLaw, Dashpot, DashpotMode, DashpotRule,
+    Motion, PeriodicBox, PropertyField, Shape, SimParams, TimeStep, Tool, ToolMaterial, ToolPart,
+    World,
 };
 use glam::{DQuat, DVec3, EulerRot};
 use std::path::Path;
@@ -145,7 +146,16 @@ fn sim_params(s: &Scenario, mean_r: f64, local_damping: f64) -> SimParams {
         local_damping,
         law: contact_law(s),
         time_step: match s.run.time_step {
-            TimeStepSpec::Auto { safety } => TimeStep::Auto { safety },
+            TimeStepSpec::Auto {
+                safety,
+                dashpot_factor,
+            } => TimeStep::Auto {
+                safety,
+                rule: match dashpot_factor {
+                    DashpotFactorSpec::Largest => DashpotRule::Largest,
+                    DashpotFactorSpec::PerTerm => DashpotRule::PerTerm,
+                },
+            },
             TimeStepSpec::Fixed { dt_s } => TimeStep::Fixed(dt_s),
         },
         skin: s.run.skin_m.unwrap_or(0.2 * mean_r),

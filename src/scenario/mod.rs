@@ -575,6 +575,13 @@ pub enum TimeStepSpec {
         /// Safety factor in (0, 1].
         #[serde(default = "default_safety")]
         safety: f64,
+        /// Which dashpot ratio's factor f = sqrt(1 + beta^2) - beta scales which term:
+        /// `largest` (the largest ratio's on every term; the default) or `per_term` (the
+        /// normal ratio's on the normal translation, the shear ratio's on the shear
+        /// translation and the rotation: a longer step where beta_s is below beta_n, up to
+        /// 1.58 times with beta_n = 1 and beta_s = 0).
+        #[serde(default, skip_serializing_if = "DashpotFactorSpec::is_largest")]
+        dashpot_factor: DashpotFactorSpec,
     },
     /// Fixed.
     Fixed {
@@ -585,7 +592,30 @@ pub enum TimeStepSpec {
 
 impl Default for TimeStepSpec {
     fn default() -> Self {
-        TimeStepSpec::Auto { safety: 0.8 }
+        TimeStepSpec::Auto {
+            safety: 0.8,
+            dashpot_factor: DashpotFactorSpec::Largest,
+        }
+    }
+}
+
+/// Which dashpot ratio scales which term of the automatic time step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum DashpotFactorSpec {
+    /// f(beta_max) on every term, beta_max the largest ratio, normal or shear.
+    #[default]
+    Largest,
+    /// f(beta_n) on the normal translation, f(beta_s) on the shear translation and the
+    /// rotation.
+    PerTerm,
+}
+
+impl DashpotFactorSpec {
+    /// The default rule (left out when a scenario is written back, so that the beds' cache
+    /// keys of scenarios without the field stay as they were).
+    pub fn is_largest(&self) -> bool {
+        *self == DashpotFactorSpec::Largest
     }
 }
 

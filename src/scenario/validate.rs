@@ -590,7 +590,7 @@ fn validate_run(r: &RunSpec, s: &Scenario) -> Result<(), FieldError> {
         }
     }
     match r.time_step {
-        TimeStepSpec::Auto { safety } => {
+        TimeStepSpec::Auto { safety, .. } => {
             in_range_open_low("run.time_step.safety", safety, 0.0, 1.0, "")?
         }
         TimeStepSpec::Fixed { dt_s } => {

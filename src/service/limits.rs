@@ -96,7 +96,7 @@ fn data_file_atoms(path: &Path) -> Option<f64> {
 pub fn estimate_steps(sc: &Scenario) -> Option<(f64, Option<f64>)> {
     let dt = match sc.run.time_step {
         TimeStepSpec::Fixed { dt_s } => Some(dt_s),
-        TimeStepSpec::Auto { safety } => {
+        TimeStepSpec::Auto { safety, .. } => {
             let r_min = match &sc.soil.packing {
                 Packing::Box { radius_m, .. } => Some(radius_m.min),
                 Packing::List { balls } => balls.iter().map(|b| b.radius_m).reduce(f64::min),
