@@ -558,6 +558,12 @@ fn the_default_dashpot_factor_rule_keeps_the_bed_hash() {
     let none = hash(None);
     assert_eq!(none, hash(Some("largest")));
     assert_ne!(none, hash(Some("per_term")));
+    // Written back as before the rule existed (the bed's key hashes this form).
+    let s: soilbin::scenario::Scenario = serde_json::from_value(small_bed(3)).unwrap();
+    assert_eq!(
+        serde_json::to_value(s.run.time_step).unwrap(),
+        json!({"kind": "auto", "safety": 0.8})
+    );
 }
 
 /// With `auto_phase` on, a stated `geometry.phase_deg` is refused by name rather than

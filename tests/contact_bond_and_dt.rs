@@ -129,41 +129,65 @@ fn auto_step_includes_the_dashpot_factor() {
     assert!((w.dt_info.dt - want).abs() <= 1e-12 * want);
 }
 
-/// The per-term rule (`run.time_step.dashpot_factor = per_term`): f(beta_n) on the normal
-/// translation sqrt(m / k_t), f(beta_s) on the shear translation sqrt(m / k_ts) and on the
-/// rotation sqrt(I / k_r), f(beta) = sqrt(1 + beta^2) - beta. Two touching balls (one
-/// contact, K^n = K^s = KN / 2), to 1e-12 against those closed forms, with the term and the
-/// factor that set the step:
-/// 1. beta_n 1, beta_s 0: the rotation, which the largest ratio's rule scales by
-///    f(1) = 0.414, now unscaled; the normal translation f(1) sqrt(m / k_t) sets the step,
-///    1 / sqrt(0.4) = 1.58 times the largest-ratio rule's;
-/// 2. beta_n 0.2, beta_s 0.5: the shear ratio is the largest, so both rules give the step
-///    f(0.5) sqrt(I / k_r), the same to the last bit;
+/// The per-term rule (`run.time_step.dashpot_factor = per_term`): f(beta_n) on the translation
+/// sqrt(m / k_t), f(sqrt(3.5) beta_s) on the rotation sqrt(I / k_r) with the bonds' shear
+/// springs on their lever, ks_bar A R^2, added to k_r; f(beta) = sqrt(1 + beta^2) - beta.
+/// Two touching balls (one contact, K^n = K^s = KN / 2), to 1e-12 against those closed forms,
+/// with the term and the factor that set the step, and the default rule beside it
+/// (f(max(beta_n, beta_s)) on sqrt(m / k_t) and sqrt(I / k_r) without the lever term):
+/// 1. beta_n 1, beta_s 0: the rotation, which the default scales by f(1) = 0.414, is unscaled;
+///    the translation f(1) sqrt(m / k_t) sets the step, 1 / sqrt(0.4) = 1.58 times the
+///    default's;
+/// 2. beta_n 0.2, beta_s 0.5: the swing of a ball on its contact is damped at sqrt(3.5) 0.5 =
+///    0.94 of critical, so the rotation's factor is f(0.94) = 0.43, not the default's
+///    f(0.5) = 0.62: a shorter step than the default's;
 /// 3. bonded with R_bar = R / 2, kn_bar 100 Pa/m and ks_bar 1e10 Pa/m, beta_n 1, beta_s 0:
-///    ks_bar A adds 4 times as much to k_ts as ks_bar J adds to k_r over R^2, so the shear
-///    translation sets the step, a term the largest-ratio rule does not have.
+///    ks_bar A R^2 is 8 times the bond's twisting ks_bar J, and it is the rotation on the
+///    bond's shear springs, unscaled, that sets the step.
 #[test]
 fn the_per_term_rule_gives_each_step_term_its_own_dashpot_factor() {
     use std::f64::consts::PI;
     let f = |b: f64| (1.0 + b * b).sqrt() - b;
     let (k, rb) = (0.5 * KN, 0.5 * R);
     let (a, i_bar) = (PI * rb * rb, 0.25 * PI * rb.powi(4));
-    // (beta_n, beta_s, bond (kn_bar, ks_bar), k_t, k_ts, k_r, term, factor)
+    let g = 3.5f64.sqrt();
+    // (beta_n, beta_s, bond (kn_bar, ks_bar), k_t, k_r without and with the lever term,
+    // the per-term rule's term and factor)
     let cases = [
-        (1.0, 0.0, None, k, k, k * R * R, "translation", f(1.0)),
-        (0.2, 0.5, None, k, k, k * R * R, "rotation", f(0.5)),
+        (
+            1.0,
+            0.0,
+            None,
+            k,
+            k * R * R,
+            k * R * R,
+            "translation",
+            f(1.0),
+        ),
+        (
+            0.2,
+            0.5,
+            None,
+            k,
+            k * R * R,
+            k * R * R,
+            "rotation",
+            f(g * 0.5),
+        ),
         (
             1.0,
             0.0,
             Some((100.0, 1e10)),
             k + 100.0 * a,
-            k + 1e10 * a,
             k * R * R + 100.0 * i_bar + 1e10 * 2.0 * i_bar,
-            "shear",
+            k * R * R + 100.0 * i_bar + 1e10 * 2.0 * i_bar + 1e10 * a * R * R,
+            "rotation",
             1.0,
         ),
     ];
-    for (case, (beta_n, beta_s, bond, kt, kts, kr, term, factor)) in cases.into_iter().enumerate() {
+    for (case, (beta_n, beta_s, bond, kt, kr, kr_lever, term, factor)) in
+        cases.into_iter().enumerate()
+    {
         let world = |rule: DashpotRule| {
             let mut w = pair_world(-1e-5);
             w.params.law.dashpot = Dashpot::Critical { beta_n, beta_s };
@@ -184,10 +208,8 @@ fn the_per_term_rule_gives_each_step_term_its_own_dashpot_factor() {
         let per = world(DashpotRule::PerTerm);
         let largest = world(DashpotRule::Largest);
         let m = pair_world(0.0).balls.mat[0].mass;
-        let (ft, fs) = (f(beta_n), f(beta_s));
-        let want = (ft * (m / kt).sqrt())
-            .min(fs * (m / kts).sqrt())
-            .min(fs * (0.4 * m * R * R / kr).sqrt());
+        let inertia = 0.4 * m * R * R;
+        let want = (f(beta_n) * (m / kt).sqrt()).min(f(g * beta_s) * (inertia / kr_lever).sqrt());
         assert!(
             (per.critical_dt - want).abs() <= 1e-12 * want,
             "case {}: per-term critical step {} s, closed form {want} s",
@@ -196,22 +218,21 @@ fn the_per_term_rule_gives_each_step_term_its_own_dashpot_factor() {
         );
         assert!((per.dt - 0.8 * want).abs() <= 1e-12 * want);
         assert_eq!(per.term.as_str(), term, "case {}", case + 1);
-        assert!((per.dashpot_factor - factor).abs() < 1e-15);
+        assert!(
+            (per.dashpot_factor - factor).abs() < 1e-15,
+            "case {}",
+            case + 1
+        );
         assert_eq!((per.beta_n_max, per.beta_s_max), (beta_n, beta_s));
-        // The largest ratio's rule: f(beta_max) on sqrt(m / k_t) and sqrt(I / k_r) only.
-        let fl = f(beta_n.max(beta_s));
-        let want_l = fl * (m / kt).sqrt().min((0.4 * m * R * R / kr).sqrt());
-        assert!((largest.critical_dt - want_l).abs() <= 1e-12 * want_l);
-        match case {
-            // f(1) sqrt(m / k) against f(1) sqrt(0.4 m / k).
-            0 => assert!(
-                (per.dt / largest.dt - 1.0 / 0.4f64.sqrt()).abs() < 1e-12,
-                "{} vs {}",
-                per.dt,
-                largest.dt
-            ),
-            1 => assert_eq!(per.dt.to_bits(), largest.dt.to_bits()),
-            _ => {}
+        let want_l = f(beta_n.max(beta_s)) * (m / kt).sqrt().min((inertia / kr).sqrt());
+        assert!(
+            (largest.critical_dt - want_l).abs() <= 1e-12 * want_l,
+            "case {}: default critical step {} s, closed form {want_l} s",
+            case + 1,
+            largest.critical_dt
+        );
+        if case == 0 {
+            assert!((per.dt / largest.dt - 1.0 / 0.4f64.sqrt()).abs() < 1e-12);
         }
     }
 }

@@ -662,18 +662,22 @@ fn critical_dashpot_beta_1_no_tension_loaded_stack_bounded_at_auto_dt() {
 }
 
 /// A ball (r 10 mm, 2650 kg/m^3, K^n = K^s = 1e4 N/m) resting on a plane (1e9 N/m both ways),
-/// gravity on, friction 10 (it never slips), pushed sideways at 5 mm/s: it rolls on, its
-/// normal bounce critically damped (beta_n = 1) and the shear spring's swing against its spin
+/// gravity on, friction 1e6 (it never slips, so no Coulomb cap bounds a swing that grows),
+/// pushed sideways at 5 mm/s: it rolls on, its normal bounce damped at beta_n = 0.3 and the shear spring's swing against its spin
 /// (omega^2 = K^s (1 / m + R^2 / I) = 3.5 K^s / m) with no dashpot at all (beta_s = 0). Runs
 /// 1e5 steps at the automatic step with `safety` and `rule`; returns (dt, the largest
 /// horizontal force on the ball over the first and over the last 10,000 steps [N]) or the
 /// instability.
 fn rocking_ball(safety: f64, rule: DashpotRule) -> Result<(f64, f64, f64), Unstable> {
-    let law = dashpot_law(1.0, DashpotMode::NoTension);
+    let mut law = dashpot_law(1.0, DashpotMode::NoTension);
+    law.dashpot = Dashpot::Critical {
+        beta_n: 0.3,
+        beta_s: 0.0,
+    };
     let r = 0.01;
-    let mut a = BallSpec::new(DVec3::new(0.0, 0.0, r - 1e-7), r, CL_RHO, 1e4, 1e4, 10.0);
+    let mut a = BallSpec::new(DVec3::new(0.0, 0.0, r - 1e-7), r, CL_RHO, 1e4, 1e4, 1e6);
     a.vel = DVec3::new(5e-3, 0.0, 0.0);
-    let wall = cl_plane(DVec3::ZERO, DVec3::Z, ToolMaterial::new(1e9, 1e9, 10.0));
+    let wall = cl_plane(DVec3::ZERO, DVec3::Z, ToolMaterial::new(1e9, 1e9, 1e6));
     let p = params(
         DVec3::new(0.0, 0.0, -CL_G),
         0.0,
@@ -695,30 +699,39 @@ fn rocking_ball(safety: f64, rule: DashpotRule) -> Result<(f64, f64, f64), Unsta
     Ok((w.dt_info.dt, first, last))
 }
 
-/// The per-term rule's longer step keeps an undamped shear-and-spin mode bounded. On the
-/// rocking ball (beta_n = 1, beta_s = 0) the per-term step is 1 / sqrt(0.4) = 1.58 times the
-/// largest-ratio rule's (the rotation term loses the normal dashpot's factor 0.414, and the
-/// normal translation sets the step: omega dt 0.62 for the swing, stable to 2); over 1e5
-/// steps the swing's force amplitude stays within 1% of its first, at either step (2e-5
-/// and 1e-4 measured). The
-/// check can fail: at safety 2.6 (the normal bounce's limit is 2, the swing's 2.58) the
-/// same ball goes unstable.
+/// The per-term rule's longer step keeps an undamped shear-and-spin swing bounded, and the
+/// swing is what bounds it. On the rocking ball (beta_n = 0.3, beta_s = 0) the rotation term
+/// sets the step under either rule; the per-term rule drops the normal dashpot's factor
+/// f(0.3) = 0.744 from it, a step 1 / 0.744 = 1.34 times the default's, where the swing runs at
+/// omega dt = 0.8 sqrt(0.4) sqrt(3.5) = 0.95 (stable to 2: to safety 1.69) and the bounce at
+/// 0.8 sqrt(0.4) = 0.51 (stable to 2 f(0.3) = 1.49: to safety 2.35). Over 1e5 steps the
+/// swing's force amplitude stays within 1% of its first at either step (it neither grows nor
+/// dies away), still does at safety 1.5, and grows at safety 1.9, where only the swing is past
+/// its limit.
 #[test]
 fn the_per_term_step_keeps_an_undamped_rocking_mode_bounded() {
     let (dt_l, first_l, last_l) =
         rocking_ball(0.8, DashpotRule::Largest).unwrap_or_else(|u| panic!("largest: {u}"));
     let (dt_p, first_p, last_p) =
         rocking_ball(0.8, DashpotRule::PerTerm).unwrap_or_else(|u| panic!("per term: {u}"));
+    let (_, first_h, last_h) =
+        rocking_ball(1.5, DashpotRule::PerTerm).unwrap_or_else(|u| panic!("safety 1.5: {u}"));
     eprintln!(
         "largest: dt {dt_l:.4e} s, swing {first_l:.4e} -> {last_l:.4e} N; per term: dt \
-         {dt_p:.4e} s, swing {first_p:.4e} -> {last_p:.4e} N"
+         {dt_p:.4e} s, swing {first_p:.4e} -> {last_p:.4e} N; safety 1.5: {first_h:.4e} -> \
+         {last_h:.4e} N"
     );
+    let f03 = (1.0f64 + 0.09).sqrt() - 0.3;
     assert!(
-        (dt_p / dt_l - 1.0 / 0.4f64.sqrt()).abs() < 1e-9,
+        (dt_p / dt_l - 1.0 / f03).abs() < 1e-9,
         "step ratio {}",
         dt_p / dt_l
     );
-    for (rule, first, last) in [("largest", first_l, last_l), ("per term", first_p, last_p)] {
+    for (rule, first, last) in [
+        ("largest", first_l, last_l),
+        ("per term", first_p, last_p),
+        ("per term, safety 1.5", first_h, last_h),
+    ] {
         assert!(
             first > 1e-4,
             "{rule}: the push did not swing the ball ({first} N)"
@@ -728,12 +741,53 @@ fn the_per_term_step_keeps_an_undamped_rocking_mode_bounded() {
             "{rule}: swing {first} N at first, {last} N at the end"
         );
     }
-    let blown = rocking_ball(2.6, DashpotRule::PerTerm);
+    let blown = rocking_ball(1.9, DashpotRule::PerTerm);
     let grew = match &blown {
         Err(_) => true,
         Ok((_, f, l)) => *l > 10.0 * f,
     };
-    assert!(grew, "at safety 2.6 the ball should go unstable: {blown:?}");
+    assert!(
+        grew,
+        "at safety 1.9 the swing should go unstable: {blown:?}"
+    );
+}
+
+/// Bug: the automatic step read a tool contact's absolute normal dashpot but not its shear
+/// one, so a ball damped on a wall in shear alone stepped as if undamped; and with no
+/// ball-ball contact it took the ratios of two equal balls touching (twice a wall contact's
+/// here) even where tool contacts were in place. A ball (r 10 mm,
+/// 2650 kg/m^3, K^n = K^s = 1e4 N/m) resting on a plane (1e9 N/m), with c_n = 0 and c_s set
+/// for beta_s = c_s / (2 sqrt(m K^s)) = 0.5: the step is 0.8 f(0.5) sqrt(I / (K^s R^2)),
+/// f(0.5) = sqrt(1.25) - 0.5 = 0.618, to 1e-12, and the sanity's beta_s is 0.5.
+#[test]
+fn the_step_counts_a_tool_contacts_absolute_shear_dashpot() {
+    let r = 0.01;
+    let a = BallSpec::new(DVec3::new(0.0, 0.0, r - 1e-7), r, CL_RHO, 1e4, 1e4, 0.5);
+    let m = a.mass();
+    let k = 1e4 * 1e9 / (1e4 + 1e9);
+    let cs = 2.0 * 0.5 * (m * k).sqrt();
+    let wall = cl_plane(DVec3::ZERO, DVec3::Z, ToolMaterial::new(1e9, 1e9, 0.5));
+    let law = ContactLaw {
+        dashpot: Dashpot::Absolute { cn: 0.0, cs },
+        mode: DashpotMode::NoTension,
+        ..ContactLaw::default()
+    };
+    let p = params(DVec3::new(0.0, 0.0, -CL_G), 0.0, law, TimeStep::auto(0.8));
+    let mut w = World::new(p, &[a], vec![wall], None).unwrap();
+    w.prime();
+    let f = 1.25f64.sqrt() - 0.5;
+    let want = 0.8 * f * (0.4 * m * r * r / (k * r * r)).sqrt().min((m / k).sqrt());
+    let info = w.dt_info;
+    assert!(
+        (info.beta_s_max - 0.5).abs() < 1e-12,
+        "beta_s {}",
+        info.beta_s_max
+    );
+    assert!(
+        (info.dt - want).abs() <= 1e-12 * want,
+        "dt {} s, closed form {want} s",
+        info.dt
+    );
 }
 
 #[test]

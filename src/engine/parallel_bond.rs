@@ -186,8 +186,8 @@ impl ParallelBond {
         )
     }
 
-    /// The bond's shear stiffness in translation, ks_bar A [N/m] (0 once broken): the time
-    /// step's shear term.
+    /// The bond's shear stiffness, ks_bar A [N/m] (0 once broken): on its lever, a term of the
+    /// per-term time step's rotational stiffness.
     pub fn shear_stiffness_term(&self) -> f64 {
         if self.broken.is_some() {
             return 0.0;

@@ -50,15 +50,15 @@ pub struct ContactLaw {
 /// Which dashpot ratio scales which term of the automatic time step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum DashpotRule {
-    /// One factor f(beta_max), beta_max the largest ratio, normal or shear, on every term
-    /// (physics.md's rule; the default).
+    /// One factor f(beta_max), beta_max the largest ratio, normal or shear, on both terms
+    /// (the default).
     #[default]
     Largest,
-    /// Each term its own dashpot's factor: f(beta_n) on the normal translation
-    /// sqrt(m / k_t), f(beta_s) on the shear translation sqrt(m / k_ts) and on the rotation
-    /// sqrt(I / k_r). A sphere's spin is driven by the shear springs alone, so a normal
-    /// dashpot does not bear on the rotational term's stability; with beta_s below beta_n the
-    /// step is longer.
+    /// Each term its own dashpot's factor: f(beta_n) on the translation sqrt(m / k_t),
+    /// f(sqrt(3.5) beta_s) on the rotation sqrt(I / k_r), whose k_r then also counts the
+    /// bonds' shear springs on their lever. A normal dashpot exerts no torque on a sphere, so
+    /// it does not bear on the rotation term's stability; with beta_s well below beta_n the
+    /// step is longer (see [`crate::engine::timestep::estimate`]).
     PerTerm,
 }
 
@@ -77,7 +77,7 @@ pub enum TimeStep {
 }
 
 impl TimeStep {
-    /// The automatic step with safety factor `safety` and physics.md's dashpot rule.
+    /// The automatic step with safety factor `safety` and the default dashpot rule.
     pub fn auto(safety: f64) -> Self {
         TimeStep::Auto {
             safety,

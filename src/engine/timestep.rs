@@ -1,5 +1,5 @@
-//! The automatic time step: dt = s f min over balls of sqrt(m / k_t) and sqrt(I / k_r)
-//! (physics.md), or, with [`DashpotRule::PerTerm`], each term with its own dashpot's factor.
+//! The automatic time step: dt = s f min over balls of sqrt(m / k_t) and sqrt(I / k_r), one
+//! dashpot factor f on both, or, with [`DashpotRule::PerTerm`], each term its own.
 
 use super::params::DashpotRule;
 
@@ -10,8 +10,6 @@ pub enum TimeStepTerm {
     Translation,
     /// sqrt(I / k_r): rotation.
     Rotation,
-    /// sqrt(m / k_ts): translation on the shear springs ([`DashpotRule::PerTerm`] only).
-    Shear,
 }
 
 impl TimeStepTerm {
@@ -20,7 +18,6 @@ impl TimeStepTerm {
         match self {
             TimeStepTerm::Translation => "translation",
             TimeStepTerm::Rotation => "rotation",
-            TimeStepTerm::Shear => "shear",
         }
     }
 }
@@ -68,9 +65,10 @@ pub struct BallStiffness {
     pub kt: f64,
     /// k_r: rotation (contacts' K^s R^2, bonds' kn_bar I + ks_bar J, rolling).
     pub kr: f64,
-    /// k_ts: shear springs in translation (contacts' K^s, bonds' ks_bar A); read by
-    /// [`DashpotRule::PerTerm`] only.
-    pub kts: f64,
+    /// The bonds' shear springs on their lever, ks_bar A R^2 [N m/rad]: added to k_r by
+    /// [`DashpotRule::PerTerm`] only (the single-factor rule counts a bond's bending and
+    /// twisting springs alone).
+    pub kr_bond_shear: f64,
 }
 
 /// The largest dashpot ratios among the contacts, normal and shear.
@@ -98,8 +96,22 @@ pub struct Estimate {
     pub factor: f64,
 }
 
+/// How much more a contact's shear dashpot damps the shear-and-spin swing than the sliding it
+/// is scaled on: c_s = 2 beta_s sqrt(m_eff K^s) is set on the translational mass, while the
+/// swing of a ball on its contact point (omega^2 = K^s (1 / m + R^2 / I) = 3.5 K^s / m for a
+/// solid sphere, for a ball on a wall and for two equal balls alike) has a modal mass 3.5
+/// times smaller, so its damping ratio is sqrt(3.5) beta_s.
+pub const SWING_DAMPING_GAIN: f64 = 1.870_828_693_386_970_7; // sqrt(3.5)
+
 /// Minimum over balls. `mass` yields (m, I, kn, ks, R) per ball; a ball whose sums are zero
-/// uses `kn` and `ks R^2` (and `ks` for the shear term).
+/// uses `kn` and `ks R^2`.
+///
+/// [`DashpotRule::Largest`]: f(max(beta_n, beta_s)) on both terms. [`DashpotRule::PerTerm`]:
+/// f(beta_n) on the translation (the normal springs; a normal dashpot exerts no torque on a
+/// sphere) and f(sqrt(3.5) beta_s) on the rotation, whose k_r then also counts the bonds'
+/// shear springs on their lever ([`BallStiffness::kr_bond_shear`]), so that the rotation term
+/// bounds every shear-and-spin swing, bonded or not, and a separate shear translation term
+/// sqrt(m / k_ts) is never the smaller (I / (K^s R^2) = 0.4 m / K^s).
 pub fn estimate(
     mass: impl Iterator<Item = (f64, f64, f64, f64, f64)>,
     stiff: &[BallStiffness],
@@ -107,17 +119,18 @@ pub fn estimate(
     rule: DashpotRule,
     safety: f64,
 ) -> Estimate {
-    let largest = dashpot_factor(beta.beta_n.max(beta.beta_s));
-    let (f_t, f_s, f_r) = match rule {
-        DashpotRule::Largest => (largest, largest, largest),
-        DashpotRule::PerTerm => {
-            let fs = dashpot_factor(beta.beta_s);
-            (dashpot_factor(beta.beta_n), fs, fs)
-        }
+    let per_term = rule == DashpotRule::PerTerm;
+    let (f_t, f_r) = if per_term {
+        (
+            dashpot_factor(beta.beta_n),
+            dashpot_factor(SWING_DAMPING_GAIN * beta.beta_s),
+        )
+    } else {
+        let f = dashpot_factor(beta.beta_n.max(beta.beta_s));
+        (f, f)
     };
     // The terms compare as f sqrt(...); under one factor, as sqrt(...) alone (the same
     // order, and the same arithmetic as the single-factor rule always had).
-    let per_term = rule == DashpotRule::PerTerm;
     let mut best_key = f64::INFINITY;
     let mut best = f64::INFINITY;
     let mut term = TimeStepTerm::Translation;
@@ -137,17 +150,12 @@ pub fn estimate(
         let s = stiff[b];
         let kt = if s.kt > 0.0 { s.kt } else { kn };
         let kr = if s.kr > 0.0 { s.kr } else { ks * r * r };
+        let kr = if per_term { kr + s.kr_bond_shear } else { kr };
         if kt > 0.0 {
             consider((m / kt).sqrt(), f_t, TimeStepTerm::Translation, b);
         }
         if kr > 0.0 {
             consider((inertia / kr).sqrt(), f_r, TimeStepTerm::Rotation, b);
-        }
-        if per_term {
-            let kts = if s.kts > 0.0 { s.kts } else { ks };
-            if kts > 0.0 {
-                consider((m / kts).sqrt(), f_s, TimeStepTerm::Shear, b);
-            }
         }
     }
     Estimate {

@@ -572,8 +572,6 @@ impl World {
                 // rotational stiffness no smaller than with the lever, so a step no longer.
                 stiff[i].kr += ks * ri * ri + kr_roll;
                 stiff[j].kr += ks * rj * rj + kr_roll;
-                stiff[i].kts += ks;
-                stiff[j].kts += ks;
                 if let Dashpot::Absolute { cn, cs } = law.dashpot {
                     let meff = mi.mass * mj.mass / (mi.mass + mj.mass);
                     let bn = cn / (2.0 * (meff * kn).sqrt());
@@ -590,19 +588,20 @@ impl World {
             if b != NO_BOND {
                 let bd = &self.bonds[b as usize];
                 let (ka, kr) = bd.stiffness_terms();
-                let kas = bd.shear_stiffness_term();
+                let ks_lever = bd.shear_stiffness_term();
                 stiff[i].kt += ka;
                 stiff[j].kt += ka;
                 stiff[i].kr += kr;
                 stiff[j].kr += kr;
-                stiff[i].kts += kas;
-                stiff[j].kts += kas;
+                stiff[i].kr_bond_shear += ks_lever * ri * ri;
+                stiff[j].kr_bond_shear += ks_lever * rj * rj;
             }
         }
         for (c, st) in self.tool_list.cands.iter().zip(&self.tool_list.state) {
             if st.len == 0 {
                 continue;
             }
+            any_contact = true;
             let b = c.ball as usize;
             let part = &self.tools[c.tool as usize].parts[c.part as usize];
             let m = &self.balls.mat[b];
@@ -611,19 +610,25 @@ impl World {
             let r = self.balls.radius[b];
             stiff[b].kt += kn;
             stiff[b].kr += ks * r * r * if law.rolling_mu > 0.0 { 2.0 } else { 1.0 };
-            stiff[b].kts += ks;
-            if let Dashpot::Absolute { cn, .. } = law.dashpot {
-                beta.beta_n = beta
-                    .beta_n
-                    .max(cn / (2.0 * (m.mass * kn / st.len as f64).sqrt()));
+            if let Dashpot::Absolute { cn, cs } = law.dashpot {
+                let len = st.len as f64;
+                beta.beta_n = beta.beta_n.max(cn / (2.0 * (m.mass * kn / len).sqrt()));
+                if ks > 0.0 {
+                    beta.beta_s = beta.beta_s.max(cs / (2.0 * (m.mass * ks / len).sqrt()));
+                }
             }
         }
-        if let (Dashpot::Absolute { cn, .. }, false) = (law.dashpot, any_contact) {
-            // No contacts yet: two equal balls of each size.
+        if let (Dashpot::Absolute { cn, cs }, false) = (law.dashpot, any_contact) {
+            // No contacts yet, with balls or tools: two equal balls of each size.
             for m in &self.balls.mat {
                 beta.beta_n = beta
                     .beta_n
                     .max(cn / (2.0 * (0.5 * m.mass * 0.5 * m.kn).sqrt()));
+                if m.ks > 0.0 {
+                    beta.beta_s = beta
+                        .beta_s
+                        .max(cs / (2.0 * (0.5 * m.mass * 0.5 * m.ks).sqrt()));
+                }
             }
         }
         let beta_max = beta.beta_n.max(beta.beta_s);

@@ -576,10 +576,12 @@ pub enum TimeStepSpec {
         #[serde(default = "default_safety")]
         safety: f64,
         /// Which dashpot ratio's factor f = sqrt(1 + beta^2) - beta scales which term:
-        /// `largest` (the largest ratio's on every term; the default) or `per_term` (the
-        /// normal ratio's on the normal translation, the shear ratio's on the shear
-        /// translation and the rotation: a longer step where beta_s is below beta_n, up to
-        /// 1.58 times with beta_n = 1 and beta_s = 0).
+        /// `largest` (the largest ratio's on both terms; the default) or `per_term` (the
+        /// normal ratio's on the translation, sqrt(3.5) times the shear ratio's on the
+        /// rotation, which then also counts the bonds' shear springs on their lever). A
+        /// normal dashpot exerts no torque on a sphere: with beta_s well below beta_n and the
+        /// rotation setting the step, `per_term` gives a longer one (1.58 times with
+        /// beta_n = 1, beta_s = 0 and K^s = K^n); with beta_s near beta_n, a shorter one.
         #[serde(default, skip_serializing_if = "DashpotFactorSpec::is_largest")]
         dashpot_factor: DashpotFactorSpec,
     },
@@ -603,11 +605,11 @@ impl Default for TimeStepSpec {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum DashpotFactorSpec {
-    /// f(beta_max) on every term, beta_max the largest ratio, normal or shear.
+    /// f(beta_max) on both terms, beta_max the largest ratio, normal or shear.
     #[default]
     Largest,
-    /// f(beta_n) on the normal translation, f(beta_s) on the shear translation and the
-    /// rotation.
+    /// f(beta_n) on the translation, f(sqrt(3.5) beta_s) on the rotation (the bonds' shear
+    /// springs on their lever counted in it).
     PerTerm,
 }
 
