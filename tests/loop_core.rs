@@ -1581,3 +1581,49 @@ fn a_probe_run_that_fails_is_retried_smaller() {
         o.reason
     );
 }
+
+/// Bug: an sd of 1e-200 passed the check (it is > 0), its square underflowed to 0, the
+/// point's weight became infinite and the loop's chi^2 with it, and the verdict read as a
+/// numerical problem. An sd narrower than 1e-9 of its value, or whose square is not a normal
+/// number, is refused, naming its column.
+#[test]
+fn a_measured_sd_whose_square_underflows_is_refused() {
+    for sd in ["1e-200", "1e-8"] {
+        let csv = format!("depth_m,draft_n,draft_n_sd\n0.1,200,{sd}\n");
+        let e = parse_err(&csv, GOOD_SIDECAR);
+        assert_eq!((e.line, e.field.as_deref()), (Some(2), Some("draft_n_sd")));
+        assert!(e.message.contains("at least 1e-9 of its value"), "{e}");
+    }
+    // An sd a millionth of its value is narrow but a measurement's.
+    let csv = "depth_m,draft_n,draft_n_sd\n0.1,200,2e-4\n";
+    assert!(measured::parse("d.csv", csv, "d.json", GOOD_SIDECAR).is_ok());
+}
+
+const CONE_SIDECAR: &str = r#"{
+  "tool": "cone", "soil": "loam", "source": "test",
+  "units": {"depth_from_m": "m", "depth_to_m": "m", "cone_index_kpa": "kPa"},
+  "sd": {}
+}"#;
+
+/// Bug: a cone-index target of 0 kPa was accepted, every grid point's relative error came
+/// out infinite or NaN (written as null), every point lay in the "valley", and the
+/// calibration finished with a meaningless best point; and a band ending above the first
+/// reading (0-20 mm) was moved to 25-20 mm, so every run failed with "no cone-index
+/// reading". Both are refused before any run, naming the field.
+#[test]
+fn a_calibration_target_of_zero_or_above_the_first_reading_is_refused() {
+    use soilbin::study::calibration::ConeTarget;
+    let target = |csv: &str| {
+        let d = measured::parse("d.csv", csv, "d.json", CONE_SIDECAR).expect("valid data");
+        ConeTarget::from_data(&d)
+    };
+    let e = target("depth_from_m,depth_to_m,cone_index_kpa\n0.0,0.15,0\n").unwrap_err();
+    assert!(
+        e.starts_with("cone_index_kpa:") && e.contains("> 0 kPa"),
+        "{e}"
+    );
+    let e = target("depth_from_m,depth_to_m,cone_index_kpa\n0.0,0.02,490\n").unwrap_err();
+    assert!(e.starts_with("depth_to_m:") && e.contains("0.025 m"), "{e}");
+    let t = target("depth_from_m,depth_to_m,cone_index_kpa\n0.0,0.15,490\n").unwrap();
+    assert_eq!((t.from_m, t.to_m, t.mean_kpa), (0.025, 0.15, 490.0));
+}

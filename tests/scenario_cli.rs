@@ -995,3 +995,66 @@ fn a_bed_that_is_not_generated_is_named_by_a_hash_of_its_balls() {
     assert_eq!(hashes[0], hashes[1]);
     assert_ne!(hashes[0], hashes[2]);
 }
+
+/// Bug: the bed profile a preset tool is placed by took slices half the smallest ball
+/// thick, so a packing of balls 5 mm and 1e-15 m in radius asked for about 4e13 slices and
+/// the process (the service with it) aborted on the allocation. The profile now holds at
+/// most `MAX_PROFILE_SLICES` slices and the scenario builds.
+#[test]
+fn a_listed_packing_with_a_tiny_ball_under_a_preset_tool_does_not_exhaust_memory() {
+    let mut v = common_service::tiny_cone();
+    v["soil"]["packing"] = json!({"kind": "list", "balls": [
+        {"pos_m": [0.06, 0.06, 0.005], "radius_m": 0.005},
+        {"pos_m": [0.03, 0.06, 0.005], "radius_m": 1e-15}]});
+    let sc = parse(v).expect("parses");
+    // Either outcome is an answer; an abort is not.
+    let _ = scenario::build_world(&sc, Path::new("."));
+    let prof = soilbin::runner::bed_metrics::solid_fraction_profile(
+        &[glam::DVec3::new(0.0, 0.0, 1.0)],
+        &[0.5],
+        [-1.0, -1.0],
+        [1.0, 1.0],
+        0.0,
+        1e-15,
+    );
+    assert_eq!(prof.len(), soilbin::runner::bed_metrics::MAX_PROFILE_SLICES);
+    // The slices still add up to the ball's volume: 4/3 pi 0.5^3 over the 2 x 2 m bin.
+    let h = prof[1][0] - prof[0][0];
+    let vol: f64 = prof.iter().map(|p| p[1] * 4.0 * h).sum();
+    let want = 4.0 / 3.0 * std::f64::consts::PI * 0.125;
+    assert!((vol - want).abs() <= 1e-6 * want, "{vol} against {want}");
+}
+
+/// Bug: a pass length of 1e-300 m passed its check (it is > 0): the pass index of the
+/// first step saturated, `k + 1` wrapped to 0 and the run panicked (1e-9 m instead grew
+/// the per-pass sums by about 1e4 slots a step until memory ran out). A pass is at least
+/// a millimetre, for a tool's own pass length and a blade preset's.
+#[test]
+fn a_pass_length_below_a_millimetre_is_refused_with_its_range() {
+    let mut v = small_blade();
+    v["tools"][0]["pass_length_m"] = json!(1e-300);
+    let e = build_err(v);
+    assert!(
+        e.contains("tools[0].pass_length_m") || e.contains("pass_length_m"),
+        "{e}"
+    );
+    assert!(e.contains("[0.001, 100] m"), "{e}");
+}
+
+/// Bug: a rolling tine's rolling radius of 1e-6 m passed (it is > 0), spinning the wheel at
+/// 2e6 rad/s at 2 m/s, where a motion given by hand is held to 1e4 rad/s, with a pass of
+/// 1.6e-6 m. The rolling radius is at least a centimetre.
+#[test]
+fn a_rolling_radius_below_a_centimetre_is_refused_with_its_range() {
+    let mut v: Value =
+        serde_json::from_str(include_str!("../examples/study-tine.json")).expect("example");
+    v["tools"][0]["preset"]["geometry"] = json!({"rolling_radius_m": 1e-6});
+    let sc = parse(v).expect("parses");
+    let e = scenario::validate::validate(&sc)
+        .expect_err("refused")
+        .to_string();
+    assert!(
+        e.contains("rolling_radius_m") && e.contains("[0.01, 10] m"),
+        "{e}"
+    );
+}

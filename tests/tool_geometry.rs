@@ -650,3 +650,50 @@ fn stl_errors_are_clear() {
         Err(StlError::Syntax { line: 4, .. })
     ));
 }
+
+/// Bug: an STL file was held only to finite coordinates and exactly zero areas, where an
+/// inline mesh is held to 1e4 m and refuses slivers: a vertex at 1e300 m reached the mesh's
+/// grid (whose cell grew to infinity), and a CAD sliver kept an arbitrary normal for the
+/// inside test. A vertex beyond 1e4 m (after the units) is refused, naming the triangle; a
+/// sliver (twice its area at most 1e-12 of the mesh's squared size) is dropped and counted
+/// with the degenerate ones.
+#[test]
+fn stl_far_vertices_are_refused_and_slivers_dropped() {
+    let (v, t) = sample_box();
+    let mut far = v.clone();
+    // Binary STL holds f32: 1e6 m; ASCII keeps 1e300 m.
+    far[5].x = 1e6;
+    let e = read_stl(&write_binary_stl(&far, &t), StlUnits::M).unwrap_err();
+    assert!(
+        matches!(e, StlError::OutOfRange { triangle, .. } if t[triangle].contains(&5)),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("check `units`"), "{e}");
+    far[5].x = 1e300;
+    assert!(matches!(
+        read_stl(write_ascii_stl("far", &far, &t).as_bytes(), StlUnits::M),
+        Err(StlError::OutOfRange { .. })
+    ));
+    // The limit is on metres, after the units: the box (within 0.4 m of the origin) scaled
+    // by 5e7 and read as millimetres reaches about 1.8e4 m.
+    let mm: Vec<DVec3> = v.iter().map(|p| *p * 5e7).collect();
+    assert!(matches!(
+        read_stl(write_ascii_stl("big", &mm, &t).as_bytes(), StlUnits::Mm),
+        Err(StlError::OutOfRange { .. })
+    ));
+    // A sliver 1e-13 m high on a 0.4 m base beside the box (ASCII keeps it exact).
+    let mut v2 = v.clone();
+    v2.extend([
+        DVec3::new(1.0, 0.0, 0.0),
+        DVec3::new(1.4, 0.0, 0.0),
+        DVec3::new(1.2, 1e-13, 0.0),
+    ]);
+    let mut t2 = t.clone();
+    t2.push([8, 9, 10]);
+    let m = read_stl(write_ascii_stl("s", &v2, &t2).as_bytes(), StlUnits::M).unwrap();
+    assert_eq!((m.triangles_read, m.degenerate_dropped), (13, 1));
+    // 1e-3 m high it is a thin triangle, kept.
+    v2[10].y = 1e-3;
+    let m = read_stl(write_ascii_stl("s", &v2, &t2).as_bytes(), StlUnits::M).unwrap();
+    assert_eq!((m.triangles_read, m.degenerate_dropped), (13, 0));
+}

@@ -113,8 +113,12 @@ pub struct BedMetrics {
     pub profile: Vec<[f64; 2]>,
 }
 
+/// Slices a solid-fraction profile holds at most.
+pub const MAX_PROFILE_SLICES: usize = 100_000;
+
 /// Solid fraction in horizontal slices of thickness `h` over the bin `lo..hi` (x, y), from
-/// `floor` up to the highest ball top.
+/// `floor` up to the highest ball top; the slices are made thicker than `h` where `h` would
+/// give more than [`MAX_PROFILE_SLICES`] (a ball far smaller than the span of the packing).
 pub fn solid_fraction_profile(
     pos: &[DVec3],
     radius: &[f64],
@@ -128,7 +132,8 @@ pub fn solid_fraction_profile(
         .zip(radius)
         .map(|(p, r)| p.z + r)
         .fold(floor, f64::max);
-    let n = (((top - floor) / h).ceil() as usize).max(1);
+    let h = h.max((top - floor) / MAX_PROFILE_SLICES as f64);
+    let n = (((top - floor) / h).ceil() as usize).clamp(1, MAX_PROFILE_SLICES);
     let mut vol = vec![0.0; n];
     for (p, &r) in pos.iter().zip(radius) {
         let k0 = (((p.z - r - floor) / h).floor().max(0.0)) as usize;

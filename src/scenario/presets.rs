@@ -308,10 +308,10 @@ impl ToolPreset {
                     45.0,
                     "deg",
                 )?;
-                in_range_open_low(
+                in_range(
                     &format!("{prefix}.pass_length_m"),
                     b.pass_length_m,
-                    0.0,
+                    1e-3,
                     1e3,
                     "m",
                 )?;

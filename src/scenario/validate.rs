@@ -424,7 +424,9 @@ fn validate_tool(
         }
     }
     if let Some(p) = t.pass_length_m {
-        in_range_open_low(&format!("{name}.pass_length_m"), p, 0.0, 100.0, "m")?;
+        // A pass shorter than a millimetre is no measure of a soil tool, and its count over
+        // a run grows without bound.
+        in_range(&format!("{name}.pass_length_m"), p, 1e-3, 100.0, "m")?;
     }
     Ok(())
 }

@@ -20,6 +20,9 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use std::path::Path;
 
+/// Depth of the cone's first reading below the surface [m] (its readings go at 25 mm steps).
+const FIRST_READING_M: f64 = 0.025;
+
 /// What a calibration aims at (from the measured data and its sidecar).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ConeTarget {
@@ -53,8 +56,22 @@ impl ConeTarget {
             .find(|m| m.observable == Observable::ConeIndex)
             .map(|m| m.value)
             .ok_or("no cone index value")?;
+        if mean.is_nan() || mean <= 0.0 {
+            return Err(format!(
+                "cone_index_kpa: the calibration target must be > 0 kPa (its error is relative \
+                 to it), got {mean}"
+            ));
+        }
+        // The cone's readings start at 25 mm (they are taken at 25 mm steps): a band's top
+        // shallower than that starts at the first reading.
         let (from, to) = match row.condition.depth {
-            Depth::Band { from_m, to_m } => (from_m.max(0.025), to_m),
+            Depth::Band { from_m, to_m } if to_m < FIRST_READING_M => {
+                return Err(format!(
+                    "depth_to_m: the calibration band {from_m}-{to_m} m ends above the cone's \
+                     first reading at {FIRST_READING_M} m; it must reach at least that deep"
+                ));
+            }
+            Depth::Band { from_m, to_m } => (from_m.max(FIRST_READING_M), to_m),
             Depth::At { depth_m } => (depth_m, depth_m),
         };
         let range = data

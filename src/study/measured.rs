@@ -28,6 +28,9 @@ pub const MAX_DEPTH_M: f64 = 10.0;
 /// The fastest stated travel speed a row may have [m/s] (a tool preset's limit).
 pub const MAX_SPEED_M_S: f64 = 50.0;
 
+/// The narrowest measured sd accepted, as a share of its value.
+pub const MIN_RELATIVE_SD: f64 = 1e-9;
+
 /// A measured quantity the loop can compare with a simulation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -837,6 +840,22 @@ fn parse_rows(
                     Some(rec.line),
                     Some(o.column()),
                     format!("{value} kPa: a cone index must be >= 0"),
+                ));
+            }
+            if let Some(sd) = sd
+                && (sd < MIN_RELATIVE_SD * value.abs() || !(sd * sd).is_normal())
+            {
+                return Err(err(
+                    file,
+                    Some(rec.line),
+                    Some(o.sd_column()),
+                    format!(
+                        "{sd} {}: an sd must be at least {MIN_RELATIVE_SD:e} of its value ({value}) \
+                         and its square a normal number (> {:e}); a narrower one is below any \
+                         instrument's resolution and would weigh the point infinitely",
+                        o.unit(),
+                        f64::MIN_POSITIVE
+                    ),
                 ));
             }
             values.push(Measurement {

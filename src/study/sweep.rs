@@ -255,18 +255,6 @@ pub fn expand(spec: &SweepSpec, base: &Value) -> Result<Vec<SweepRun>, String> {
     if combos.len().saturating_mul(spec.replicates as usize) > MAX_SWEEP_RUNS {
         return Err(format!("vary: more than {MAX_SWEEP_RUNS} runs"));
     }
-    let base_seed = base.get("seed").and_then(Value::as_u64).unwrap_or(1);
-    if base_seed
-        .checked_add(u64::from(spec.replicates - 1))
-        .is_none()
-    {
-        return Err(format!(
-            "seed: with {} replicates (seeds seed .. seed + {}) must be at most {}, got {base_seed}",
-            spec.replicates,
-            spec.replicates - 1,
-            u64::MAX - u64::from(spec.replicates - 1)
-        ));
-    }
     let mut runs = Vec::new();
     for (p, c) in combos.iter().enumerate() {
         let mut doc = base.clone();
@@ -276,9 +264,11 @@ pub fn expand(spec: &SweepSpec, base: &Value) -> Result<Vec<SweepRun>, String> {
             set_path(&mut doc, k, a[i].clone())?;
             params.insert(k.clone(), a[i].clone());
         }
+        let point_seed = point_seed(&doc, spec.replicates)
+            .map_err(|e| format!("point {p} ({}): {e}", Value::Object(params.clone())))?;
         for r in 0..spec.replicates {
             let mut d = doc.clone();
-            set_path(&mut d, "seed", json!(base_seed + u64::from(r)))?;
+            set_path(&mut d, "seed", json!(point_seed + u64::from(r)))?;
             let sc: Scenario = serde_json::from_value(d)
                 .map_err(|e| format!("point {p} ({}): {e}", Value::Object(params.clone())))?;
             crate::scenario::validate::validate(&sc)
@@ -292,6 +282,25 @@ pub fn expand(spec: &SweepSpec, base: &Value) -> Result<Vec<SweepRun>, String> {
         }
     }
     Ok(runs)
+}
+
+/// The packing seed of one sweep point: its scenario's `seed` (1 when left out, as in a
+/// scenario), which a `vary` list may set; its replicates take seed .. seed + replicates - 1.
+fn point_seed(doc: &Value, replicates: u32) -> Result<u64, String> {
+    let seed = match doc.get("seed") {
+        None => 1,
+        Some(v) => v
+            .as_u64()
+            .ok_or_else(|| format!("seed: must be an integer in [0, {}], got {v}", u64::MAX))?,
+    };
+    if seed.checked_add(u64::from(replicates - 1)).is_none() {
+        return Err(format!(
+            "seed: with {replicates} replicates (seeds seed .. seed + {}) must be at most {}, got {seed}",
+            replicates - 1,
+            u64::MAX - u64::from(replicates - 1)
+        ));
+    }
+    Ok(seed)
 }
 
 /// The folder of one run inside the sweep's output folder.
@@ -649,8 +658,44 @@ mod tests {
             json!({"kind": "sweep", "vary": {"run.duration_s": [0.1]}, "replicates": 2}),
         )
         .unwrap();
-        let e = expand(&spec, &json!({"seed": u64::MAX})).expect_err("wrapped seed");
-        assert!(e.starts_with("seed:"), "{e}");
+        let mut base = study_tine();
+        base["seed"] = json!(u64::MAX);
+        let e = expand(&spec, &base).expect_err("wrapped seed");
+        assert!(e.contains("seed: with 2 replicates"), "{e}");
+    }
+
+    fn study_tine() -> serde_json::Value {
+        serde_json::from_str(include_str!("../../examples/study-tine.json")).unwrap()
+    }
+
+    /// Bug: every run's seed was forced to the base's seed plus the replicate, so a sweep
+    /// over `seed` ran the same packing at every point while its points reported seeds 3
+    /// and 5. A point's seed is now its own (a `vary` list may set it).
+    #[test]
+    fn a_sweep_that_varies_the_seed_runs_each_seed() {
+        let spec: SweepSpec = serde_json::from_value(
+            json!({"kind": "sweep", "vary": {"seed": [3, 5]}, "replicates": 2}),
+        )
+        .unwrap();
+        let runs = expand(&spec, &study_tine()).unwrap();
+        let seeds: Vec<u64> = runs.iter().map(|r| r.scenario.seed).collect();
+        assert_eq!(seeds, [3, 4, 5, 6]);
+        assert_eq!(runs[2].params["seed"], json!(5));
+    }
+
+    /// Bug: a base scenario whose seed was not a whole number (-5, 2.5, "x") ran on seed 1
+    /// without a word on the command line (the service refused it). It is refused, naming
+    /// the field.
+    #[test]
+    fn a_sweep_base_with_a_seed_that_is_not_a_whole_number_is_refused() {
+        let spec: SweepSpec =
+            serde_json::from_value(json!({"kind": "sweep", "vary": {"soil.mu": [0.4]}})).unwrap();
+        for bad in [json!(-5), json!(2.5), json!("x")] {
+            let mut base = study_tine();
+            base["seed"] = bad.clone();
+            let e = expand(&spec, &base).expect_err("a bad seed");
+            assert!(e.contains("seed: must be an integer in [0, "), "{bad}: {e}");
+        }
     }
 
     /// Bug: a sweep whose `base_path` named the sweep file itself said "the base scenario

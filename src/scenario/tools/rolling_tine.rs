@@ -176,7 +176,9 @@ impl RollingTine {
             ));
         }
         if let Some(r) = self.rolling_radius_m {
-            in_range_open_low(&f("rolling_radius_m"), r, 0.0, 10.0, "m")?;
+            // At least a hub's radius: below a centimetre the wheel's spin V / r* and its
+            // pass 2 pi r* / tines leave any tool's range.
+            in_range(&f("rolling_radius_m"), r, 0.01, 10.0, "m")?;
         }
         Ok(())
     }

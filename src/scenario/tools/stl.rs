@@ -67,6 +67,9 @@ pub struct StlMesh {
     pub format: StlFormat,
 }
 
+/// The largest coordinate an STL vertex may have, after its units [m] (as an inline mesh).
+pub const MAX_COORDINATE_M: f64 = 1e4;
+
 /// Why an STL file could not be read.
 #[derive(Clone, Debug, PartialEq)]
 pub enum StlError {
@@ -83,6 +86,13 @@ pub enum StlError {
     NonFinite {
         /// Index of the triangle in the file.
         triangle: usize,
+    },
+    /// A vertex lies further from the origin than any tool may reach (after the units).
+    OutOfRange {
+        /// Index of the triangle in the file.
+        triangle: usize,
+        /// The largest coordinate's magnitude [m].
+        coordinate_m: f64,
     },
     /// The file holds no triangles.
     NoTriangles,
@@ -133,6 +143,14 @@ impl fmt::Display for StlError {
                     "STL triangle {triangle} has a NaN or infinite coordinate"
                 )
             }
+            StlError::OutOfRange {
+                triangle,
+                coordinate_m,
+            } => write!(
+                f,
+                "STL triangle {triangle} has a coordinate of {coordinate_m:e} m, beyond the \
+                 {MAX_COORDINATE_M:e} m any tool may reach (check `units`)"
+            ),
             StlError::NoTriangles => write!(f, "STL file holds no triangles"),
             StlError::AllDegenerate { dropped } => write!(
                 f,
@@ -378,10 +396,31 @@ fn assemble(raw: RawTriangles, units: StlUnits, format: StlFormat) -> Result<Stl
     let mut vertices: Vec<DVec3> = Vec::new();
     let mut triangles = Vec::with_capacity(triangles_read);
     let mut degenerate_dropped = 0;
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
     for (k, tri) in raw.corners.iter().enumerate() {
         if tri.iter().any(|c| !c.is_finite()) {
             return Err(StlError::NonFinite { triangle: k });
         }
+        let far = tri
+            .iter()
+            .map(|c| c.abs().max_element())
+            .fold(0.0, f64::max)
+            * scale;
+        if far > MAX_COORDINATE_M {
+            return Err(StlError::OutOfRange {
+                triangle: k,
+                coordinate_m: far,
+            });
+        }
+        for c in tri {
+            lo = lo.min(*c);
+            hi = hi.max(*c);
+        }
+    }
+    // A sliver (twice its area at most 1e-12 of the mesh's squared size, as an inline mesh
+    // is held to) has no reliable normal: it is dropped with the degenerate ones.
+    let size2 = (hi - lo).length_squared();
+    for tri in raw.corners.iter() {
         let area2 = (tri[1] - tri[0]).cross(tri[2] - tri[0]).length();
         let mut ids = [0u32; 3];
         for (j, c) in tri.iter().enumerate() {
@@ -391,7 +430,7 @@ fn assemble(raw: RawTriangles, units: StlUnits, format: StlFormat) -> Result<Stl
                 next
             });
         }
-        if ids[0] == ids[1] || ids[1] == ids[2] || ids[0] == ids[2] || area2 == 0.0 {
+        if ids[0] == ids[1] || ids[1] == ids[2] || ids[0] == ids[2] || area2 <= 1e-12 * size2 {
             degenerate_dropped += 1;
             continue;
         }
