@@ -64,6 +64,7 @@ enum Cmd {
         #[arg(
             long,
             value_delimiter = ',',
+            value_parser = tool_depth_m,
             default_value = "0.075,0.1,0.125,0.15,0.175,0.2"
         )]
         depths: Vec<f64>,
@@ -71,6 +72,7 @@ enum Cmd {
         #[arg(
             long,
             value_delimiter = ',',
+            value_parser = ball_stiffness_n_m,
             default_value = "5000,10000,15000,25000,50000"
         )]
         cone_kn: Vec<f64>,
@@ -198,10 +200,10 @@ enum Cmd {
         #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=10))]
         seeds: u64,
         /// Calibration grid: kn points, kn_bar points (at least 5 x 6).
-        #[arg(long, value_delimiter = ',', default_values_t = vec![5usize, 6])]
+        #[arg(long, value_delimiter = ',', value_parser = grid_points, default_values_t = vec![5usize, 6])]
         grid: Vec<usize>,
         /// Tine depths of the sensitivity table [m].
-        #[arg(long, value_delimiter = ',', default_values_t = vec![0.075, 0.125, 0.2])]
+        #[arg(long, value_delimiter = ',', value_parser = tool_depth_m, default_values_t = vec![0.075, 0.125, 0.2])]
         depths: Vec<f64>,
         /// Runs at once, one thread each (default: all cores).
         #[arg(long, default_value_t = 0, value_parser = parse_threads)]
@@ -222,10 +224,10 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
         /// Ball stiffnesses kn = ks [N/m], comma separated (default 5 from 5e3 to 5e4).
-        #[arg(long, value_delimiter = ',')]
+        #[arg(long, value_delimiter = ',', value_parser = ball_stiffness_n_m)]
         kn: Vec<f64>,
         /// Bond stiffnesses kn_bar = ks_bar [Pa/m], comma separated (default 8 from 1e2 to 1e9).
-        #[arg(long, value_delimiter = ',')]
+        #[arg(long, value_delimiter = ',', value_parser = bond_stiffness_pa_m)]
         kn_bar: Vec<f64>,
         /// Packing seeds per grid point (1 to 10).
         #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=10))]
@@ -272,6 +274,45 @@ fn parse_threads(s: &str) -> Result<usize, String> {
     }
     Ok(n)
 }
+
+/// A value of a comma-separated list in (`lo`, `hi`], checked as the flag is read (so a
+/// bad value is refused before the first run, not when its run comes up).
+fn in_open_range(s: &str, lo: f64, hi: f64, unit: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(x) if x.is_finite() && x > lo && x <= hi => Ok(x),
+        _ => Err(format!(
+            "each value must be a number in ({lo}, {hi}] {unit}, got `{s}`"
+        )),
+    }
+}
+
+/// A tool's working depth [m].
+fn tool_depth_m(s: &str) -> Result<f64, String> {
+    in_open_range(s, 0.0, 10.0, "m")
+}
+
+/// A ball stiffness [N/m], as `soil.kn_n_m` allows.
+fn ball_stiffness_n_m(s: &str) -> Result<f64, String> {
+    in_open_range(s, 0.0, 1e12, "N/m")
+}
+
+/// A bond stiffness [Pa/m], as the service's calibration grid allows.
+fn bond_stiffness_pa_m(s: &str) -> Result<f64, String> {
+    in_open_range(s, 0.0, 1e15, "Pa/m")
+}
+
+/// Points on one axis of the calibration grid (as the service allows).
+fn grid_points(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if (1..=MAX_GRID_POINTS).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "each count must be a whole number in [1, {MAX_GRID_POINTS}], got `{s}`"
+        )),
+    }
+}
+
+/// Points on one axis of a calibration grid at most (the service's limit).
+const MAX_GRID_POINTS: usize = soilbin::service::study_jobs::MAX_GRID_VALUES;
 
 /// A number >= 0 and finite (a size limit or a retention time; 0 has the option's meaning).
 fn non_negative_finite(s: &str) -> Result<f64, String> {

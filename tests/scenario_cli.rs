@@ -1058,3 +1058,44 @@ fn a_rolling_radius_below_a_centimetre_is_refused_with_its_range() {
         "{e}"
     );
 }
+
+/// Bug: the study commands' list flags were checked only when their run came up: `reproduce
+/// --depths 0.1,-1` failed after every cone run had finished, `loop-report --grid 1000,1000`
+/// had no bound and `calibrate --kn 1e13` failed point by point. Each value is checked as
+/// the flag is read, the message naming the flag and the range, before anything runs.
+#[test]
+fn the_study_commands_refuse_a_bad_list_value_before_any_run() {
+    let cases: [(&[&str], &str); 5] = [
+        (&["reproduce", "--depths", "0.1,-1"], "(0, 10] m"),
+        (
+            &["reproduce", "--cone-kn", "5000,nan"],
+            "(0, 1000000000000] N/m",
+        ),
+        (&["loop-report", "--grid", "1000,1000"], "[1, 20]"),
+        (&["loop-report", "--depths", "0"], "(0, 10] m"),
+        (
+            &[
+                "calibrate",
+                "--measured",
+                "m.csv",
+                "--scenario",
+                "s.json",
+                "--out",
+                "o",
+                "--kn-bar",
+                "1e16",
+            ],
+            "(0, 1000000000000000] Pa/m",
+        ),
+    ];
+    for (args, range) in cases {
+        let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        let flag = args.iter().rev().nth(1).unwrap();
+        assert!(err.contains(flag) && err.contains(range), "{args:?}: {err}");
+    }
+}

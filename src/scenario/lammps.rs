@@ -21,14 +21,34 @@ pub struct DataAtom {
 pub fn parse_granular_data(text: &str, field: &str) -> Result<Vec<DataAtom>, FieldError> {
     let mut atoms = Vec::new();
     let mut in_atoms = false;
-    let mut declared: Option<usize> = None;
+    // The header's atom count and its line (1-based).
+    let mut declared: Option<(usize, usize)> = None;
     for (ln, line) in text.lines().enumerate() {
         let t = line.split('#').next().unwrap_or("").trim();
         if t.is_empty() {
             continue;
         }
         if t.ends_with(" atoms") && !in_atoms {
-            declared = t.split_whitespace().next().and_then(|x| x.parse().ok());
+            let n = t
+                .split_whitespace()
+                .next()
+                .and_then(|x| x.parse().ok())
+                .ok_or_else(|| {
+                    field_err(
+                        field,
+                        format!("line {}: expected `N atoms` with N a whole number", ln + 1),
+                    )
+                })?;
+            if let Some((_, first)) = declared {
+                return Err(field_err(
+                    field,
+                    format!(
+                        "line {}: the header declares its atom count twice (first on line {first})",
+                        ln + 1
+                    ),
+                ));
+            }
+            declared = Some((n, ln + 1));
             continue;
         }
         if t == "Atoms" || t.starts_with("Atoms ") {
@@ -83,14 +103,24 @@ pub fn parse_granular_data(text: &str, field: &str) -> Result<Vec<DataAtom>, Fie
                 ),
             ));
         }
+        let id = cols[0].parse().map_err(|_| {
+            field_err(
+                field,
+                format!(
+                    "line {}: bad atom id `{}` (a whole number)",
+                    ln + 1,
+                    cols[0]
+                ),
+            )
+        })?;
         atoms.push(DataAtom {
-            id: cols[0].parse().unwrap_or(atoms.len() as u64 + 1),
+            id,
             radius: 0.5 * d,
             density: rho,
             pos: p,
         });
     }
-    if let Some(n) = declared
+    if let Some((n, _)) = declared
         && n != atoms.len()
     {
         return Err(field_err(
@@ -105,4 +135,39 @@ pub fn parse_granular_data(text: &str, field: &str) -> Result<Vec<DataAtom>, Fie
         return Err(field_err(field, "no atoms found"));
     }
     Ok(atoms)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_granular_data;
+
+    const ATOM: &str = "1 1 0.02 2650 0.1 0.1 0.1\n";
+
+    /// Bug: a header that declared its atom count twice was read by its first line by the
+    /// service's size limit and by its last here, so `3 atoms` then `1000000 atoms` passed
+    /// the limit and built a million balls; an atom id that was not a number silently became
+    /// its place in the file. Both are refused, naming the line.
+    #[test]
+    fn a_data_file_that_declares_its_atoms_twice_or_has_a_bad_id_is_refused() {
+        let twice = format!("title\n\n1 atoms\n1000000 atoms\n\nAtoms\n\n{ATOM}");
+        let e = parse_granular_data(&twice, "f").unwrap_err().to_string();
+        assert!(
+            e.contains("line 4") && e.contains("twice (first on line 3)"),
+            "{e}"
+        );
+        let bad_id = "title\n\n1 atoms\n\nAtoms\n\n1.5 1 0.02 2650 0.1 0.1 0.1\n";
+        let e = parse_granular_data(bad_id, "f").unwrap_err().to_string();
+        assert!(
+            e.contains("line 7") && e.contains("bad atom id `1.5`"),
+            "{e}"
+        );
+        let bad_count = format!("title\n\nmany atoms\n\nAtoms\n\n{ATOM}");
+        let e = parse_granular_data(&bad_count, "f")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 3"), "{e}");
+        let ok = format!("title\n\n1 atoms\n1 atom types\n\nAtoms\n\n{ATOM}");
+        let atoms = parse_granular_data(&ok, "f").unwrap();
+        assert_eq!((atoms.len(), atoms[0].id), (1, 1));
+    }
 }
