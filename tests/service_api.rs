@@ -879,3 +879,71 @@ fn replies_are_gzipped_for_clients_that_ask_and_events_never_are() {
         "the event stream must not be compressed: {head:?}"
     );
 }
+
+/// Bug: a cancel that lost the race to its job's end ignored that the store kept the end
+/// (`finish` returned false), published the end state as the stream's last event and
+/// closed the stream, which could cut off the worker's own `done` event, and answered as
+/// if it had cancelled. It now answers 409 and leaves the end and its stream alone. Here
+/// the cancel comes after the end, past the handler's check, as it does in the race.
+#[test]
+fn a_cancel_that_loses_the_race_to_the_end_is_a_conflict() {
+    let d = tmp("cancel-race");
+    let srv = InProc::start(test_config(&d), None);
+    let c = srv.client();
+    let r = c.post(
+        "/api/jobs",
+        &json!({"kind": "run", "owner": "ann", "scenario": tiny_box(0.05)}),
+    );
+    assert_eq!(r.status, 201, "{}", r.text());
+    let id = r.json()["id"].as_str().expect("id").to_string();
+    let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(60));
+    assert_eq!(j["state"], "done", "{j}");
+    let uuid = uuid::Uuid::parse_str(&id).unwrap();
+    let e = srv.shared.cancel(uuid).expect_err("the job has ended");
+    assert_eq!(e.status.as_u16(), 409, "{e:?}");
+    assert!(e.error.contains("already ended (done)"), "{}", e.error);
+    assert_eq!(c.get(&format!("/api/jobs/{id}")).json()["state"], "done");
+}
+
+/// Bug: a submit whose client hung up while the job was being stored dropped the handler
+/// after the insert but before the push onto the queue: the job stayed `queued` with no
+/// worker to take it until a restart, and its owner's queue place was never given back.
+/// The store and the queue are now written in one task that runs to its end. Here the
+/// submit's future is polled once (it then waits on the store) and dropped, as a hang-up
+/// does; the job still runs.
+#[test]
+fn a_submit_whose_client_hangs_up_still_queues_the_job() {
+    let d = tmp("hangup");
+    let srv = InProc::start(test_config(&d), None);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let spec = json!({"scenario": tiny_box(0.05), "seed": null});
+    let _in_runtime = rt.enter();
+    let mut submit = Box::pin(srv.shared.clone().admit(
+        "ann".into(),
+        soilbin::service::job::JobKind::Run,
+        spec,
+    ));
+    let mut cx = std::task::Context::from_waker(std::task::Waker::noop());
+    let first = std::future::Future::poll(submit.as_mut(), &mut cx);
+    assert!(first.is_pending(), "the submit waits on the store");
+    drop(submit);
+    let c = srv.client();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let id = loop {
+        let jobs = c.get("/api/jobs?owner=ann").json();
+        let list = jobs["jobs"].as_array().cloned().unwrap_or_default();
+        if let Some(j) = list.first() {
+            break j["id"].as_str().expect("id").to_string();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the job was never stored: {jobs}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(60));
+    assert_eq!(j["state"], "done", "{j}");
+}

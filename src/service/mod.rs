@@ -328,42 +328,54 @@ impl Shared {
             spec,
             created_ms: now_ms(),
         };
+        // The store and the queue in one blocking task: it runs to its end even when the
+        // client hangs up and this future is dropped, so a stored job is always queued.
         let me = self.clone();
-        let res = tokio::task::spawn_blocking(move || me.store.insert(&new)).await;
-        let job = match res {
-            Ok(Ok(j)) => j,
-            Ok(Err(e)) => {
-                lock(&self.queue).release(&owner);
-                return Err(ApiError::internal(format!(
-                    "the job could not be stored: {e}"
-                )));
+        let res = tokio::task::spawn_blocking(move || match me.store.insert(&new) {
+            Ok(job) => {
+                let position = {
+                    let mut q = lock(&me.queue);
+                    q.push(&job.owner, job.seq, job.id, true);
+                    q.positions().get(&job.id).copied()
+                };
+                me.wake.notify_one();
+                Ok(Submitted { job, position })
             }
             Err(e) => {
-                lock(&self.queue).release(&owner);
-                return Err(ApiError::internal(format!(
-                    "the job could not be stored: {e}"
-                )));
+                lock(&me.queue).release(&new.owner);
+                Err(e.to_string())
             }
-        };
-        let position = {
-            let mut q = lock(&self.queue);
-            q.push(&owner, job.seq, job.id, true);
-            q.positions().get(&job.id).copied()
-        };
-        self.wake.notify_one();
-        Ok(Submitted { job, position })
+        })
+        .await;
+        match res {
+            Ok(Ok(s)) => Ok(s),
+            Ok(Err(e)) => Err(ApiError::internal(format!(
+                "the job could not be stored: {e}"
+            ))),
+            Err(e) => {
+                lock(&self.queue).release(&owner);
+                Err(ApiError::internal(format!(
+                    "the job could not be stored: {e}"
+                )))
+            }
+        }
     }
 
     /// Cancel a queued or running job (blocking: the store is written).
     pub fn cancel(&self, id: Uuid) -> ApiResult<()> {
-        {
+        let job = self
+            .store
+            .get(id)
+            .map_err(|e| ApiError::internal(e.to_string()))?
+            .ok_or_else(|| ApiError::not_found(format!("no job {id}")).field("id"))?;
+        let was_queued = {
             let mut q = lock(&self.queue);
-            if !q.remove(id)
-                && let Some(l) = lock(&self.live).get(&id)
-            {
+            let removed = q.remove(id);
+            if !removed && let Some(l) = lock(&self.live).get(&id) {
                 l.cancel.store(true, Ordering::Relaxed);
             }
-        }
+            removed
+        };
         let fin = Finish {
             state: JobState::Cancelled,
             finished_ms: now_ms(),
@@ -372,9 +384,33 @@ impl Shared {
             note: None,
             disk_bytes: worker::dir_size(&self.job_dir(id)),
         };
-        self.store
-            .finish(id, &fin)
-            .map_err(|e| ApiError::internal(e.to_string()))?;
+        match self.store.finish(id, &fin) {
+            Ok(true) => {}
+            Ok(false) => {
+                // Its worker recorded its end first: that end stands, and its own final
+                // event is still to come, so the stream is left open for it.
+                let state = self
+                    .store
+                    .get(id)
+                    .ok()
+                    .flatten()
+                    .map_or("ended", |j| j.state.as_str());
+                return Err(ApiError::new(
+                    axum::http::StatusCode::CONFLICT,
+                    format!("job {id} has already ended ({state})"),
+                )
+                .field("id"));
+            }
+            Err(e) => {
+                // Not recorded: a job taken off the queue goes back on it (a running one
+                // keeps its cancel flag and ends as cancelled on its worker).
+                if was_queued {
+                    lock(&self.queue).push(&job.owner, job.seq, id, false);
+                    self.wake.notify_one();
+                }
+                return Err(ApiError::internal(e.to_string()));
+            }
+        }
         lock(&self.progress).remove(&id);
         if let Ok(Some(job)) = self.store.get(id) {
             let view = self.job_view(&job);
