@@ -947,3 +947,67 @@ fn a_submit_whose_client_hangs_up_still_queues_the_job() {
     let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(60));
     assert_eq!(j["state"], "done", "{j}");
 }
+
+/// Bug: a sweep waiting in the queue between its sub-runs stayed `running` in the store, so a
+/// restart of the server then counted as a stop under it (`requeued` went up), and three
+/// ordinary restarts failed it as "a job that brings the server down". It is stored as
+/// queued while it waits and keeps the time it first started. Here one worker runs ann's
+/// sweep's first sub-run, then bob's job (held open) while the sweep waits.
+#[test]
+fn a_sweep_waiting_between_sub_runs_is_stored_as_queued() {
+    let d = tmp("sweep-wait");
+    let mut cfg = test_config(&d);
+    cfg.workers = 1;
+    let first_gate = Arc::new(AtomicBool::new(false));
+    let bob_gate = Arc::new(AtomicBool::new(false));
+    let steps = Arc::new(Mutex::new(0usize));
+    let (g1, g2, st) = (first_gate.clone(), bob_gate.clone(), steps.clone());
+    let exec: Executor = Arc::new(move |job, _env, obs| {
+        let hold = |g: &AtomicBool| {
+            while !g.load(Ordering::Relaxed) && !obs.cancelled() {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        };
+        if job.owner == "bob" {
+            hold(&g2);
+        } else {
+            let mut n = st.lock().expect("steps");
+            *n += 1;
+            if *n == 1 {
+                drop(n);
+                hold(&g1);
+                return Ok(JobStep::More { done: 1, total: 2 });
+            }
+        }
+        Ok(JobStep::Finished(Executed {
+            status: Status::Done,
+            doc: json!({"summary": {"owner": job.owner}}),
+            notes: vec![],
+        }))
+    });
+    let srv = InProc::start(cfg, Some(exec));
+    let c = srv.client();
+    let sweep = json!({"kind": "sweep", "owner": "ann", "base": tiny_box(0.02),
+                       "vary": {"run.duration_s": [0.02, 0.03]}});
+    let r = c.post("/api/jobs", &sweep);
+    assert_eq!(r.status, 201, "{}", r.text());
+    let id = r.json()["id"].as_str().expect("id").to_string();
+    let j = c.wait_for(&id, &["running"], Duration::from_secs(30));
+    let started = j["started"].clone();
+    assert!(started.is_string(), "{j}");
+    let r = c.post(
+        "/api/jobs",
+        &json!({"kind": "run", "owner": "bob", "scenario": tiny_box(0.02)}),
+    );
+    let bob = r.json()["id"].as_str().expect("id").to_string();
+    first_gate.store(true, Ordering::Relaxed);
+    c.wait_for(&bob, &["running"], Duration::from_secs(30));
+    let uuid = uuid::Uuid::parse_str(&id).unwrap();
+    let stored = srv.shared.store.get(uuid).unwrap().expect("stored");
+    assert_eq!(stored.state.as_str(), "queued", "waiting for its next turn");
+    bob_gate.store(true, Ordering::Relaxed);
+    let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(30));
+    assert_eq!(j["state"], "done", "{j}");
+    assert_eq!(j["requeued"], 0);
+    assert_eq!(j["started"], started, "the first start is kept");
+}

@@ -478,8 +478,15 @@ impl Shared {
     }
 
     /// A sweep finished one sub-run and has more: back to its owner's queue, so that other
-    /// owners get their turns in between.
+    /// owners get their turns in between, stored as queued while it waits (a store error
+    /// leaves it running, which a restart then counts as a stop under it).
     pub(crate) fn continue_later(&self, job: &Job, done: usize, total: usize) {
+        if let Err(e) = self.store.pause(job.id) {
+            eprintln!(
+                "soilbin serve: job {}: cannot store it as waiting: {e}",
+                job.id
+            );
+        }
         self.end_live(job.id);
         lock(&self.queue).push(&job.owner, job.seq, job.id, false);
         self.wake.notify_one();

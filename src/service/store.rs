@@ -86,6 +86,10 @@ pub trait JobStore: Send + Sync {
     fn list(&self, filter: &JobFilter) -> StoreResult<Vec<Job>>;
     /// Queued -> running. False when the job was no longer queued.
     fn mark_running(&self, id: Uuid, started_ms: i64, start_seq: i64) -> StoreResult<bool>;
+    /// Running -> queued, for a sweep or study between its steps: it waits for its next
+    /// turn off any worker, so a stop of the server then does not count as one under it.
+    /// False when it was not running (it had ended).
+    fn pause(&self, id: Uuid) -> StoreResult<bool>;
     /// Queued or running -> a terminal state. False when it had already ended (a cancel won).
     fn finish(&self, id: Uuid, f: &Finish) -> StoreResult<bool>;
     /// At start-up: every job left `running` goes back to `queued`, with `requeued`
@@ -262,6 +266,16 @@ impl JobStore for SqliteStore {
                 "UPDATE jobs SET state = 'running', started_ms = ?2, start_seq = ?3 \
                  WHERE id = ?1 AND state = 'queued'",
                 params![id.to_string(), started_ms, start_seq],
+            )?;
+            Ok(n == 1)
+        })
+    }
+
+    fn pause(&self, id: Uuid) -> StoreResult<bool> {
+        self.with(|c| {
+            let n = c.execute(
+                "UPDATE jobs SET state = 'queued' WHERE id = ?1 AND state = 'running'",
+                params![id.to_string()],
             )?;
             Ok(n == 1)
         })

@@ -407,10 +407,21 @@ fn run_one(
     };
     let mut job = job;
     match job.state {
-        JobState::Queued => match shared.store.mark_running(id, started, dispatch) {
+        // A sweep or study back for its next step keeps the time it first started.
+        JobState::Queued => match shared.store.mark_running(
+            id,
+            job.started_ms
+                .filter(|_| job.kind != JobKind::Run)
+                .unwrap_or(started),
+            dispatch,
+        ) {
             Ok(true) => {
                 job.state = JobState::Running;
-                job.started_ms = Some(started);
+                job.started_ms = Some(
+                    job.started_ms
+                        .filter(|_| job.kind != JobKind::Run)
+                        .unwrap_or(started),
+                );
                 shared.publish_state(&job);
                 if job.requeued > 0 && job.kind == JobKind::Run {
                     // A run cut short by a stop of the server: its partial files are stale.
@@ -430,7 +441,7 @@ fn run_one(
                 return;
             }
         },
-        // The next sub-run of a sweep that is under way.
+        // The next sub-run of a sweep that is under way (stored as waiting failed).
         JobState::Running => {}
         // Ended (cancelled) while it waited for its next turn.
         _ => {
