@@ -1011,3 +1011,86 @@ fn a_sweep_waiting_between_sub_runs_is_stored_as_queued() {
     assert_eq!(j["requeued"], 0);
     assert_eq!(j["started"], started, "the first start is kept");
 }
+
+/// A store that refuses the first `fail` ends it is asked to record (a full disk) and
+/// passes everything else to the real one.
+struct RefusingEnds {
+    inner: Arc<dyn soilbin::service::JobStore>,
+    fail: Mutex<usize>,
+}
+
+mod refusing_ends {
+    use super::RefusingEnds;
+    use soilbin::service::job::Job;
+    use soilbin::service::store::{Finish, JobFilter, NewJob, StoreError, StoreResult};
+    use uuid::Uuid;
+
+    impl soilbin::service::JobStore for RefusingEnds {
+        fn insert(&self, job: &NewJob) -> StoreResult<Job> {
+            self.inner.insert(job)
+        }
+        fn get(&self, id: Uuid) -> StoreResult<Option<Job>> {
+            self.inner.get(id)
+        }
+        fn list(&self, filter: &JobFilter) -> StoreResult<Vec<Job>> {
+            self.inner.list(filter)
+        }
+        fn mark_running(&self, id: Uuid, started_ms: i64, start_seq: i64) -> StoreResult<bool> {
+            self.inner.mark_running(id, started_ms, start_seq)
+        }
+        fn pause(&self, id: Uuid) -> StoreResult<bool> {
+            self.inner.pause(id)
+        }
+        fn finish(&self, id: Uuid, f: &Finish) -> StoreResult<bool> {
+            let mut n = self.fail.lock().expect("count");
+            if *n > 0 {
+                *n -= 1;
+                return Err(StoreError("database or disk is full".into()));
+            }
+            self.inner.finish(id, f)
+        }
+        fn requeue_running(&self, note: &str) -> StoreResult<Vec<Job>> {
+            self.inner.requeue_running(note)
+        }
+        fn delete(&self, id: Uuid) -> StoreResult<()> {
+            self.inner.delete(id)
+        }
+        fn finished_before(&self, ms: i64) -> StoreResult<Vec<Uuid>> {
+            self.inner.finished_before(ms)
+        }
+        fn disk_used(&self, owner: &str) -> StoreResult<u64> {
+            self.inner.disk_used(owner)
+        }
+        fn max_start_seq(&self) -> StoreResult<i64> {
+            self.inner.max_start_seq()
+        }
+        fn set_disk_bytes(&self, id: Uuid, bytes: u64) -> StoreResult<()> {
+            self.inner.set_disk_bytes(id, bytes)
+        }
+    }
+}
+
+/// Bug: when the store refused a job's end five times (a full disk), the worker let go of
+/// the job and closed its event stream without an end: the job stayed `running` with no
+/// worker until a restart ran it again, and a browser's stream reconnected to one that never
+/// ended. The end is now retried off the worker until it is stored, and only then is the
+/// stream told and closed. Here the store refuses the first seven ends.
+#[test]
+fn a_job_whose_end_the_store_refuses_at_first_ends_once_it_is_stored() {
+    let d = tmp("refused-end");
+    let shared = soilbin::service::Shared::open_with_store(test_config(&d), None, |inner| {
+        Arc::new(RefusingEnds {
+            inner,
+            fail: Mutex::new(7),
+        })
+    })
+    .expect("open");
+    let srv = InProc::start_shared(shared);
+    let c = srv.client();
+    let id = c.submit(&tiny_box(0.02));
+    let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(30));
+    assert_eq!(j["state"], "done", "{j}");
+    // The stream of an ended job replays its end and closes.
+    let events = c.get(&format!("/api/jobs/{id}/events")).text();
+    assert!(events.contains("event: done"), "{events}");
+}

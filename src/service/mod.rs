@@ -157,6 +157,16 @@ impl Shared {
     /// Open the data directory: its lock, the store (re-queueing jobs that were running when
     /// the server last stopped) and the queue. Workers start with [`Shared::start_workers`].
     pub fn open(config: Config, executor: Option<Executor>) -> Result<Arc<Shared>, String> {
+        Shared::open_with_store(config, executor, |s| s)
+    }
+
+    /// [`Shared::open`], with the store passed through `wrap` once it is opened and the jobs
+    /// left running are queued again (tests put one in front that fails on purpose).
+    pub fn open_with_store(
+        config: Config,
+        executor: Option<Executor>,
+        wrap: impl FnOnce(Arc<dyn JobStore>) -> Arc<dyn JobStore>,
+    ) -> Result<Arc<Shared>, String> {
         let d = &config.data_dir;
         for sub in ["", "jobs", "inputs", "cache"] {
             let p = d.join(sub);
@@ -205,7 +215,7 @@ impl Shared {
         }
         Ok(Arc::new(Shared {
             config,
-            store: Arc::new(store),
+            store: wrap(Arc::new(store)),
             hub: Hub::default(),
             executor: executor.unwrap_or_else(|| Arc::new(worker::execute_job)),
             queue: Mutex::new(queue),
@@ -561,8 +571,11 @@ impl Shared {
             .publish(job.id, JobEvent::new("state", &self.job_view(job)));
     }
 
-    /// Record how a job ended and tell its subscribers.
-    pub(crate) fn finish(&self, job: &Job, fin: Finish) {
+    /// Record how a job ended and tell its subscribers. When the store refuses the end five
+    /// times (a full disk), a thread keeps trying, at growing intervals, and the job's event
+    /// stream stays open until the end is stored: the job is never left ended on its worker
+    /// and running in the store with a stream that closed without its end.
+    pub(crate) fn finish(self: &Arc<Self>, job: &Job, fin: Finish) {
         let mut recorded = None;
         for attempt in 0..5 {
             match self.store.finish(job.id, &fin) {
@@ -583,7 +596,44 @@ impl Shared {
         self.end_live(job.id);
         lock(&self.progress).remove(&job.id);
         match recorded {
-            Some(true) => {
+            Some(r) => self.announce_end(job, &fin, r),
+            None => {
+                let me = self.clone();
+                let job = job.clone();
+                std::thread::spawn(move || {
+                    let mut wait = Duration::from_millis(500);
+                    loop {
+                        std::thread::sleep(wait);
+                        match me.store.finish(job.id, &fin) {
+                            Ok(r) => {
+                                eprintln!("soilbin serve: job {}: its end is recorded", job.id);
+                                me.announce_end(&job, &fin, r);
+                                return;
+                            }
+                            Err(e) if !me.shutdown.load(Ordering::Relaxed) => {
+                                eprintln!(
+                                    "soilbin serve: job {}: still cannot record its end \
+                                     (next try in {:.0} s): {e}",
+                                    job.id,
+                                    (2 * wait).min(Duration::from_secs(30)).as_secs_f64()
+                                );
+                                wait = (2 * wait).min(Duration::from_secs(30));
+                            }
+                            // Stopping: the next start queues it again (it is still running
+                            // in the store).
+                            Err(_) => return,
+                        }
+                    }
+                });
+            }
+        }
+    }
+
+    /// Tell a job's subscribers how it ended (`recorded`: the store took this end; false:
+    /// another end, a cancel, was there first) and close its stream.
+    fn announce_end(&self, job: &Job, fin: &Finish, recorded: bool) {
+        match recorded {
+            true => {
                 let ended = self.store.get(job.id).ok().flatten().unwrap_or_else(|| {
                     let mut j = job.clone();
                     j.state = fin.state;
@@ -603,7 +653,7 @@ impl Shared {
                         .publish(job.id, JobEvent::new("state", &view).last()),
                 }
             }
-            Some(false) => {
+            false => {
                 // Cancelled meanwhile: keep the cancel, count the files. The canceller
                 // publishes the end and closes the channel, but this close may come first:
                 // say the end here too, so that no subscriber's stream ends without it.
@@ -614,7 +664,6 @@ impl Shared {
                         .publish(job.id, JobEvent::new("state", &view).last());
                 }
             }
-            None => {}
         }
         self.hub.close(job.id);
     }

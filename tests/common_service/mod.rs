@@ -330,8 +330,12 @@ pub struct InProc {
 impl InProc {
     /// Start with `config` (and an executor other than the real one, if given).
     pub fn start(config: Config, executor: Option<Executor>) -> InProc {
-        let data_dir = config.data_dir.clone();
-        let shared = Shared::open(config, executor).expect("open the service");
+        InProc::start_shared(Shared::open(config, executor).expect("open the service"))
+    }
+
+    /// Start on a service state already opened (with a store of the test's, say).
+    pub fn start_shared(shared: Arc<Shared>) -> InProc {
+        let data_dir = shared.config.data_dir.clone();
         shared.start_workers().expect("workers");
         let (addr_tx, addr_rx) = std::sync::mpsc::channel();
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
