@@ -1094,3 +1094,48 @@ fn a_job_whose_end_the_store_refuses_at_first_ends_once_it_is_stored() {
     let events = c.get(&format!("/api/jobs/{id}/events")).text();
     assert!(events.contains("event: done"), "{events}");
 }
+
+/// Bug: the disk limit was checked only through a run's steps, which a calibration's or a
+/// loop's batches do not report, so a study's files could grow past its owner's limit
+/// step after step. A job that returns for another step is checked between its steps. Here
+/// a stand-in executor's steps (for a three-step job) each write 4 kB into the job's folder
+/// against a limit of 1 kB: the job fails after its first step, naming the limit.
+#[test]
+fn a_study_past_the_disk_limit_is_stopped_between_its_steps() {
+    let d = tmp("study-disk");
+    let mut cfg = test_config(&d);
+    cfg.limits.max_disk_per_owner_bytes = 1024;
+    let steps = Arc::new(Mutex::new(0usize));
+    let st = steps.clone();
+    let exec: Executor = Arc::new(move |_job, env, _obs| {
+        let mut n = st.lock().expect("steps");
+        *n += 1;
+        std::fs::create_dir_all(env.out_dir.join("memo")).map_err(|e| e.to_string())?;
+        std::fs::write(env.out_dir.join(format!("memo/{n}.json")), vec![b' '; 4096])
+            .map_err(|e| e.to_string())?;
+        Ok(if *n < 3 {
+            JobStep::More { done: *n, total: 3 }
+        } else {
+            JobStep::Finished(Executed {
+                status: Status::Done,
+                doc: json!({}),
+                notes: vec![],
+            })
+        })
+    });
+    let srv = InProc::start(cfg, Some(exec));
+    let c = srv.client();
+    let sweep = json!({"kind": "sweep", "owner": "ann", "base": tiny_box(0.02),
+                       "vary": {"run.duration_s": [0.02, 0.03, 0.04]}});
+    let r = c.post("/api/jobs", &sweep);
+    assert_eq!(r.status, 201, "{}", r.text());
+    let id = r.json()["id"].as_str().expect("id").to_string();
+    let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(30));
+    assert_eq!(j["state"], "failed", "{j}");
+    let reason = j["reason"].as_str().unwrap_or("");
+    assert!(
+        reason.contains("after 1 of 3") && reason.contains("disk limit"),
+        "{reason}"
+    );
+    assert_eq!(*steps.lock().unwrap(), 1);
+}

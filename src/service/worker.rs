@@ -475,8 +475,16 @@ fn run_one(
     };
     let exec = shared.executor.clone();
     let res = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| exec(&job, &env, &mut obs)));
-    let limit_hit = obs.stop.get();
+    let mut limit_hit = obs.stop.get();
     let limits = &shared.config.limits;
+    // A study's batches write no steps through the observer: its disk is checked between
+    // its steps, as a run's is during its steps.
+    if limit_hit.is_none()
+        && matches!(res, Ok(Ok(JobStep::More { .. })))
+        && disk_base + dir_size(&out_dir) > limits.max_disk_per_owner_bytes
+    {
+        limit_hit = Some("disk");
+    }
     let (state, summary, reason, note) = match res {
         Err(p) => (
             JobState::Failed,
@@ -490,11 +498,28 @@ fn run_one(
                 shared.continue_later(&job, done, total);
                 return;
             }
-            Some(_) => (
+            Some(why) => (
                 JobState::Failed,
                 None,
                 Some(format!(
-                    "the sweep was stopped after {done} of {total} sub-runs by a limit of this service"
+                    "the {} was stopped after {done} of {total} {}: {}",
+                    job.kind.as_str(),
+                    if job.kind == JobKind::Sweep {
+                        "sub-runs"
+                    } else {
+                        "runs"
+                    },
+                    if why == "disk" {
+                        format!(
+                            "its owner's results passed the disk limit of {} MB (--max-disk-per-owner-mb)",
+                            limits.max_disk_per_owner_bytes as f64 / 1048576.0
+                        )
+                    } else {
+                        format!(
+                            "this service runs at most {} steps (--max-steps)",
+                            limits.max_steps
+                        )
+                    }
                 )),
                 None,
             ),
