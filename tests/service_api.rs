@@ -1012,11 +1012,13 @@ fn a_sweep_waiting_between_sub_runs_is_stored_as_queued() {
     assert_eq!(j["started"], started, "the first start is kept");
 }
 
-/// A store that refuses the first `fail` ends it is asked to record (a full disk) and
-/// passes everything else to the real one.
+/// A store that refuses the first `fail` ends it is asked to record (a full disk) and the
+/// first `fail_worker_gets` reads from a worker thread, and passes everything else to the
+/// real one.
 struct RefusingEnds {
     inner: Arc<dyn soilbin::service::JobStore>,
     fail: Mutex<usize>,
+    fail_worker_gets: Mutex<usize>,
 }
 
 mod refusing_ends {
@@ -1030,6 +1032,15 @@ mod refusing_ends {
             self.inner.insert(job)
         }
         fn get(&self, id: Uuid) -> StoreResult<Option<Job>> {
+            let worker = std::thread::current()
+                .name()
+                .is_some_and(|n| n.starts_with("soilbin-worker-"));
+            let mut n = self.fail_worker_gets.lock().expect("count");
+            if worker && *n > 0 {
+                *n -= 1;
+                return Err(StoreError("database is locked".into()));
+            }
+            drop(n);
             self.inner.get(id)
         }
         fn list(&self, filter: &JobFilter) -> StoreResult<Vec<Job>> {
@@ -1082,6 +1093,7 @@ fn a_job_whose_end_the_store_refuses_at_first_ends_once_it_is_stored() {
         Arc::new(RefusingEnds {
             inner,
             fail: Mutex::new(7),
+            fail_worker_gets: Mutex::new(0),
         })
     })
     .expect("open");
@@ -1138,4 +1150,26 @@ fn a_study_past_the_disk_limit_is_stopped_between_its_steps() {
         "{reason}"
     );
     assert_eq!(*steps.lock().unwrap(), 1);
+}
+
+/// Bug: a worker that could not read the job it took off the queue (a store error) let go
+/// of it without a word: the job stayed `queued` in the store and in no queue, so no worker
+/// ever ran it until a restart. It is put back on the queue after a pause. Here the store
+/// refuses the worker's first two reads.
+#[test]
+fn a_job_its_worker_cannot_read_at_first_is_queued_again() {
+    let d = tmp("refused-get");
+    let shared = soilbin::service::Shared::open_with_store(test_config(&d), None, |inner| {
+        Arc::new(RefusingEnds {
+            inner,
+            fail: Mutex::new(0),
+            fail_worker_gets: Mutex::new(2),
+        })
+    })
+    .expect("open");
+    let srv = InProc::start_shared(shared);
+    let c = srv.client();
+    let id = c.submit(&tiny_box(0.02));
+    let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(30));
+    assert_eq!(j["state"], "done", "{j}");
 }

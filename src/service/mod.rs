@@ -153,6 +153,20 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 pub const REQUEUE_NOTE: &str =
     "the server stopped while this job was running; it was queued again and starts over";
 
+/// A job a worker took off the queue.
+pub(crate) struct Taken {
+    /// The job.
+    pub id: Uuid,
+    /// Its owner.
+    pub owner: String,
+    /// Its submission order.
+    pub seq: i64,
+    /// Its dispatch number.
+    pub dispatch: i64,
+    /// Set to cancel it.
+    pub cancel: Arc<AtomicBool>,
+}
+
 impl Shared {
     /// Open the data directory: its lock, the store (re-queueing jobs that were running when
     /// the server last stopped) and the queue. Workers start with [`Shared::start_workers`].
@@ -431,13 +445,13 @@ impl Shared {
     }
 
     /// The next job for a worker (blocks; None once the service shuts down).
-    pub(crate) fn next_job(&self) -> Option<(Uuid, Arc<AtomicBool>, i64)> {
+    pub(crate) fn next_job(&self) -> Option<Taken> {
         let mut q = lock(&self.queue);
         loop {
             if self.shutdown.load(Ordering::Relaxed) {
                 return None;
             }
-            if let Some((_, id, dispatch)) = q.pop() {
+            if let Some((owner, id, dispatch, seq)) = q.pop() {
                 let cancel = Arc::new(AtomicBool::new(false));
                 lock(&self.live).insert(
                     id,
@@ -445,7 +459,13 @@ impl Shared {
                         cancel: cancel.clone(),
                     },
                 );
-                return Some((id, cancel, dispatch));
+                return Some(Taken {
+                    id,
+                    owner,
+                    seq,
+                    dispatch,
+                    cancel,
+                });
             }
             q = self
                 .wake
@@ -461,9 +481,9 @@ impl Shared {
     }
 
     /// A store error kept a job from starting: put it back after a pause.
-    pub(crate) fn requeue_after_store_error(&self, job: &Job) {
+    pub(crate) fn requeue_after_store_error(&self, owner: &str, seq: i64, id: Uuid) {
         std::thread::sleep(Duration::from_secs(1));
-        lock(&self.queue).push(&job.owner, job.seq, job.id, false);
+        lock(&self.queue).push(owner, seq, id, false);
         self.wake.notify_one();
     }
 

@@ -78,8 +78,8 @@ impl FairQueue {
         false
     }
 
-    /// The next job to run, its owner, and its dispatch number.
-    pub fn pop(&mut self) -> Option<(String, Uuid, i64)> {
+    /// The next job to run: its owner, id, dispatch number and submission order.
+    pub fn pop(&mut self) -> Option<(String, Uuid, i64, i64)> {
         let owner = self
             .owners
             .iter()
@@ -87,10 +87,10 @@ impl FairQueue {
             .min()
             .map(|(_, _, name)| name.clone())?;
         let o = self.owners.get_mut(&owner)?;
-        let (_, id) = o.jobs.pop_front()?;
+        let (seq, id) = o.jobs.pop_front()?;
         self.counter += 1;
         o.last_served = self.counter;
-        Some((owner, id, self.counter))
+        Some((owner, id, self.counter, seq))
     }
 
     /// Every queued job in the order it will be dispatched if nothing else arrives.
@@ -157,12 +157,12 @@ mod tests {
         assert_eq!(order[0], ids[0]);
         assert_eq!(order[1], bob);
         assert_eq!(q.positions()[&bob], 2);
-        let (o, first, _) = q.pop().expect("a job");
+        let (o, first, _, _) = q.pop().expect("a job");
         assert_eq!((o.as_str(), first), ("ann", ids[0]));
-        let (o, second, _) = q.pop().expect("a job");
+        let (o, second, _, _) = q.pop().expect("a job");
         assert_eq!((o.as_str(), second), ("bob", bob));
         let mut popped = Vec::new();
-        while let Some((_, id, _)) = q.pop() {
+        while let Some((_, id, _, _)) = q.pop() {
             popped.push(id);
         }
         assert_eq!(popped, ids[1..]);
@@ -181,7 +181,7 @@ mod tests {
         q.pop();
         let predicted = q.order();
         let mut actual = Vec::new();
-        while let Some((_, id, _)) = q.pop() {
+        while let Some((_, id, _, _)) = q.pop() {
             actual.push(id);
         }
         assert_eq!(predicted, actual);

@@ -380,18 +380,14 @@ fn study_progress(shared: Arc<Shared>, job: &Job) -> StudyProgressFn {
 
 /// One worker: take jobs until the service shuts down.
 pub fn worker_loop(shared: Arc<Shared>, pool: rayon::ThreadPool) {
-    while let Some((job_id, cancel, dispatch)) = shared.next_job() {
-        run_one(&shared, &pool, job_id, cancel, dispatch);
+    while let Some(taken) = shared.next_job() {
+        run_one(&shared, &pool, taken);
     }
 }
 
-fn run_one(
-    shared: &Arc<Shared>,
-    pool: &rayon::ThreadPool,
-    id: uuid::Uuid,
-    cancel: Arc<AtomicBool>,
-    dispatch: i64,
-) {
+fn run_one(shared: &Arc<Shared>, pool: &rayon::ThreadPool, taken: crate::service::Taken) {
+    let (id, dispatch) = (taken.id, taken.dispatch);
+    let cancel = taken.cancel.clone();
     let started = now_ms();
     let job = match shared.store.get(id) {
         Ok(Some(j)) => j,
@@ -400,8 +396,10 @@ fn run_one(
             return;
         }
         Err(e) => {
-            eprintln!("soilbin serve: job {id}: {e}");
+            // Back on the queue after a pause: a store error must not lose the job.
+            eprintln!("soilbin serve: job {id}: cannot read it, queued again: {e}");
             shared.end_live(id);
+            shared.requeue_after_store_error(&taken.owner, taken.seq, id);
             return;
         }
     };
@@ -437,7 +435,7 @@ fn run_one(
             Err(e) => {
                 eprintln!("soilbin serve: job {id}: cannot mark it running: {e}");
                 shared.end_live(id);
-                shared.requeue_after_store_error(&job);
+                shared.requeue_after_store_error(&job.owner, job.seq, job.id);
                 return;
             }
         },
