@@ -1627,3 +1627,14 @@ fn a_calibration_target_of_zero_or_above_the_first_reading_is_refused() {
     let t = target("depth_from_m,depth_to_m,cone_index_kpa\n0.0,0.15,490\n").unwrap();
     assert_eq!((t.from_m, t.to_m, t.mean_kpa), (0.025, 0.15, 490.0));
 }
+
+/// Bug: a CSV saved as "CSV UTF-8" by a spreadsheet starts with a byte-order mark, which
+/// stayed on the first column's name: "`depth_m`: unknown column". The mark is dropped (from
+/// the sidecar too).
+#[test]
+fn a_measured_csv_with_a_byte_order_mark_loads() {
+    let csv = "\u{feff}depth_m,draft_n,draft_n_sd\n0.1,200,5\n";
+    let side = format!("\u{feff}{GOOD_SIDECAR}");
+    let d = measured::parse("d.csv", csv, "d.json", &side).expect("loads");
+    assert_eq!(d.columns[0], "depth_m");
+}

@@ -1099,3 +1099,36 @@ fn the_study_commands_refuse_a_bad_list_value_before_any_run() {
         assert!(err.contains(flag) && err.contains(range), "{args:?}: {err}");
     }
 }
+
+/// Bug: `soilbin loop` made each row's scenario only when its run came up, so a row the
+/// tool cannot take (an offset of 60 deg, where a tine allows 45) failed the loop hours in,
+/// at the held-out baseline, with no report. Every row's run (and each adequacy knob's) is
+/// checked before the first run; the error names the CSV line.
+#[test]
+fn the_loop_refuses_a_row_its_tool_cannot_take_before_any_run() {
+    let d = tmp("loop-rows");
+    let csv = "depth_m,offset_deg,draft_n\n0.05,0,120\n0.08,60,300\n0.10,0,210\n0.12,0,260\n";
+    std::fs::write(d.join("m.csv"), csv).unwrap();
+    let side = json!({"tool": "rolling tine", "soil": "loam", "source": "test",
+        "units": {"depth_m": "m", "offset_deg": "deg", "draft_n": "N"}, "sd": {}});
+    std::fs::write(d.join("m.json"), side.to_string()).unwrap();
+    let base = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/tine-small.json");
+    let t0 = std::time::Instant::now();
+    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .args(["loop", "--measured"])
+        .arg(d.join("m.csv"))
+        .args(["--scenario", base, "--out"])
+        .arg(d.join("out"))
+        .args(["--cache-dir"])
+        .arg(d.join("cache"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("m.csv line 3") && err.contains("offset_deg"),
+        "{err}"
+    );
+    assert!(!d.join("cache").exists() || std::fs::read_dir(d.join("cache")).unwrap().count() == 0);
+    assert!(t0.elapsed().as_secs() < 60, "refused before any run");
+}

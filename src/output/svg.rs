@@ -180,8 +180,12 @@ impl Frame {
     /// Grid lines with their tick labels (`tick(value, step)`), and the plot area's frame.
     pub(crate) fn grid(&self, s: &mut String, tick: impl Fn(f64, f64) -> String) {
         let (w, h, ml, mr, mt, mb) = (self.w, self.h, self.ml, self.mr, self.mt, self.mb);
+        // At most MAX_GRID_LINES a side: a step lost against the axis' magnitude (values
+        // near f64::MAX) would otherwise never reach its end.
         let mut x = self.x0;
-        while x <= self.x1 + 0.5 * self.sx {
+        let mut lines = 0;
+        while x <= self.x1 + 0.5 * self.sx && lines < MAX_GRID_LINES {
+            lines += 1;
             let gx = self.px(x);
             let _ = writeln!(
                 s,
@@ -193,7 +197,9 @@ impl Frame {
             x += self.sx;
         }
         let mut y = self.y0;
-        while y <= self.y1 + 0.5 * self.sy {
+        let mut lines = 0;
+        while y <= self.y1 + 0.5 * self.sy && lines < MAX_GRID_LINES {
+            lines += 1;
             let gy = self.py(y);
             let _ = writeln!(
                 s,
@@ -310,9 +316,27 @@ pub(crate) fn escape(t: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// Grid lines an axis draws at most.
+const MAX_GRID_LINES: usize = 200;
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Bug: a plot of values near f64::MAX (a measured draft of 1.75e308 N passes the
+    /// parser) got a range that overflowed, a fallback tick step of 1, and a grid loop whose
+    /// `x += 1` never moved x: the loop's report never got written. The grid stops after
+    /// MAX_GRID_LINES lines.
+    #[test]
+    fn a_plot_of_values_near_the_largest_float_ends() {
+        let huge = Series {
+            label: "measured",
+            points: vec![(0.05, 1.75e308), (0.1, -1.75e308), (0.15, 1.0)],
+        };
+        let svg = line_plot("draft", "depth [m]", "draft [N]", &[huge]);
+        assert!(svg.ends_with("</svg>\n") || svg.trim_end().ends_with("</svg>"));
+        assert!(svg.matches("<line").count() <= 2 * MAX_GRID_LINES + 50);
+    }
 
     #[test]
     fn ticks_are_round() {

@@ -343,6 +343,7 @@ pub fn loop_command(a: &LoopArgs) -> Result<ExitCode, String> {
     opts.knobs = cli_knobs(a.knobs.as_deref())?;
     opts.threads = a.threads;
     opts.verbose = true;
+    check_every_row(&study, &opts)?;
     let run = run_loop_study(&study, opts, &a.out)?;
     let StudyEnd::Finished { doc } = run.end else {
         return Err("the loop stopped before its end".into());
@@ -355,6 +356,52 @@ pub fn loop_command(a: &LoopArgs) -> Result<ExitCode, String> {
         a.out.join("report.json").display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Every row's run, and each adequacy knob halved and doubled, as the loop will make them:
+/// each parses and passes validation, or the loop is refused before its first run, naming
+/// the CSV line (a held-out row's run is first made near the loop's end).
+pub fn check_every_row(study: &LoopStudy, opts: &DemOptions) -> Result<(), String> {
+    use super::residual_loop::{NumericsChange, RunRequest, Simulator};
+    let sim = DemSimulator::new(study.base.clone(), &study.base_dir, opts.clone())?;
+    let observables = study.data.observables();
+    let mut changes: Vec<Option<NumericsChange>> = vec![None];
+    for knob in sim.numerical_knobs() {
+        for factor in [0.5, 2.0] {
+            changes.push(Some(NumericsChange { knob, factor }));
+        }
+    }
+    let seed = study.options.seeds.first().copied().unwrap_or(1);
+    for (row, r) in study.data.rows.iter().enumerate() {
+        for n in &changes {
+            let req = RunRequest {
+                row,
+                condition: r.condition,
+                observables: observables.clone(),
+                effect: None,
+                seed,
+                numerics: *n,
+            };
+            let what = match n {
+                None => format!("{} line {} ({})", study.data.csv_name, r.line, r.condition),
+                Some(c) => format!(
+                    "{} line {} ({}) with {} x{}",
+                    study.data.csv_name,
+                    r.line,
+                    r.condition,
+                    c.knob.as_str(),
+                    c.factor
+                ),
+            };
+            let (doc, _) = sim
+                .scenarios_for(&req)
+                .map_err(|e| format!("{what}: {e}"))?;
+            let sc: crate::scenario::Scenario =
+                serde_json::from_value(doc).map_err(|e| format!("{what}: {e}"))?;
+            crate::scenario::validate::validate(&sc).map_err(|e| format!("{what}: {e}"))?;
+        }
+    }
+    Ok(())
 }
 
 /// The fidelity the runs stood at: ball size, bin, pass length, and the run count.

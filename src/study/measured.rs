@@ -531,6 +531,12 @@ pub fn parse(
     sidecar_name: &str,
     sidecar_text: &str,
 ) -> Result<MeasuredData, MeasuredError> {
+    // A byte-order mark (spreadsheets' "CSV UTF-8" export writes one) is not part of the
+    // first column's name; neither is it part of the sidecar's JSON.
+    let csv_text = csv_text.strip_prefix('\u{feff}').unwrap_or(csv_text);
+    let sidecar_text = sidecar_text
+        .strip_prefix('\u{feff}')
+        .unwrap_or(sidecar_text);
     let records = parse_csv(csv_name, csv_text)?;
     let (columns, rows) = parse_rows(csv_name, &records)?;
     let sidecar = parse_sidecar(sidecar_name, sidecar_text, &columns)?;

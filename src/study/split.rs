@@ -132,6 +132,11 @@ pub fn split(conditions: &[Condition], rule: &SplitRule) -> Result<Split, String
         }
         SplitRule::None => {}
     }
+    if n > 0 && held.iter().all(|&h| h) {
+        return Err(format!(
+            "split: the rule holds out all {n} rows, leaving none to fit and rank on"
+        ));
+    }
     Ok(Split {
         rule: rule.clone(),
         fitted: (0..n).filter(|&i| !held[i]).collect(),
@@ -159,6 +164,26 @@ mod tests {
         // Sorted: 0.05 (3), 0.1 (1), 0.15 (2), 0.2 (0): positions 1 and 3 held out.
         assert_eq!(s.held_out, vec![0, 1]);
         assert_eq!(s.fitted, vec![2, 3]);
+    }
+
+    /// Bug: a rule that held out every row (a depth block over all the depths, or every
+    /// 2nd row from position 0 on one row) was accepted: the loop ran every held-out
+    /// baseline, pooled the model's scatter from no fitted row (0), and returned
+    /// `insufficient_data` with a held-out chi^2 of inf. It is refused, naming the split.
+    #[test]
+    fn a_split_that_leaves_no_row_to_fit_is_refused() {
+        let c = vec![at(0.1, 1.0), at(0.2, 1.0)];
+        let all = SplitRule::DepthBlock {
+            from_m: 0.0,
+            to_m: 1.0,
+        };
+        let e = split(&c, &all).unwrap_err();
+        assert!(e.starts_with("split:") && e.contains("all 2 rows"), "{e}");
+        let one = vec![at(0.1, 1.0)];
+        assert!(split(&one, &SplitRule::EveryKth { k: 2, offset: 0 }).is_err());
+        // The default rule keeps rows to fit on one and two rows.
+        assert!(split(&one, &SplitRule::EveryKth { k: 3, offset: 1 }).is_ok());
+        assert!(split(&c, &SplitRule::EveryKth { k: 3, offset: 1 }).is_ok());
     }
 
     #[test]
