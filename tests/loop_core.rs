@@ -1638,3 +1638,24 @@ fn a_measured_csv_with_a_byte_order_mark_loads() {
     let d = measured::parse("d.csv", csv, "d.json", &side).expect("loads");
     assert_eq!(d.columns[0], "depth_m");
 }
+
+/// Bug: a column present but empty in every row counted as measured: an empty `lateral_n`
+/// turned off the offset angle's sign guard (which holds only without a lateral force), and
+/// with a cone base an empty `draft_n` had the data refused as asking for a draft. The
+/// observables are those with a value in at least one row.
+#[test]
+fn a_column_left_empty_in_every_row_measures_nothing() {
+    let side = GOOD_SIDECAR.replace(
+        r#""draft_n_sd": "N"}"#,
+        r#""draft_n_sd": "N", "lateral_n": "N"}"#,
+    );
+    let csv = "depth_m,draft_n,draft_n_sd,lateral_n\n0.1,200,5,\n0.2,300,5,\n";
+    let d = measured::parse("d.csv", csv, "d.json", &side).expect("loads");
+    assert_eq!(d.observables(), vec![Observable::Draft]);
+    let csv = "depth_m,draft_n,draft_n_sd,lateral_n\n0.1,200,5,\n0.2,300,5,4\n";
+    let d = measured::parse("d.csv", csv, "d.json", &side).expect("loads");
+    assert_eq!(
+        d.observables(),
+        vec![Observable::Draft, Observable::Lateral]
+    );
+}

@@ -267,11 +267,16 @@ pub struct MeasuredData {
 }
 
 impl MeasuredData {
-    /// Observables the CSV has columns for, in [`Observable::ALL`] order.
+    /// Observables the CSV has a value of in at least one row, in [`Observable::ALL`] order
+    /// (a column left empty in every row measures nothing).
     pub fn observables(&self) -> Vec<Observable> {
         Observable::ALL
             .into_iter()
-            .filter(|o| self.columns.iter().any(|c| c == o.column()))
+            .filter(|o| {
+                self.rows
+                    .iter()
+                    .any(|r| r.values.iter().any(|m| m.observable == *o))
+            })
             .collect()
     }
 
