@@ -19,6 +19,21 @@ fn pair_world(gap: f64) -> World {
 
 /// Pull ball 1 away from ball 0 at `v` (ball 0 held), until the bond breaks; returns the
 /// largest tension the pair carried (read from ball 0's force) and the break.
+/// With `bond` = Some((kn_bar, ks_bar)) [Pa/m], one unbreakable parallel bond of radius
+/// multiplier `radius_mult` between the pair's two balls.
+fn bond_the_pair(w: &mut World, bond: Option<(f64, f64)>, radius_mult: f64) {
+    if let Some((kn_bar, ks_bar)) = bond {
+        w.install_parallel_bonds(1e-4, |_| BondProps {
+            kn: kn_bar,
+            ks: ks_bar,
+            tensile: 1e12,
+            shear: 1e12,
+            radius_mult,
+        });
+        assert_eq!(w.bonds.len(), 1);
+    }
+}
+
 fn pull(w: &mut World, v: DVec3) -> (f64, BondBreak) {
     let mut peak: f64 = 0.0;
     for _ in 0..200_000 {
@@ -192,16 +207,7 @@ fn the_per_term_rule_gives_each_step_term_its_own_dashpot_factor() {
             let mut w = pair_world(-1e-5);
             w.params.law.dashpot = Dashpot::Critical { beta_n, beta_s };
             w.params.time_step = TimeStep::Auto { safety: 0.8, rule };
-            if let Some((kn_bar, ks_bar)) = bond {
-                w.install_parallel_bonds(1e-4, |_| BondProps {
-                    kn: kn_bar,
-                    ks: ks_bar,
-                    tensile: 1e12,
-                    shear: 1e12,
-                    radius_mult: 0.5,
-                });
-                assert_eq!(w.bonds.len(), 1);
-            }
+            bond_the_pair(&mut w, bond, 0.5);
             w.prime();
             w.dt_info
         };
@@ -276,16 +282,7 @@ fn the_automatic_step_counts_the_bond_and_rolling_stiffness() {
         let mut w = pair_world(-1e-5);
         w.params.time_step = TimeStep::auto(0.8);
         w.params.law.rolling_mu = rolling_mu;
-        if let Some((kn_bar, ks_bar)) = bond {
-            w.install_parallel_bonds(1e-4, |_| BondProps {
-                kn: kn_bar,
-                ks: ks_bar,
-                tensile: 1e12,
-                shear: 1e12,
-                radius_mult: 1.0,
-            });
-            assert_eq!(w.bonds.len(), 1);
-        }
+        bond_the_pair(&mut w, bond, 1.0);
         w.prime();
         let m = w.balls.mat[0].mass;
         let (t_trans, t_rot) = ((m / kt).sqrt(), (0.4 * m * R * R / kr).sqrt());

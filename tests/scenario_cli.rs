@@ -883,6 +883,18 @@ fn inputs_a_review_found_unchecked_are_refused_with_the_field_named() {
 /// `--retention-days -1` kept results for ever, `--max-disk-per-owner-mb -5` refused every
 /// submission, `calibrate --seeds 0` ran one seed (and a huge count ran out of memory). Each
 /// is now refused by the command line (exit 2), naming the flag.
+/// Run the binary with `args`, which it must refuse as a usage error (exit code 2); its
+/// standard error.
+fn refused(args: &[&str]) -> String {
+    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .args(args)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    err
+}
+
 #[test]
 fn command_line_values_out_of_range_are_refused_not_clamped() {
     let cases: [(&[&str], &str); 6] = [
@@ -923,12 +935,7 @@ fn command_line_values_out_of_range_are_refused_not_clamped() {
         ),
     ];
     for (args, flag) in cases {
-        let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
-            .args(args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        let err = refused(args);
         assert!(err.contains(flag), "{args:?}: wanted {flag} in: {err}");
     }
 }
@@ -1089,12 +1096,7 @@ fn the_study_commands_refuse_a_bad_list_value_before_any_run() {
         ),
     ];
     for (args, range) in cases {
-        let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
-            .args(args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        let err = refused(args);
         let flag = args.iter().rev().nth(1).unwrap();
         assert!(err.contains(flag) && err.contains(range), "{args:?}: {err}");
     }

@@ -1015,19 +1015,43 @@ fn a_sweep_waiting_between_sub_runs_is_stored_as_queued() {
 /// A store that refuses the first `fail` ends it is asked to record (a full disk) and the
 /// first `fail_worker_gets` reads from a worker thread, and passes everything else to the
 /// real one.
-struct RefusingEnds {
+struct RefusingStore {
     inner: Arc<dyn soilbin::service::JobStore>,
     fail: Mutex<usize>,
     fail_worker_gets: Mutex<usize>,
 }
 
+/// A service on a [`RefusingStore`] (`fail` ends, `fail_worker_gets` worker reads) that has
+/// run one small job to its end, which must be `done`; and that job's id.
+fn one_job_on_a_refusing_store(
+    name: &str,
+    fail: usize,
+    fail_worker_gets: usize,
+) -> (InProc, String) {
+    let d = tmp(name);
+    let shared = soilbin::service::Shared::open_with_store(test_config(&d), None, |inner| {
+        Arc::new(RefusingStore {
+            inner,
+            fail: Mutex::new(fail),
+            fail_worker_gets: Mutex::new(fail_worker_gets),
+        })
+    })
+    .expect("open");
+    let srv = InProc::start_shared(shared);
+    let c = srv.client();
+    let id = c.submit(&tiny_box(0.02));
+    let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(30));
+    assert_eq!(j["state"], "done", "{j}");
+    (srv, id)
+}
+
 mod refusing_ends {
-    use super::RefusingEnds;
+    use super::RefusingStore;
     use soilbin::service::job::Job;
     use soilbin::service::store::{Finish, JobFilter, NewJob, StoreError, StoreResult};
     use uuid::Uuid;
 
-    impl soilbin::service::JobStore for RefusingEnds {
+    impl soilbin::service::JobStore for RefusingStore {
         fn insert(&self, job: &NewJob) -> StoreResult<Job> {
             self.inner.insert(job)
         }
@@ -1088,20 +1112,8 @@ mod refusing_ends {
 /// stream told and closed. Here the store refuses the first seven ends.
 #[test]
 fn a_job_whose_end_the_store_refuses_at_first_ends_once_it_is_stored() {
-    let d = tmp("refused-end");
-    let shared = soilbin::service::Shared::open_with_store(test_config(&d), None, |inner| {
-        Arc::new(RefusingEnds {
-            inner,
-            fail: Mutex::new(7),
-            fail_worker_gets: Mutex::new(0),
-        })
-    })
-    .expect("open");
-    let srv = InProc::start_shared(shared);
+    let (srv, id) = one_job_on_a_refusing_store("refused-end", 7, 0);
     let c = srv.client();
-    let id = c.submit(&tiny_box(0.02));
-    let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(30));
-    assert_eq!(j["state"], "done", "{j}");
     // The stream of an ended job replays its end and closes.
     let events = c.get(&format!("/api/jobs/{id}/events")).text();
     assert!(events.contains("event: done"), "{events}");
@@ -1158,18 +1170,5 @@ fn a_study_past_the_disk_limit_is_stopped_between_its_steps() {
 /// refuses the worker's first two reads.
 #[test]
 fn a_job_its_worker_cannot_read_at_first_is_queued_again() {
-    let d = tmp("refused-get");
-    let shared = soilbin::service::Shared::open_with_store(test_config(&d), None, |inner| {
-        Arc::new(RefusingEnds {
-            inner,
-            fail: Mutex::new(0),
-            fail_worker_gets: Mutex::new(2),
-        })
-    })
-    .expect("open");
-    let srv = InProc::start_shared(shared);
-    let c = srv.client();
-    let id = c.submit(&tiny_box(0.02));
-    let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(30));
-    assert_eq!(j["state"], "done", "{j}");
+    one_job_on_a_refusing_store("refused-get", 0, 2);
 }

@@ -31,10 +31,10 @@ use crate::study::dem_simulator::{
 use crate::study::effects::EffectName;
 use crate::study::loop_cli::{
     CalibrationStudy, LoopFidelity, LoopStudy, StudyEnd, apply_fidelity, calibration_spec,
-    loop_options_for_seed, run_calibration_study, run_loop_study,
+    for_each_row_run, loop_options_for_seed, run_calibration_study, run_loop_study,
 };
 use crate::study::measured::{self, MeasuredData, MeasuredError, Observable};
-use crate::study::residual_loop::{NumericalKnob, NumericsChange, RunRequest};
+use crate::study::residual_loop::NumericalKnob;
 use crate::study::split::{SplitRule, split};
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -568,40 +568,15 @@ pub fn parse_loop(spec: &Value, inputs: &Path, limits: Option<&Limits>) -> ApiRe
             ),
         ));
     }
-    // Every row's run, and the halved and doubled knobs, as the runs will be.
     let knobs = crate::study::residual_loop::Simulator::numerical_knobs(&sim);
-    let mut changes: Vec<Option<NumericsChange>> = vec![None];
-    for &knob in &knobs {
-        for factor in [0.5, 2.0] {
-            changes.push(Some(NumericsChange { knob, factor }));
-        }
-    }
-    for (row, r) in data.rows.iter().enumerate() {
-        for n in &changes {
-            let req = RunRequest {
-                row,
-                condition: r.condition,
-                observables: observables.clone(),
-                effect: None,
-                seed: lo.seeds[0],
-                numerics: *n,
-            };
-            let what = match n {
-                None => format!("measured.csv line {} ({})", r.line, r.condition),
-                Some(c) => format!(
-                    "measured.csv line {} ({}) with {} x{}",
-                    r.line,
-                    r.condition,
-                    c.knob.as_str(),
-                    c.factor
-                ),
-            };
-            let (doc, _) = sim
-                .scenarios_for(&req)
-                .map_err(|e| ApiError::invalid("measured.csv", format!("{what}: {e}")))?;
-            check_run_doc(&doc, &what, inputs, limits)?;
-        }
-    }
+    // Every row's run, and the halved and doubled knobs, as the runs will be.
+    for_each_row_run(
+        &sim,
+        &data,
+        lo.seeds[0],
+        |e| ApiError::invalid("measured.csv", e),
+        |what, doc| check_run_doc(&doc, what, inputs, limits),
+    )?;
     let n_effects = lo.effects.as_ref().map_or(EffectName::ALL.len(), Vec::len);
     let runs_estimate = loop_runs_estimate(
         sp.fitted.len(),

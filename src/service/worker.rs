@@ -404,22 +404,16 @@ fn run_one(shared: &Arc<Shared>, pool: &rayon::ThreadPool, taken: crate::service
         }
     };
     let mut job = job;
+    // A sweep or study back for its next step keeps the time it first started.
+    let started = job
+        .started_ms
+        .filter(|_| job.kind != JobKind::Run)
+        .unwrap_or(started);
     match job.state {
-        // A sweep or study back for its next step keeps the time it first started.
-        JobState::Queued => match shared.store.mark_running(
-            id,
-            job.started_ms
-                .filter(|_| job.kind != JobKind::Run)
-                .unwrap_or(started),
-            dispatch,
-        ) {
+        JobState::Queued => match shared.store.mark_running(id, started, dispatch) {
             Ok(true) => {
                 job.state = JobState::Running;
-                job.started_ms = Some(
-                    job.started_ms
-                        .filter(|_| job.kind != JobKind::Run)
-                        .unwrap_or(started),
-                );
+                job.started_ms = Some(started);
                 shared.publish_state(&job);
                 if job.requeued > 0 && job.kind == JobKind::Run {
                     // A run cut short by a stop of the server: its partial files are stale.

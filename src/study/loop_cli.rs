@@ -358,21 +358,26 @@ pub fn loop_command(a: &LoopArgs) -> Result<ExitCode, String> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Every row's run, and each adequacy knob halved and doubled, as the loop will make them:
-/// each parses and passes validation, or the loop is refused before its first run, naming
-/// the CSV line (a held-out row's run is first made near the loop's end).
-pub fn check_every_row(study: &LoopStudy, opts: &DemOptions) -> Result<(), String> {
+/// Every row's run, and each adequacy knob halved and doubled, as the loop will make them
+/// (on packing seed `seed`): `check` gets each run's scenario document with a label naming
+/// its CSV line (and knob); a run that cannot be made is `made_err(label: reason)`. The first
+/// error stops it.
+pub fn for_each_row_run<E>(
+    sim: &DemSimulator,
+    data: &MeasuredData,
+    seed: u64,
+    made_err: impl Fn(String) -> E,
+    mut check: impl FnMut(&str, Value) -> Result<(), E>,
+) -> Result<(), E> {
     use super::residual_loop::{NumericsChange, RunRequest, Simulator};
-    let sim = DemSimulator::new(study.base.clone(), &study.base_dir, opts.clone())?;
-    let observables = study.data.observables();
+    let observables = data.observables();
     let mut changes: Vec<Option<NumericsChange>> = vec![None];
     for knob in sim.numerical_knobs() {
         for factor in [0.5, 2.0] {
             changes.push(Some(NumericsChange { knob, factor }));
         }
     }
-    let seed = study.options.seeds.first().copied().unwrap_or(1);
-    for (row, r) in study.data.rows.iter().enumerate() {
+    for (row, r) in data.rows.iter().enumerate() {
         for n in &changes {
             let req = RunRequest {
                 row,
@@ -383,10 +388,10 @@ pub fn check_every_row(study: &LoopStudy, opts: &DemOptions) -> Result<(), Strin
                 numerics: *n,
             };
             let what = match n {
-                None => format!("{} line {} ({})", study.data.csv_name, r.line, r.condition),
+                None => format!("{} line {} ({})", data.csv_name, r.line, r.condition),
                 Some(c) => format!(
                     "{} line {} ({}) with {} x{}",
-                    study.data.csv_name,
+                    data.csv_name,
                     r.line,
                     r.condition,
                     c.knob.as_str(),
@@ -395,13 +400,29 @@ pub fn check_every_row(study: &LoopStudy, opts: &DemOptions) -> Result<(), Strin
             };
             let (doc, _) = sim
                 .scenarios_for(&req)
-                .map_err(|e| format!("{what}: {e}"))?;
-            let sc: crate::scenario::Scenario =
-                serde_json::from_value(doc).map_err(|e| format!("{what}: {e}"))?;
-            crate::scenario::validate::validate(&sc).map_err(|e| format!("{what}: {e}"))?;
+                .map_err(|e| made_err(format!("{what}: {e}")))?;
+            check(&what, doc)?;
         }
     }
     Ok(())
+}
+
+/// [`for_each_row_run`] for the command line: each run parses and passes validation, or the
+/// loop is refused before its first run (a held-out row's run is first made near its end).
+pub fn check_every_row(study: &LoopStudy, opts: &DemOptions) -> Result<(), String> {
+    let sim = DemSimulator::new(study.base.clone(), &study.base_dir, opts.clone())?;
+    let seed = study.options.seeds.first().copied().unwrap_or(1);
+    for_each_row_run(
+        &sim,
+        &study.data,
+        seed,
+        |e| e,
+        |what, doc| {
+            let sc: crate::scenario::Scenario =
+                serde_json::from_value(doc).map_err(|e| format!("{what}: {e}"))?;
+            crate::scenario::validate::validate(&sc).map_err(|e| format!("{what}: {e}"))
+        },
+    )
 }
 
 /// The fidelity the runs stood at: ball size, bin, pass length, and the run count.
