@@ -19,6 +19,7 @@ pub mod parallel_bond;
 pub mod params;
 pub mod periodic;
 pub mod property_field;
+mod region;
 pub mod timestep;
 pub mod tool;
 pub mod tool_contacts;

@@ -34,6 +34,7 @@ use super::pair_kernel::{PairBalls, PairDissipation, PairForce, pair_interaction
 use super::parallel_bond::{BondProps, BreakMode, ContactBondProps, ParallelBond};
 use super::params::{Dashpot, DashpotRule, SimParams, TimeStep};
 use super::periodic::PeriodicBox;
+use super::region::{Claims, SpinBarrier};
 use super::timestep::{self, BallStiffness, DashpotRatios, TimeStepInfo, TimeStepTerm};
 use super::tool::{PartLoad, Pose, Shape, Tool};
 use super::tool_contacts::{
@@ -41,7 +42,7 @@ use super::tool_contacts::{
 };
 use glam::DVec3;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::Ordering;
 
 /// Balls per parallel work unit.
 const BALL_CHUNK: usize = 1024;
@@ -110,43 +111,6 @@ impl std::fmt::Display for ConfigError {
 }
 
 impl std::error::Error for ConfigError {}
-
-/// A barrier for the threads of one broadcast: it spins a little, then yields, so that a
-/// machine with more busy threads than cores still makes progress.
-struct SpinBarrier {
-    threads: usize,
-    arrived: AtomicUsize,
-    generation: AtomicUsize,
-}
-
-impl SpinBarrier {
-    fn new(threads: usize) -> Self {
-        Self {
-            threads,
-            arrived: AtomicUsize::new(0),
-            generation: AtomicUsize::new(0),
-        }
-    }
-
-    /// Wait until all threads have arrived; what each wrote before is then seen by all.
-    fn wait(&self) {
-        let start = self.generation.load(Ordering::Acquire);
-        if self.arrived.fetch_add(1, Ordering::AcqRel) + 1 == self.threads {
-            self.arrived.store(0, Ordering::Relaxed);
-            self.generation.fetch_add(1, Ordering::Release);
-            return;
-        }
-        let mut spins = 0u32;
-        while self.generation.load(Ordering::Acquire) == start {
-            if spins < 256 {
-                std::hint::spin_loop();
-                spins += 1;
-            } else {
-                std::thread::yield_now();
-            }
-        }
-    }
-}
 
 #[derive(Clone, Copy)]
 struct SyncPtr<T>(*mut T);
@@ -1072,8 +1036,8 @@ impl World {
             // Inside a pool that runs only this world (as every run does: see `step`): one
             // region for the whole pass, its threads taking the blocks of a phase, then the
             // ball chunks, in turn, with a barrier between the stages (the work per block is
-            // the same whoever does it).
-            let next: [AtomicUsize; PHASES + 1] = std::array::from_fn(|_| AtomicUsize::new(0));
+            // the same whoever does it). Each stage's items are claimed in per-thread
+            // segments (`Claims`), so a thread works the same balls in every stage and step.
             let barrier = SpinBarrier::new(threads);
             // A panic in a task must not leave the others waiting at the barrier: it is
             // caught, the remaining work is skipped, and it is raised again once all are out.
@@ -1091,15 +1055,17 @@ impl World {
                     }
                 }
             };
-            let next_drift = AtomicUsize::new(0);
-            rayon::broadcast(|_| {
+            let drift_claims = Claims::new(nchunks, threads);
+            // Phase p's blocks are p, p + PHASES, ...: item q is block p + PHASES q.
+            let phase_claims: [Claims; PHASES] = std::array::from_fn(|p| {
+                Claims::new(nblocks.saturating_sub(p).div_ceil(PHASES), threads)
+            });
+            let chunk_claims = Claims::new(nchunks, threads);
+            rayon::broadcast(|ctx| {
+                let me = ctx.index();
                 if plan.is_some() {
                     guarded(&|| {
-                        loop {
-                            let c = next_drift.fetch_add(1, Ordering::Relaxed);
-                            if c >= nchunks {
-                                break;
-                            }
+                        while let Some(c) = drift_claims.take(me) {
                             drift_one(c);
                         }
                     });
@@ -1117,24 +1083,16 @@ impl World {
                         return;
                     }
                 }
-                for (phase, n) in next[..PHASES].iter().enumerate() {
+                for (phase, claims) in phase_claims.iter().enumerate() {
                     guarded(&|| {
-                        loop {
-                            let blk = phase + PHASES * n.fetch_add(1, Ordering::Relaxed);
-                            if blk >= nblocks {
-                                break;
-                            }
-                            pair_block(blk);
+                        while let Some(q) = claims.take(me) {
+                            pair_block(phase + PHASES * q);
                         }
                     });
                     barrier.wait();
                 }
                 guarded(&|| {
-                    loop {
-                        let c = next[PHASES].fetch_add(1, Ordering::Relaxed);
-                        if c >= nchunks {
-                            break;
-                        }
+                    while let Some(c) = chunk_claims.take(me) {
                         ball_chunk(c);
                     }
                 });
