@@ -55,12 +55,13 @@ pub(crate) struct Claims {
 impl Claims {
     /// Items `0..n` for `threads` threads (at least one segment; `n` below 2^32).
     pub(crate) fn new(n: usize, threads: usize) -> Self {
-        let t = threads.max(1);
+        let t = threads.max(1) as u64;
+        let n = n as u64;
         assert!(n < 1 << 32, "at most 2^32 - 1 items a stage");
         let seg = (0..t)
             .map(|s| {
-                let lo = (n * s / t) as u64;
-                let hi = (n * (s + 1) / t) as u64;
+                let lo = n * s / t;
+                let hi = n * (s + 1) / t;
                 AtomicU64::new(lo | hi << 32)
             })
             .collect();
@@ -134,20 +135,28 @@ mod tests {
 
     #[test]
     fn threads_taking_at_once_take_every_item_exactly_once() {
-        let n = 20_000;
+        // Small stages, many rounds, the threads released together: owners and thieves race
+        // for the last items of each segment.
         let threads = 4;
-        let c = Claims::new(n, threads);
-        let taken: Vec<Vec<usize>> = std::thread::scope(|s| {
-            let hs: Vec<_> = (0..threads)
-                .map(|t| {
-                    let c = &c;
-                    s.spawn(move || std::iter::from_fn(|| c.take(t)).collect::<Vec<_>>())
-                })
-                .collect();
-            hs.into_iter().map(|h| h.join().expect("thread")).collect()
-        });
-        let mut all: Vec<usize> = taken.concat();
-        all.sort_unstable();
-        assert_eq!(all, (0..n).collect::<Vec<_>>());
+        for round in 0..200 {
+            let n = 3 + round % 37;
+            let c = Claims::new(n, threads);
+            let start = std::sync::Barrier::new(threads);
+            let taken: Vec<Vec<usize>> = std::thread::scope(|s| {
+                let hs: Vec<_> = (0..threads)
+                    .map(|t| {
+                        let (c, start) = (&c, &start);
+                        s.spawn(move || {
+                            start.wait();
+                            std::iter::from_fn(|| c.take(t)).collect::<Vec<_>>()
+                        })
+                    })
+                    .collect();
+                hs.into_iter().map(|h| h.join().expect("thread")).collect()
+            });
+            let mut all: Vec<usize> = taken.concat();
+            all.sort_unstable();
+            assert_eq!(all, (0..n).collect::<Vec<_>>(), "round {round}");
+        }
     }
 }
