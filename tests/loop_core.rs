@@ -1659,3 +1659,76 @@ fn a_column_left_empty_in_every_row_measures_nothing() {
         vec![Observable::Draft, Observable::Lateral]
     );
 }
+
+/// The fit through a soil whose packings scatter by 5% a run (measured data and the loop's
+/// runs alike) and whose every effect run is a fresh chaotic realisation (another 5%), about
+/// what one run does on the blade bin of `tests/loop_dem_blade.rs`: rolling resistance drawn
+/// from 0.10-0.16 in 30 draws. Measured: fitted in 30, within 2 stated sigmas in 29, below the
+/// truth in 11, the fitted magnitude 2.9% above the truth on average. So the DEM bins' fits
+/// of rolling resistance, 13-27% low in the seven the README lists (some on shared packings),
+/// do not come from the fit's method alone.
+#[test]
+fn the_fit_is_unbiased_through_chaotic_runs_of_a_scattered_soil() {
+    const SCATTER: f64 = 0.05;
+    let mut rng = Rng::new(77);
+    let (mut z, mut rel) = (Vec::new(), Vec::new());
+    for draw in 0..30u64 {
+        let truth = rng.range(0.10, 0.16);
+        let effect = EffectSetting {
+            name: EffectName::RollingResistance,
+            magnitude: truth,
+        };
+        let s = synthetic_sd(
+            Some(effect),
+            false,
+            &BOTH,
+            &DEPTHS,
+            900 + draw,
+            SCATTER,
+            1.0,
+        );
+        let mut sim = AnalyticBin::new();
+        sim.chaos = SCATTER;
+        let opts = LoopOptions {
+            seeds: (0..3).map(|k| 300 + 3 * draw + k).collect(),
+            ..LoopOptions::default()
+        };
+        let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+        let Some(f) = o.fit.as_ref() else {
+            println!("draw {draw}: no fit ({})", o.reason);
+            continue;
+        };
+        let zi = (f.effect.magnitude - truth) / f.effect.std;
+        println!(
+            "draw {draw}: {} truth {truth:.4}, fitted {:.4} +- {:.4} ({zi:+.2} sigmas), {}",
+            f.effect.name,
+            f.effect.magnitude,
+            f.effect.std,
+            o.verdict.as_str()
+        );
+        if f.effect.name == EffectName::RollingResistance {
+            z.push(zi);
+            rel.push(f.effect.magnitude / truth - 1.0);
+        }
+    }
+    let inside = z.iter().filter(|x| x.abs() <= 2.0).count();
+    let low = z.iter().filter(|x| **x < 0.0).count();
+    let mean_rel = rel.iter().sum::<f64>() / rel.len().max(1) as f64;
+    println!(
+        "fitted {} of 30, within 2 sigmas {inside}, below the truth {low}, mean relative error {mean_rel:+.3}",
+        z.len()
+    );
+    assert!(
+        z.len() >= 27,
+        "rolling resistance fitted in {} of 30",
+        z.len()
+    );
+    assert!(inside >= 26, "within 2 sigmas in {inside} of {}", z.len());
+    // Binomial(n, 1/2) within about two sds of n / 2, and no shift beyond 8% on average.
+    assert!(
+        (9..=21).contains(&low),
+        "{low} of {} fits below the truth",
+        z.len()
+    );
+    assert!(mean_rel.abs() < 0.08, "mean relative error {mean_rel}");
+}
