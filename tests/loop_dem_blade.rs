@@ -231,3 +231,82 @@ fn blade_loop_seeds_against_unseen_seeds() {
         );
     }
 }
+
+/// The response to rolling resistance (mu_r 0.14 against none) on the loop's packings
+/// (seeds 1-3) and on the 3 unseen packings each row's data are made on: per row the draft's
+/// and the vertical force's change on each set, and over the rows the mean of the loop's
+/// draft response over the data's with its standard error. The fits of rolling resistance on
+/// this bin came out 13-25% low, every trial on these same packings. Measured: 1.078 +- 0.061,
+/// the loop's packings respond about 8% more (a fit about 7% low) but within 1.3 standard
+/// errors of the data's. Asserts no difference beyond 3 standard errors.
+#[test]
+#[ignore = "a measurement: about 2 minutes"]
+fn blade_rolling_resistance_response_on_the_loops_seeds_against_unseen_seeds() {
+    let mut sim = sim();
+    let conds = BLADE.conditions();
+    let seeds_of = |row: usize| -> Vec<u64> {
+        let unseen = (0..REPLICATES).map(move |k| UNSEEN_SEED_BASE + REPLICATES * row as u64 + k);
+        [1u64, 2, 3].into_iter().chain(unseen).collect()
+    };
+    let mut means = Vec::new();
+    for m in [0.0, 0.14] {
+        let effect = (m > 0.0).then_some(EffectSetting {
+            name: EffectName::RollingResistance,
+            magnitude: m,
+        });
+        let reqs: Vec<RunRequest> = conds
+            .iter()
+            .enumerate()
+            .flat_map(|(row, c)| {
+                seeds_of(row).into_iter().map(move |seed| RunRequest {
+                    row,
+                    condition: *c,
+                    observables: BLADE.observables.to_vec(),
+                    effect,
+                    seed,
+                    numerics: None,
+                })
+            })
+            .collect();
+        let runs = sim.simulate(&reqs);
+        let per_row: Vec<[f64; 4]> = runs
+            .chunks(3 + REPLICATES as usize)
+            .map(|rs| {
+                let get = |o: Observable| -> Vec<f64> {
+                    rs.iter()
+                        .map(|r| r.as_ref().expect("run").get(o).unwrap())
+                        .collect()
+                };
+                let (d, v) = (get(Observable::Draft), get(Observable::Vertical));
+                [
+                    mean_sd(&d[..3]).0,
+                    mean_sd(&d[3..]).0,
+                    mean_sd(&v[..3]).0,
+                    mean_sd(&v[3..]).0,
+                ]
+            })
+            .collect();
+        means.push(per_row);
+    }
+    let mut ratio = Vec::new();
+    for (row, (b, e)) in means[0].iter().zip(&means[1]).enumerate() {
+        let (dl, du) = (e[0] - b[0], e[1] - b[1]);
+        let (vl, vu) = (e[2] - b[2], e[3] - b[3]);
+        eprintln!(
+            "row {row}: draft {:.3} -> {:.3} on the loop's seeds ({dl:+.3}), {:.3} -> {:.3} on the data's ({du:+.3}); vertical {vl:+.3} and {vu:+.3} N",
+            b[0], e[0], b[1], e[1]
+        );
+        ratio.push(dl / du);
+    }
+    let (mr, sr) = mean_sd(&ratio);
+    eprintln!(
+        "draft response, loop's seeds over the data's: {mr:.3} +- {:.3} (mean +- standard error over {} rows)",
+        sr / (ratio.len() as f64).sqrt(),
+        ratio.len()
+    );
+    let se = sr / (ratio.len() as f64).sqrt();
+    assert!(
+        (mr - 1.0).abs() < 3.0 * se,
+        "the loop's packings respond {mr} times the data's (standard error {se})"
+    );
+}
