@@ -692,7 +692,11 @@ fn a_restart_keeps_a_studys_finished_runs_and_does_not_run_them_again() {
     let c = srv.client();
     let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(90));
     assert_eq!(j["state"], "done", "{j}");
-    assert_eq!(j["requeued"], 1, "{j}");
+    // 1 when the kill met a batch of runs under way; 0 when it met the study waiting between
+    // two batches, stored as queued then (`a_sweep_waiting_between_sub_runs_is_stored_as_queued`),
+    // which a restart does not count against it.
+    let requeued = j["requeued"].as_u64().expect("requeued");
+    assert!(requeued <= 1, "{j}");
     for (n, (bytes, t)) in &kept {
         let p = memo.join(n);
         assert_eq!(&std::fs::read(&p).expect("read"), bytes, "{n} kept");
