@@ -163,6 +163,56 @@ fn blade_scatter_against_rolling_resistance() {
     assert!(table[2].1 >= 1.3 * table[0].1, "vertical scatter {table:?}");
 }
 
+/// Per row, the mean draft and vertical force [N] over the loop's seeds 1-3 and over the
+/// [`REPLICATES`] unseen seeds `Bin::clean` makes that row's data on.
+struct RowMeans {
+    draft_loop: f64,
+    draft_data: f64,
+    vertical_loop: f64,
+    vertical_data: f64,
+}
+
+/// [`RowMeans`] of every row with `effect` on (None: the base).
+fn loop_and_data_means(sim: &mut DemSimulator, effect: Option<EffectSetting>) -> Vec<RowMeans> {
+    let reqs: Vec<RunRequest> = BLADE
+        .conditions()
+        .into_iter()
+        .enumerate()
+        .flat_map(|(row, condition)| {
+            let unseen =
+                (0..REPLICATES).map(move |k| UNSEEN_SEED_BASE + REPLICATES * row as u64 + k);
+            [1u64, 2, 3]
+                .into_iter()
+                .chain(unseen)
+                .map(move |seed| RunRequest {
+                    row,
+                    condition,
+                    observables: BLADE.observables.to_vec(),
+                    effect,
+                    seed,
+                    numerics: None,
+                })
+        })
+        .collect();
+    sim.simulate(&reqs)
+        .chunks(3 + REPLICATES as usize)
+        .map(|rs| {
+            let get = |o: Observable| -> Vec<f64> {
+                rs.iter()
+                    .map(|r| r.as_ref().expect("run").get(o).unwrap())
+                    .collect()
+            };
+            let (d, v) = (get(Observable::Draft), get(Observable::Vertical));
+            RowMeans {
+                draft_loop: mean_sd(&d[..3]).0,
+                draft_data: mean_sd(&d[3..]).0,
+                vertical_loop: mean_sd(&v[..3]).0,
+                vertical_data: mean_sd(&v[3..]).0,
+            }
+        })
+        .collect()
+}
+
 /// The loop's packings against the data's: per row, the mean draft and vertical force over
 /// the loop's seeds 1-3 and over the 3 unseen seeds the harness makes that row's data on, at
 /// the baseline and with tool adhesion at 4.95 kPa; printed with the rows' mean ratio, which
@@ -172,43 +222,15 @@ fn blade_scatter_against_rolling_resistance() {
 #[ignore = "a measurement: about 90 s"]
 fn blade_loop_seeds_against_unseen_seeds() {
     let mut sim = sim();
-    let conds = BLADE.conditions();
     for m in [0.0, 4951.66] {
         let effect = (m > 0.0).then_some(EffectSetting {
             name: EffectName::ToolAdhesion,
             magnitude: m,
         });
-        let reqs: Vec<RunRequest> = conds
-            .iter()
-            .enumerate()
-            .flat_map(|(row, c)| {
-                // The loop's seeds, then the ones `Bin::clean` makes this row's data on.
-                let unseen =
-                    (0..REPLICATES).map(move |k| UNSEEN_SEED_BASE + REPLICATES * row as u64 + k);
-                [1u64, 2, 3]
-                    .into_iter()
-                    .chain(unseen)
-                    .map(move |seed| RunRequest {
-                        row,
-                        condition: *c,
-                        observables: BLADE.observables.to_vec(),
-                        effect,
-                        seed,
-                        numerics: None,
-                    })
-            })
-            .collect();
-        let runs = sim.simulate(&reqs);
         let (mut rd, mut rv) = (Vec::new(), Vec::new());
-        for (row, rs) in runs.chunks(3 + REPLICATES as usize).enumerate() {
-            let get = |o: Observable| -> Vec<f64> {
-                rs.iter()
-                    .map(|r| r.as_ref().expect("run").get(o).unwrap())
-                    .collect()
-            };
-            let (d, v) = (get(Observable::Draft), get(Observable::Vertical));
-            let (dl, du) = (mean_sd(&d[..3]).0, mean_sd(&d[3..]).0);
-            let (vl, vu) = (mean_sd(&v[..3]).0, mean_sd(&v[3..]).0);
+        for (row, r) in loop_and_data_means(&mut sim, effect).iter().enumerate() {
+            let (dl, du) = (r.draft_loop, r.draft_data);
+            let (vl, vu) = (r.vertical_loop, r.vertical_data);
             eprintln!(
                 "adhesion {m}: row {row}: draft loop {dl:.3} unseen {du:.3} ({:+.1}%), vertical loop {vl:.3} unseen {vu:.3}",
                 100.0 * (dl / du - 1.0)
@@ -243,68 +265,33 @@ fn blade_loop_seeds_against_unseen_seeds() {
 #[ignore = "a measurement: about 2 minutes"]
 fn blade_rolling_resistance_response_on_the_loops_seeds_against_unseen_seeds() {
     let mut sim = sim();
-    let conds = BLADE.conditions();
-    let seeds_of = |row: usize| -> Vec<u64> {
-        let unseen = (0..REPLICATES).map(move |k| UNSEEN_SEED_BASE + REPLICATES * row as u64 + k);
-        [1u64, 2, 3].into_iter().chain(unseen).collect()
-    };
-    let mut means = Vec::new();
-    for m in [0.0, 0.14] {
-        let effect = (m > 0.0).then_some(EffectSetting {
+    let base = loop_and_data_means(&mut sim, None);
+    let on = loop_and_data_means(
+        &mut sim,
+        Some(EffectSetting {
             name: EffectName::RollingResistance,
-            magnitude: m,
-        });
-        let reqs: Vec<RunRequest> = conds
-            .iter()
-            .enumerate()
-            .flat_map(|(row, c)| {
-                seeds_of(row).into_iter().map(move |seed| RunRequest {
-                    row,
-                    condition: *c,
-                    observables: BLADE.observables.to_vec(),
-                    effect,
-                    seed,
-                    numerics: None,
-                })
-            })
-            .collect();
-        let runs = sim.simulate(&reqs);
-        let per_row: Vec<[f64; 4]> = runs
-            .chunks(3 + REPLICATES as usize)
-            .map(|rs| {
-                let get = |o: Observable| -> Vec<f64> {
-                    rs.iter()
-                        .map(|r| r.as_ref().expect("run").get(o).unwrap())
-                        .collect()
-                };
-                let (d, v) = (get(Observable::Draft), get(Observable::Vertical));
-                [
-                    mean_sd(&d[..3]).0,
-                    mean_sd(&d[3..]).0,
-                    mean_sd(&v[..3]).0,
-                    mean_sd(&v[3..]).0,
-                ]
-            })
-            .collect();
-        means.push(per_row);
-    }
+            magnitude: 0.14,
+        }),
+    );
     let mut ratio = Vec::new();
-    for (row, (b, e)) in means[0].iter().zip(&means[1]).enumerate() {
-        let (dl, du) = (e[0] - b[0], e[1] - b[1]);
-        let (vl, vu) = (e[2] - b[2], e[3] - b[3]);
+    for (row, (b, e)) in base.iter().zip(&on).enumerate() {
+        let (dl, du) = (e.draft_loop - b.draft_loop, e.draft_data - b.draft_data);
+        let (vl, vu) = (
+            e.vertical_loop - b.vertical_loop,
+            e.vertical_data - b.vertical_data,
+        );
         eprintln!(
             "row {row}: draft {:.3} -> {:.3} on the loop's seeds ({dl:+.3}), {:.3} -> {:.3} on the data's ({du:+.3}); vertical {vl:+.3} and {vu:+.3} N",
-            b[0], e[0], b[1], e[1]
+            b.draft_loop, e.draft_loop, b.draft_data, e.draft_data
         );
         ratio.push(dl / du);
     }
     let (mr, sr) = mean_sd(&ratio);
+    let se = sr / (ratio.len() as f64).sqrt();
     eprintln!(
-        "draft response, loop's seeds over the data's: {mr:.3} +- {:.3} (mean +- standard error over {} rows)",
-        sr / (ratio.len() as f64).sqrt(),
+        "draft response, loop's seeds over the data's: {mr:.3} +- {se:.3} (mean +- standard error over {} rows)",
         ratio.len()
     );
-    let se = sr / (ratio.len() as f64).sqrt();
     assert!(
         (mr - 1.0).abs() < 3.0 * se,
         "the loop's packings respond {mr} times the data's (standard error {se})"

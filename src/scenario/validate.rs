@@ -550,10 +550,7 @@ fn validate_shape(name: &str, s: &ShapeSpec) -> Result<(), FieldError> {
             );
             let size2 = (hi - lo).length_squared();
             for (k, t) in triangles.iter().enumerate() {
-                let area2 = (v(t[1]) - v(t[0]))
-                    .cross(v(t[2]) - v(t[0]))
-                    .length_squared();
-                if area2.is_nan() || area2 <= 1e-24 * size2 * size2 {
+                if crate::engine::geometry::is_sliver(v(t[0]), v(t[1]), v(t[2]), size2) {
                     return Err(field_err(
                         format!("{name}.triangles[{k}]"),
                         format!(

@@ -12,7 +12,7 @@ mod trimesh;
 
 pub use plane::Plane;
 pub use revolved::Revolved;
-pub use trimesh::{MAX_MESH_TRIANGLES, TriMesh, closest_point_on_triangle};
+pub use trimesh::{MAX_MESH_TRIANGLES, TriMesh, closest_point_on_triangle, is_sliver};
 
 use glam::DVec3;
 

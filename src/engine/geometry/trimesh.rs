@@ -24,6 +24,14 @@ pub struct TriMesh {
     cell_tris: Vec<u32>,
 }
 
+/// Whether triangle (a, b, c) is a sliver of a mesh whose bounding box has squared diagonal
+/// `size2` [m^2]: twice its area at most 1e-12 of `size2` (or not a number). Such a triangle
+/// has no reliable normal.
+pub fn is_sliver(a: DVec3, b: DVec3, c: DVec3, size2: f64) -> bool {
+    let area2_sq = (b - a).cross(c - a).length_squared();
+    area2_sq.is_nan() || area2_sq <= 1e-24 * size2 * size2
+}
+
 /// The closest point of triangle (a, b, c) to p (Ericson, Real-Time Collision Detection 5.1.5).
 #[inline]
 pub fn closest_point_on_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> DVec3 {

@@ -10,6 +10,7 @@
 //! scaled by the file's `units` to metres.
 
 use super::bbox;
+use crate::engine::geometry::is_sliver;
 use glam::DVec3;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -417,11 +418,10 @@ fn assemble(raw: RawTriangles, units: StlUnits, format: StlFormat) -> Result<Stl
             hi = hi.max(*c);
         }
     }
-    // A sliver (twice its area at most 1e-12 of the mesh's squared size, as an inline mesh
-    // is held to) has no reliable normal: it is dropped with the degenerate ones.
+    // A sliver (the rule an inline mesh is held to) is dropped with the degenerate ones.
     let size2 = (hi - lo).length_squared();
     for tri in raw.corners.iter() {
-        let area2 = (tri[1] - tri[0]).cross(tri[2] - tri[0]).length();
+        let sliver = is_sliver(tri[0], tri[1], tri[2], size2);
         let mut ids = [0u32; 3];
         for (j, c) in tri.iter().enumerate() {
             let next = u32::try_from(vertices.len()).map_err(|_| StlError::TooLarge)?;
@@ -430,7 +430,7 @@ fn assemble(raw: RawTriangles, units: StlUnits, format: StlFormat) -> Result<Stl
                 next
             });
         }
-        if ids[0] == ids[1] || ids[1] == ids[2] || ids[0] == ids[2] || area2 <= 1e-12 * size2 {
+        if ids[0] == ids[1] || ids[1] == ids[2] || ids[0] == ids[2] || sliver {
             degenerate_dropped += 1;
             continue;
         }
