@@ -369,7 +369,8 @@ fn energy_balance_over_a_tool_run() {
     );
 }
 
-/// One bonded-bed run cut by a moving box mesh; returns (hash, breaks, rebuilds, balls, the
+/// One bonded-bed run cut by a moving box mesh; returns (hash, breaks, the neighbour builds
+/// made while stepping (those of construction and bond installation left out), balls, the
 /// most contacts on the blade at once).
 fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize, u32) {
     let mut rng = Rng(21);
@@ -425,6 +426,7 @@ fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize, u32) {
         shear: 2e4,
         radius_mult: 0.5,
     });
+    let builds_before_stepping = w.rebuilds;
     let mut blade_contacts = 0;
     for _ in 0..steps {
         w.step().unwrap();
@@ -433,7 +435,7 @@ fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize, u32) {
     (
         w.state_hash(),
         w.breaks.len(),
-        w.rebuilds,
+        w.rebuilds - builds_before_stepping,
         w.balls.len(),
         blade_contacts,
     )
@@ -454,7 +456,7 @@ fn state_hash_same_on_1_2_3_threads() {
         let t0 = std::time::Instant::now();
         let res = pool.install(|| bonded_cut_run(steps));
         println!(
-            "{threads} threads: hash {:016x}, {} breaks, {} rebuilds, {} balls, up to {} \
+            "{threads} threads: hash {:016x}, {} breaks, {} rebuilds while stepping, {} balls, up to {} \
              contacts on the blade, {:.2} s",
             res.0,
             res.1,
@@ -472,7 +474,10 @@ fn state_hash_same_on_1_2_3_threads() {
         "the blade touched at most {blade} balls at once"
     );
     assert!(breaks > 0, "no bond broke");
-    assert!(rebuilds >= 6, "only {rebuilds} neighbour builds");
+    assert!(
+        rebuilds >= 5,
+        "only {rebuilds} neighbour builds while stepping"
+    );
     for (k, r) in results.iter().enumerate() {
         assert_eq!(r.0, h1, "hash on {} threads differs from 1 thread", k + 1);
         assert_eq!(r.1, breaks);

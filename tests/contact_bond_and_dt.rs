@@ -297,3 +297,66 @@ fn the_automatic_step_counts_the_bond_and_rolling_stiffness() {
         assert!((info.dt - 0.8 * want).abs() <= 1e-12 * want, "case {case}");
     }
 }
+
+/// The override is checked where a user reads it: the run's sanity report warns of a fixed
+/// step above the critical estimate, and says nothing of one below it.
+#[test]
+fn the_sanity_report_warns_of_a_fixed_step_above_the_critical_estimate_only() {
+    let warned = |dt: f64| {
+        let mut w = pair_world(-1e-5);
+        w.params.time_step = TimeStep::Fixed(dt);
+        w.prime();
+        let crit = w.dt_info.critical_dt;
+        let s = soilbin::runner::sanity::sanity(&w, false);
+        let hit = s["warnings"].as_array().unwrap().iter().any(|m| {
+            m.as_str()
+                .unwrap()
+                .contains("exceeds the critical estimate")
+        });
+        (hit, crit)
+    };
+    let (_, crit) = warned(1e-6);
+    assert!(warned(1.5 * crit).0, "no warning at 1.5 x critical");
+    assert!(!warned(0.5 * crit).0, "a warning at 0.5 x critical");
+}
+
+/// Bonds are installed between pairs whose gap is within the tolerance, and only those:
+/// a pair 0.9 tolerances apart gets one, a pair 1.1 tolerances apart none, an overlapping
+/// pair one.
+#[test]
+fn bonds_are_installed_within_the_gap_tolerance_and_not_beyond() {
+    let tol = 1e-4;
+    for (gap, want) in [(0.9 * tol, 1), (1.1 * tol, 0), (-0.5 * tol, 1)] {
+        let mut w = pair_world(gap);
+        w.install_parallel_bonds(tol, |_| BondProps {
+            kn: 1e6,
+            ks: 1e6,
+            tensile: 1e12,
+            shear: 1e12,
+            radius_mult: 0.5,
+        });
+        assert_eq!(w.bonds.len(), want, "gap {gap:e} m, tolerance {tol:e} m");
+    }
+}
+
+/// An unstable run stops with a reason on each of its tests: a NaN velocity (the drift
+/// turns the position NaN), a NaN spin, and a speed past the limit; the world reports the
+/// step it stopped at.
+#[test]
+fn a_nan_or_runaway_ball_stops_the_run_with_its_reason() {
+    let stop = |set: &dyn Fn(&mut World)| {
+        let mut w = pair_world(1e-3);
+        w.prime();
+        w.step().unwrap();
+        set(&mut w);
+        let e = w.step().expect_err("the run went on");
+        (e.reason, e.step)
+    };
+    let (why, step) = stop(&|w| w.balls.vel[1].x = f64::NAN);
+    assert!(why.contains("position became NaN"), "{why}");
+    assert_eq!(step, 1, "a NaN drift is reported at the step before it");
+    let (why, _) = stop(&|w| w.balls.omega[0].y = f64::NAN);
+    assert!(why.contains("velocity became NaN"), "{why}");
+    let (why, _) = stop(&|w| w.balls.vel[0].x = 2.0 * w.params.max_speed);
+    assert!(why.contains("runaway kinetic energy"), "{why}");
+}

@@ -1155,3 +1155,88 @@ fn a_moving_tool_is_found_by_rebuilding_its_candidates_while_the_balls_rest() {
         "the resting balls needed no pair-list build"
     );
 }
+
+/// The candidate rebuild criterion counts a tool's rotation, not only its pivot's travel: a
+/// flat mesh bar turns about a fixed pivot at 1 rad/s, and a ball at rest 0.5 m from the
+/// pivot, ten skins above the bar, is found when the tilted bar reaches it. The pivot never
+/// moves, so only the rotation term can trigger the candidate builds. The first contact's
+/// normal force is the linear K^n U on the overlap with the tilted plane (1e-9 relative) at a
+/// step where the overlap is below one step's surface travel, and the candidates were rebuilt
+/// at least once per skin the bar's surface climbed; the resting ball's pair list never.
+#[test]
+fn a_turning_tool_is_found_by_rebuilding_its_candidates_from_its_rotation_alone() {
+    let (r, kn, omega, lever, dt) = (0.01, 1e4, 1.0, 0.5, 1e-5);
+    let params = SimParams {
+        gravity: DVec3::ZERO,
+        time_step: TimeStep::Fixed(dt),
+        ..SimParams::default()
+    };
+    let gap = 10.0 * params.skin + 0.5 * omega * lever * dt;
+    // A strip along x from -0.05 to 0.6 m, 0.1 m wide, counter-clockwise seen from +z.
+    let n = 13;
+    let mut verts = Vec::new();
+    for i in 0..=n {
+        let x = -0.05 + 0.05 * i as f64;
+        verts.push(DVec3::new(x, -0.05, 0.0));
+        verts.push(DVec3::new(x, 0.05, 0.0));
+    }
+    let mut tris = Vec::new();
+    for i in 0..n as u32 {
+        let (a, b, c, d) = (2 * i, 2 * i + 2, 2 * i + 3, 2 * i + 1);
+        tris.push([a, b, c]);
+        tris.push([a, c, d]);
+    }
+    let centre = DVec3::new(lever, 0.0, r + gap);
+    let ball = BallSpec::new(centre, r, RHO, kn, kn, 0.5);
+    // About -y: the +x end rises at omega x.
+    let bar = tool(
+        "bar",
+        vec![part(
+            "bar",
+            Shape::Mesh(TriMesh::new(verts, tris, 0.02)),
+            TOOL_K,
+            TOOL_K,
+            0.5,
+        )],
+        Motion {
+            angular_velocity: DVec3::new(0.0, -omega, 0.0),
+            ..Motion::fixed()
+        },
+    );
+    let mut w = World::new(params, &[ball], vec![bar], None).unwrap();
+    w.prime();
+    let builds0 = w.rebuilds;
+    let mut first = None;
+    for _ in 0..10_000 {
+        w.step().unwrap();
+        if w.balls.force[0] != DVec3::ZERO {
+            first = Some((w.time, w.balls.force[0]));
+            break;
+        }
+        assert_eq!(w.balls.pos[0], centre, "the ball moved untouched");
+    }
+    let (t, f) = first.expect("the turning bar never touched the ball");
+    let theta = omega * t;
+    let normal = DVec3::new(-theta.sin(), 0.0, theta.cos());
+    let overlap = r - centre.dot(normal);
+    assert!(
+        overlap > 0.0 && overlap <= omega * lever * dt,
+        "first contact at t = {t} s with overlap {overlap} m (one step closes about {} m)",
+        omega * lever * dt
+    );
+    let want = series(kn, TOOL_K) * overlap;
+    let fn_ = f.dot(normal);
+    assert!(
+        (fn_ - want).abs() <= 1e-9 * want,
+        "normal force {fn_} N where K^n U = {want} N"
+    );
+    assert!(
+        w.tool_rebuilds >= 9,
+        "{} candidate builds over ten skins of surface travel",
+        w.tool_rebuilds
+    );
+    assert_eq!(
+        w.rebuilds, builds0,
+        "the resting ball needed no pair-list build"
+    );
+}
