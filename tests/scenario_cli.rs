@@ -283,10 +283,14 @@ fn property_fields_set_ball_and_bond_properties_by_depth() {
         "soil": {
             "packing": {"kind": "list", "balls": balls},
             "kn_n_m": {"kind": "linear_depth", "at_surface": 1e4, "per_m": 1e5, "surface_z": 0.2},
-            "ks_n_m": 1e4, "mu": 0.5
+            "ks_n_m": 1e4,
+            "mu": {"kind": "linear_depth", "at_surface": 0.3, "per_m": 2.0, "surface_z": 0.2}
         },
         "bonds": {"kind": "parallel", "kn_pa_m": {"kind": "linear_depth", "at_surface": 1e6, "per_m": 1e7, "surface_z": 0.2},
-                  "ks_pa_m": 1e6, "tensile_pa": 1e5, "shear_pa": 1e5, "gap_tol_m": 0.001},
+                  "ks_pa_m": 1e6,
+                  "tensile_pa": {"kind": "linear_depth", "at_surface": 1e4, "per_m": 5e5, "surface_z": 0.2},
+                  "shear_pa": {"kind": "linear_depth", "at_surface": 2e4, "per_m": 1e5, "surface_z": 0.2},
+                  "gap_tol_m": 0.001},
         "run": {"steps": 1}
     });
     let sc = parse(v).unwrap();
@@ -297,6 +301,12 @@ fn property_fields_set_ball_and_bond_properties_by_depth() {
         assert!(
             (built.world.balls.mat[k].kn - want).abs() <= 1e-9 * want,
             "ball {k}"
+        );
+        let want_mu = 0.3 + 2.0 * (0.2 - z);
+        assert!(
+            (built.world.balls.mat[k].mu - want_mu).abs() <= 1e-9 * want_mu,
+            "ball {k}: friction {} where the field gives {want_mu}",
+            built.world.balls.mat[k].mu
         );
     }
     scenario::build::install_bonds(&mut built.world, built.bonds.as_ref().unwrap());
@@ -310,6 +320,19 @@ fn property_fields_set_ball_and_bond_properties_by_depth() {
             0.5 * (built.world.balls.pos[b.i as usize].z + built.world.balls.pos[b.j as usize].z);
         let want = 1e6 + 1e7 * (0.2 - zm);
         assert!((b.props.kn - want).abs() <= 1e-9 * want);
+        // The strengths at the bond's midpoint too, growing with depth.
+        let tensile = 1e4 + 5e5 * (0.2 - zm);
+        let shear = 2e4 + 1e5 * (0.2 - zm);
+        assert!(
+            (b.props.tensile - tensile).abs() <= 1e-9 * tensile,
+            "bond at z = {zm}: tensile {} Pa where the field gives {tensile}",
+            b.props.tensile
+        );
+        assert!(
+            (b.props.shear - shear).abs() <= 1e-9 * shear,
+            "bond at z = {zm}: shear {} Pa where the field gives {shear}",
+            b.props.shear
+        );
     }
 }
 
