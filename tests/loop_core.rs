@@ -10,8 +10,8 @@ use soilbin::study::loop_stats::{chi2_cdf, chi2_quantile, gaussian};
 use soilbin::study::measured::{self, Condition, MeasuredData, Observable};
 use soilbin::study::report;
 use soilbin::study::residual_loop::{
-    EffectSetting, LoopOptions, LoopOutcome, NumericalKnob, Observed, RunRequest, Simulator,
-    Verdict, run_loop,
+    EffectSetting, LoopOptions, LoopOutcome, LoopProgress, LoopStage, NumericalKnob, Observed,
+    RunRequest, Simulator, Verdict, run_loop,
 };
 use std::path::PathBuf;
 
@@ -1731,4 +1731,110 @@ fn the_fit_is_unbiased_through_chaotic_runs_of_a_scattered_soil() {
         z.len()
     );
     assert!(mean_rel.abs() < 0.08, "mean relative error {mean_rel}");
+}
+
+/// Every request of a loop with the stage it was made in.
+struct Recorder {
+    inner: AnalyticBin,
+    stage: Option<LoopStage>,
+    /// (stage, row, effect name and magnitude, seed, whether a numerical knob was changed).
+    requests: Vec<(LoopStage, usize, Option<(EffectName, u64)>, u64, bool)>,
+}
+
+impl Simulator for Recorder {
+    fn simulate(&mut self, runs: &[RunRequest]) -> Vec<Result<Observed, String>> {
+        let stage = self.stage.expect("a batch before any progress report");
+        for r in runs {
+            self.requests.push((
+                stage,
+                r.row,
+                r.effect.map(|e| (e.name, e.magnitude.to_bits())),
+                r.seed,
+                r.numerics.is_some(),
+            ));
+        }
+        self.inner.simulate(runs)
+    }
+
+    fn numerical_knobs(&self) -> Vec<NumericalKnob> {
+        self.inner.numerical_knobs()
+    }
+
+    fn not_comparable(&self, run: &RunRequest) -> Option<String> {
+        self.inner.not_comparable(run)
+    }
+
+    fn progress(&mut self, p: &LoopProgress) {
+        self.stage = Some(p.stage);
+    }
+}
+
+/// The honesty rule of the split: held-out rows take no part in anything before the end.
+/// They are simulated only in the final rerun, and scaling their measured values threefold
+/// changes not one run request, nor the baseline's or the fit's chi^2 on the fitted points,
+/// nor the fitted magnitude and its sigma (exact equality); only the held-out test sees them.
+#[test]
+fn held_out_rows_take_no_part_in_the_loop_before_its_acceptance_test() {
+    let truth = EffectSetting {
+        name: EffectName::ToolAdhesion,
+        magnitude: 4000.0,
+    };
+    let s = synthetic(Some(truth), false, &BOTH, &DEPTHS, 7);
+    let go = |data: &MeasuredData| {
+        let mut rec = Recorder {
+            inner: AnalyticBin::new(),
+            stage: None,
+            requests: Vec::new(),
+        };
+        let o = run_loop(&mut rec, data, &LoopOptions::default())
+            .unwrap_or_else(|e| panic!("loop failed: {e}"));
+        (o, rec.requests)
+    };
+    let (o, requests) = go(&s.data);
+    let held: std::collections::BTreeSet<usize> = o
+        .points
+        .iter()
+        .filter(|p| p.held_out)
+        .map(|p| p.row)
+        .collect();
+    assert!(!held.is_empty(), "the default split holds rows out");
+    for &(stage, row, ..) in &requests {
+        assert!(
+            !held.contains(&row) || stage == LoopStage::Rerun,
+            "held-out row {row} simulated in the {} stage",
+            stage.as_str()
+        );
+    }
+    for &row in &held {
+        assert!(
+            requests
+                .iter()
+                .any(|r| r.1 == row && r.0 == LoopStage::Rerun),
+            "held-out row {row} never rerun"
+        );
+    }
+    assert_eq!(o.verdict, Verdict::Effect, "{}", o.reason);
+
+    let mut scaled = s.data.clone();
+    for &row in &held {
+        for m in &mut scaled.rows[row].values {
+            m.value *= 3.0;
+        }
+    }
+    let (o3, requests3) = go(&scaled);
+    assert_eq!(requests3, requests, "the held-out values changed a run");
+    assert_eq!(o3.chi2_before.value, o.chi2_before.value);
+    assert_eq!(
+        o3.chi2_after_fitted.map(|c| c.value),
+        o.chi2_after_fitted.map(|c| c.value)
+    );
+    let fit = |o: &LoopOutcome| {
+        o.fit
+            .as_ref()
+            .map(|f| (f.effect.name, f.effect.magnitude, f.effect.std))
+    };
+    assert!(fit(&o).is_some());
+    assert_eq!(fit(&o3), fit(&o), "the held-out values moved the fit");
+    // The held-out test sees them: a threefold miss is no longer an accepted effect.
+    assert_ne!(o3.verdict, Verdict::Effect, "{}", o3.reason);
 }
