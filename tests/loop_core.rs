@@ -1733,12 +1733,15 @@ fn the_fit_is_unbiased_through_chaotic_runs_of_a_scattered_soil() {
     assert!(mean_rel.abs() < 0.08, "mean relative error {mean_rel}");
 }
 
+/// One request as [`Recorder`] keeps it: (stage, row, effect name and magnitude bits, seed,
+/// whether a numerical knob was changed).
+type Request = (LoopStage, usize, Option<(EffectName, u64)>, u64, bool);
+
 /// Every request of a loop with the stage it was made in.
 struct Recorder {
     inner: AnalyticBin,
     stage: Option<LoopStage>,
-    /// (stage, row, effect name and magnitude, seed, whether a numerical knob was changed).
-    requests: Vec<(LoopStage, usize, Option<(EffectName, u64)>, u64, bool)>,
+    requests: Vec<Request>,
 }
 
 impl Simulator for Recorder {
