@@ -253,14 +253,19 @@ fn sweep_runs_every_point_and_seed_into_one_result() {
         assert_eq!(seeds, vec![8, 9]);
         let means = p["replicates"]["draft_n"]["means"].as_array().unwrap();
         assert_eq!(means.len(), 2);
-        let m: f64 = means.iter().map(|x| x.as_f64().unwrap()).sum::<f64>() / 2.0;
+        let (a, b) = (means[0].as_f64().unwrap(), means[1].as_f64().unwrap());
+        let m = 0.5 * (a + b);
         assert!((p["summary"]["draft_n"]["mean"].as_f64().unwrap() - m).abs() < 1e-12);
+        // The sample std of two seed means is |a - b| / sqrt(2) (n - 1 in the denominator).
+        let want = (a - b).abs() / 2f64.sqrt();
+        let got = p["replicates"]["draft_n"]["between_seed_std"]
+            .as_f64()
+            .unwrap();
         assert!(
-            p["replicates"]["draft_n"]["between_seed_std"]
-                .as_f64()
-                .unwrap()
-                >= 0.0
+            (got - want).abs() <= 1e-12 * want.max(1e-300),
+            "between-seed std {got} against {want} from the seed means {a} and {b}"
         );
+        assert!(want > 0.0, "two packings gave the same draft {a}");
     }
     // Deeper cuts need more draft (mean over seeds).
     let d0 = pts[0]["summary"]["draft_n"]["mean"].as_f64().unwrap();
@@ -797,4 +802,305 @@ fn the_pass_length_knob_is_not_offered_when_the_run_length_is_fixed() {
     assert!(knobs(json!({})).contains(&NumericalKnob::PassLength));
     assert!(!knobs(json!({"steps": 500})).contains(&NumericalKnob::PassLength));
     assert!(!knobs(json!({"duration_s": 0.2})).contains(&NumericalKnob::PassLength));
+}
+
+/// A small four-tine wheel (hub 20 mm, tines 50 mm) rolled 0.22 m through a small bed at
+/// 30 mm and 0.5 m/s: the derived outputs are the arithmetic of the forces they come from.
+/// Draft power = draft x speed / 1000 and draft per metre = draft / tine spacing (1e-12
+/// relative); the per-part (per-tine and hub) pass means sum to the whole tool's (1e-9
+/// relative); the shaft torque of every row of `timeseries.csv` is the sum of the parts'
+/// moments about the axle (here the y axis), and the whole tool's draft and vertical force the
+/// sums of the parts' -fx and fz, to the CSV's ten digits; the analytical envelope beside the
+/// DEM result is the narrow-tine formula (Reece wedge, Godwin-Spoor width, speed term) at
+/// the run's own blade width, depth, speed and bed unit weight (1e-12 relative).
+#[test]
+fn a_rolling_tine_runs_outputs_are_the_arithmetic_of_its_forces() {
+    let dir = tmp("tine-outputs");
+    let mut v = small_bed(4);
+    v["container"]["hi_m"] = json!([0.36, 0.12, 0.4]);
+    v["soil"]["packing"]["depth_m"] = json!(0.06);
+    v["soil"]["field_bulk_density_kg_m3"] = json!(900.0);
+    v["run"] = json!({});
+    v["tools"] = json!([{"name": "wheel", "preset": {"kind": "rolling_tine",
+        "geometry": {"tine_length_m": 0.05, "hub_radius_m": 0.02, "hub_width_m": 0.02,
+                     "blade_width_m": 0.012, "blade_thickness_m": 0.004, "root_inset_m": 0.005},
+        "depth_m": 0.03, "speed_m_s": 0.5, "travel_m": 0.22, "tine_spacing_m": 0.15,
+        "auto_phase": true}}]);
+    let r = run_cli(
+        &v,
+        &dir,
+        "wheel",
+        &["--cache-dir", dir.join("c").to_str().unwrap()],
+    );
+    let s = &r["summary"];
+    let num = |x: &Value| x.as_f64().unwrap_or_else(|| panic!("not a number: {x}"));
+    let close = |a: f64, b: f64, tol: f64, what: &str| {
+        assert!(
+            (a - b).abs() <= tol * a.abs().max(b.abs()).max(1e-300),
+            "{what}: {a} against {b}"
+        );
+    };
+    let draft = num(&s["draft_n"]["mean"]);
+    assert!(
+        s["draft_n"]["passes"].as_u64().unwrap() >= 2,
+        "{}",
+        s["draft_n"]
+    );
+    assert!(draft > 0.0, "draft {draft}");
+    close(
+        num(&s["draft_power_kw"]["mean"]),
+        draft * 0.5 / 1000.0,
+        1e-12,
+        "draft power",
+    );
+    close(
+        num(&s["draft_per_m_n_m"]["mean"]),
+        draft / 0.15,
+        1e-12,
+        "draft per metre",
+    );
+    let parts = s["per_part"].as_object().unwrap();
+    assert_eq!(parts.len(), 5, "four tines and the hub: {:?}", parts.keys());
+    for key in ["draft_n", "vertical_n", "lateral_n"] {
+        let sum: f64 = parts.values().map(|p| num(&p[key]["mean"])).sum();
+        close(sum, num(&s[key]["mean"]), 1e-9, key);
+    }
+    assert!(s["torque_nm"]["mean"].is_number());
+
+    // Row by row in the time series.
+    let csv = std::fs::read_to_string(dir.join("wheel").join("timeseries.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| {
+        head.iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no column {name}"))
+    };
+    let names: Vec<&String> = parts.keys().collect();
+    let mut rows = 0;
+    for l in lines {
+        let c: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+        let sum = |suffix: &str| -> (f64, f64) {
+            names.iter().fold((0.0, 0.0), |(s, m), n| {
+                let x = c[col(&format!("{n}_{suffix}"))];
+                (s + x, m.max(x.abs()))
+            })
+        };
+        for (total, suffix, sign) in [
+            ("shaft_torque_nm", "ty_nm", 1.0),
+            ("draft_n", "fx_n", -1.0),
+            ("vertical_n", "fz_n", 1.0),
+        ] {
+            let (s, scale) = sum(suffix);
+            let want = sign * s;
+            let got = c[col(total)];
+            assert!(
+                (got - want).abs() <= 1e-8 * scale.max(got.abs()) + 1e-12,
+                "{total} {got} against the parts' {want} at t = {} s",
+                c[0]
+            );
+        }
+        rows += 1;
+    }
+    assert!(rows > 10, "{rows} rows");
+
+    // The analytical envelope, recomputed from the run's own inputs.
+    use soilbin::analytics::godwin_spoor::{NarrowTineInput, narrow_tine};
+    use soilbin::analytics::reece::ReeceInput;
+    let gamma = num(&s["bed"]["bulk_density_kg_m3"]) * 9.81;
+    let an = narrow_tine(&NarrowTineInput {
+        wedge: ReeceInput {
+            rake_deg: 90.0,
+            phi_deg: 28.0,
+            delta_deg: 0.42f64.atan().to_degrees(),
+            gamma_n_m3: gamma,
+            cohesion_pa: 0.0,
+            adhesion_pa: 0.0,
+            surcharge_pa: 0.0,
+            depth_m: 0.03,
+            width_m: 0.012,
+            speed_m_s: 0.5,
+        },
+        ..NarrowTineInput::default()
+    })
+    .unwrap();
+    close(
+        num(&s["analytical"]["cohesionless_phi28"]["draft_n"]),
+        an.draft_n,
+        1e-12,
+        "analytical draft",
+    );
+
+    // The sanity checks that need the run's placement and bed: the failure zone (half the
+    // blade plus the rupture distance) against the bin's half-width, the blade against the
+    // mean particle diameter, the bed's unit weight against the field's; each warned of here
+    // (0.084 m against 0.06 m; about one diameter; about 1.7 times).
+    let warned = |what: &str| {
+        r["sanity"]["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|m| m.as_str().unwrap().contains(what))
+    };
+    let zone = 0.006 + an.rupture_distance_m;
+    close(
+        num(&s["analytical"]["failure_zone_half_width_m"]),
+        zone,
+        1e-12,
+        "failure zone",
+    );
+    close(
+        num(&s["analytical"]["bin_half_width_m"]),
+        0.06,
+        1e-12,
+        "bin half-width",
+    );
+    assert!(zone > 0.06 && warned("the analytical failure zone reaches"));
+    // Radii uniform in 5-7.5 mm: a mean diameter of 12.5 mm, the sample's within 3%.
+    close(
+        num(&s["analytical"]["tool_width_over_particle_diameter"]),
+        0.012 / 0.0125,
+        0.03,
+        "tool over particle size",
+    );
+    assert!(warned("mean particle diameters wide"));
+    let bulk = num(&s["bed"]["bulk_density_kg_m3"]);
+    close(
+        num(&r["sanity"]["bed_unit_weight_n_m3"]),
+        bulk * 9.81,
+        1e-12,
+        "unit weight",
+    );
+    let ratio = bulk / 900.0;
+    close(
+        num(&r["sanity"]["bed_over_field_unit_weight"]),
+        ratio,
+        1e-12,
+        "over the field's",
+    );
+    assert_eq!(
+        warned("times the field's"),
+        !(0.8..=1.25).contains(&ratio),
+        "unit weight ratio {ratio}"
+    );
+}
+
+/// The disturbance measures on a bed of known shape: a cubic lattice of balls of diameter
+/// u = 1/64 m (24 x 8 x 8, solid fraction pi/6), with a trench two balls wide and two deep cut
+/// along the whole bin (columns 3-4) and a ridge of one ball on column 0, and the tool's
+/// reference 22 u along (so the measured stretch is 2 u to 22 u). Against the hand count:
+/// the surface profile rises by u on the ridge, falls by 2 u over the trench and is level
+/// elsewhere; the loosened cross-section is the trench's 4 u^2; the worked zone (half the
+/// width plus the depth to each side, the working depth down) holds 12 cells of which the
+/// trench empties 4, a bulk density change of -100/3 %; each cell's solid fraction is pi/6 or
+/// 0. Tolerance 1e-12 (exact binary arithmetic but for pi).
+#[test]
+fn disturbance_measures_match_the_hand_count_on_a_lattice_with_a_trench_and_a_ridge() {
+    use soilbin::engine::geometry::Plane;
+    use soilbin::engine::*;
+    let u = 1.0 / 64.0;
+    let r = 0.5 * u;
+    let mut specs = Vec::new();
+    for ix in 0..24 {
+        for iy in 0..8 {
+            let layers = if iy == 0 { 9 } else { 8 };
+            for iz in 0..layers {
+                if (iy == 3 || iy == 4) && iz >= 6 {
+                    continue;
+                }
+                let p = DVec3::new(
+                    (ix as f64 + 0.5) * u,
+                    (iy as f64 + 0.5) * u,
+                    (iz as f64 + 0.5) * u,
+                );
+                specs.push(BallSpec::new(p, r, 2650.0, 1e4, 1e4, 0.5));
+            }
+        }
+    }
+    let far = Tool {
+        name: "tool".into(),
+        parts: vec![ToolPart {
+            name: "plate".into(),
+            shape: Shape::Plane(Plane::new(DVec3::new(0.0, 0.0, 1.0), -DVec3::Z)),
+            material: ToolMaterial::new(1e9, 1e9, 0.4),
+        }],
+        motion: Motion {
+            pivot: DVec3::new(22.0 * u, 4.0 * u, 1.0),
+            ..Motion::fixed()
+        },
+        reference: DVec3::ZERO,
+    };
+    let params = SimParams {
+        gravity: DVec3::ZERO,
+        ..SimParams::default()
+    };
+    let w = World::new(params, &specs, vec![far], None).unwrap();
+    let facts = json!({"surface_z_m": 8.0 * u, "depth_m": 2.0 * u, "bin_lo_m": [0.0, 0.0],
+                       "bin_hi_m": [24.0 * u, 8.0 * u], "lateral_position_m": 4.0 * u,
+                       "width_m": 2.0 * u, "reach_radius_m": 0.0});
+    let bulk = PI / 6.0;
+    let d = soilbin::output::disturbance::disturbance(&w, 0, &facts, bulk).expect("a stretch");
+    let close = |a: f64, b: f64, what: &str| {
+        assert!(
+            (a - b).abs() <= 1e-12 * b.abs().max(u),
+            "{what}: {a} against {b}"
+        );
+    };
+    assert_eq!(d["stretch_x_m"], json!([2.0 * u, 22.0 * u]));
+    let profile = d["surface_profile"].as_array().unwrap();
+    assert_eq!(profile.len(), 8);
+    for (iy, p) in profile.iter().enumerate() {
+        close(p[0].as_f64().unwrap(), (iy as f64 + 0.5) * u, "profile y");
+        let want = match iy {
+            0 => u,
+            3 | 4 => -2.0 * u,
+            _ => 0.0,
+        };
+        close(
+            p[1].as_f64().unwrap(),
+            want,
+            &format!("surface rise of column {iy}"),
+        );
+    }
+    close(
+        d["loosened_area_m2"].as_f64().unwrap(),
+        4.0 * u * u,
+        "loosened area",
+    );
+    let zone = &d["worked_zone"];
+    close(
+        zone["half_width_m"].as_f64().unwrap(),
+        3.0 * u,
+        "zone half-width",
+    );
+    close(
+        zone["solid_fraction"].as_f64().unwrap(),
+        bulk * 8.0 / 12.0,
+        "zone solid fraction",
+    );
+    close(
+        zone["bulk_density_change_pct"].as_f64().unwrap(),
+        -100.0 / 3.0,
+        "bulk density change",
+    );
+    for c in d["cross_section"]["cells"].as_array().unwrap() {
+        let (y, z, sf) = (
+            c[0].as_f64().unwrap(),
+            c[1].as_f64().unwrap(),
+            c[2].as_f64().unwrap(),
+        );
+        let (iy, iz) = ((y / u - 0.5).round() as i64, (z / u - 0.5).round() as i64);
+        let filled = if iy == 0 {
+            iz <= 8
+        } else if iy == 3 || iy == 4 {
+            iz <= 5
+        } else {
+            iz <= 7
+        };
+        close(
+            sf,
+            if filled { bulk } else { 0.0 },
+            &format!("cell ({y}, {z})"),
+        );
+    }
 }

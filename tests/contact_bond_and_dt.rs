@@ -360,3 +360,104 @@ fn a_nan_or_runaway_ball_stops_the_run_with_its_reason() {
     let (why, _) = stop(&|w| w.balls.vel[0].x = 2.0 * w.params.max_speed);
     assert!(why.contains("runaway kinetic energy"), "{why}");
 }
+
+/// The sanity report's ratios against their closed forms on two touching balls (radius R,
+/// stiffness KN, one contact of series stiffness KN / 2), with the warnings on each side of
+/// their thresholds:
+/// - steps per shortest contact, pi sqrt(m_eff / K) / dt with m_eff = m / 2: 8 warns (want
+///   >= 10), 20 does not;
+/// - overlap over radius (mean and largest): 3% passes, 8% warns (above 5%);
+/// - bond-to-contact stiffness ratio kn_bar pi R_bar^2 / K and breaking stretch over radius
+///   sigma_bar / kn_bar / R, with the warning that the bonds carry almost nothing below 1e-3;
+/// - local damping with a moving tool warned of, without one not.
+///
+/// Tolerance 1e-12 relative (the same arithmetic).
+#[test]
+fn the_sanity_report_ratios_match_their_closed_forms_and_warn_at_their_thresholds() {
+    use soilbin::runner::sanity::sanity;
+    let warns = |s: &serde_json::Value, what: &str| {
+        s["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|m| m.as_str().unwrap().contains(what))
+    };
+    let close = |a: f64, b: f64, what: &str| {
+        assert!((a - b).abs() <= 1e-12 * b.abs(), "{what}: {a} against {b}");
+    };
+    // Steps per shortest contact.
+    for (steps, warned) in [(8.0, true), (20.0, false)] {
+        let mut w = pair_world(-1e-5);
+        let m = w.balls.mat[0].mass;
+        let t_c = std::f64::consts::PI * (0.5 * m / (0.5 * KN)).sqrt();
+        w.params.time_step = TimeStep::Fixed(t_c / steps);
+        w.prime();
+        let s = sanity(&w, false);
+        close(
+            s["steps_per_shortest_contact"].as_f64().unwrap(),
+            steps,
+            "steps per contact",
+        );
+        assert_eq!(
+            warns(&s, "steps per shortest contact"),
+            warned,
+            "{steps} steps"
+        );
+    }
+    // Overlap over radius.
+    for (ratio, warned) in [(0.03, false), (0.08, true)] {
+        let mut w = pair_world(-ratio * R);
+        w.prime();
+        let s = sanity(&w, false);
+        close(
+            s["overlap_over_radius_max"].as_f64().unwrap(),
+            ratio,
+            "largest overlap",
+        );
+        close(
+            s["overlap_over_radius_mean"].as_f64().unwrap(),
+            ratio,
+            "mean overlap",
+        );
+        assert_eq!(warns(&s, "largest overlap"), warned, "overlap {ratio}");
+    }
+    // Bonds: ratio and stretch.
+    for (kn_bar, warned) in [(1e3, true), (1e9, false)] {
+        let mut w = pair_world(-1e-5);
+        let (tensile, mult) = (4e3, 0.5);
+        w.install_parallel_bonds(1e-4, |_| BondProps {
+            kn: kn_bar,
+            ks: kn_bar,
+            tensile,
+            shear: tensile,
+            radius_mult: mult,
+        });
+        w.prime();
+        let s = sanity(&w, false);
+        let rb = mult * R;
+        close(
+            s["bond_to_contact_stiffness_ratio"].as_f64().unwrap(),
+            kn_bar * std::f64::consts::PI * rb * rb / (0.5 * KN),
+            "bond-to-contact stiffness",
+        );
+        close(
+            s["bond_breaking_stretch_over_radius"].as_f64().unwrap(),
+            tensile / kn_bar / R,
+            "breaking stretch",
+        );
+        assert_eq!(
+            warns(&s, "bonds carry almost nothing"),
+            warned,
+            "kn_bar {kn_bar}"
+        );
+    }
+    // Local damping with a moving tool.
+    let mut w = pair_world(-1e-5);
+    w.params.local_damping = 0.7;
+    w.prime();
+    assert!(warns(
+        &sanity(&w, true),
+        "local damping 0.7 is on with a moving tool"
+    ));
+    assert!(!warns(&sanity(&w, false), "local damping"));
+}

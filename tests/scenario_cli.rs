@@ -996,6 +996,69 @@ fn a_cone_run_writes_the_cone_index_at_the_top_level_as_the_contract_names_it() 
         doc["cone_index_series"],
         doc["summary"]["cone_index_series"]
     );
+    // The series is the cone's vertical force over its base area, row by row of
+    // `timeseries.csv` (to the CSV's ten digits); its depth advances by the push speed times
+    // the time between the rows' midpoints (1e-9 m); each 25 mm reading is the mean of the
+    // series within +-12.5 mm of its depth (1e-12 relative).
+    let area = doc["summary"]["cone"]["base_area_m2"].as_f64().unwrap();
+    let speed = doc["summary"]["cone"]["push_speed_m_s"].as_f64().unwrap();
+    let series: Vec<(f64, f64)> = doc["cone_index_series"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p[0].as_f64().unwrap(), p[1].as_f64().unwrap()))
+        .collect();
+    let csv = std::fs::read_to_string(dir.join("out/timeseries.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let fz = head
+        .iter()
+        .position(|h| *h == "cone_fz_n")
+        .expect("cone_fz_n");
+    let rows: Vec<(f64, f64)> = lines
+        .map(|l| {
+            let c: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            (c[0], c[fz])
+        })
+        .collect();
+    assert_eq!(rows.len(), series.len(), "one reading per row");
+    for (&(t, f), &(_, kpa)) in rows.iter().zip(&series) {
+        let want = f / area / 1e3;
+        assert!(
+            (kpa - want).abs() <= 1e-8 * want.abs() + 1e-9,
+            "{kpa} kPa against {want} from the row at t = {t} s"
+        );
+    }
+    let mids: Vec<f64> = rows
+        .iter()
+        .scan(0.0, |p, &(t, _)| {
+            let m = 0.5 * (*p + t);
+            *p = t;
+            Some(m)
+        })
+        .collect();
+    for k in 1..series.len() {
+        let want = speed * (mids[k] - mids[k - 1]);
+        let got = series[k].0 - series[k - 1].0;
+        assert!(
+            (got - want).abs() <= 1e-9,
+            "depth step {got} against {want}"
+        );
+    }
+    for s in steps {
+        let d = s["depth_m"].as_f64().unwrap();
+        let v: Vec<f64> = series
+            .iter()
+            .filter(|(z, _)| (z - d).abs() <= 0.0125)
+            .map(|p| p.1)
+            .collect();
+        let want = v.iter().sum::<f64>() / v.len() as f64;
+        let got = s["kpa"].as_f64().unwrap();
+        assert!(
+            (got - want).abs() <= 1e-12 * want.abs().max(1e-300),
+            "reading at {d} m: {got} against the window mean {want}"
+        );
+    }
 }
 
 /// A bed that is not generated (here a box lattice) has no cache key; its provenance names it
