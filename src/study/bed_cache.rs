@@ -366,7 +366,60 @@ mod tests {
         let _ = fs::remove_dir_all(&dir);
         let cache = BedCache::new(&dir);
         let hash = "0123456789abcdef0123456789abcdef";
-        let bed = BedSnapshot {
+        let bed = one_ball_bed(hash);
+        cache
+            .store(&bed, &serde_json::json!({"test": true}), "nan bed")
+            .expect("store");
+        let back = cache.load(hash).expect("loads").expect("present");
+        assert_eq!(back.balls, bed.balls);
+        assert!(back.report.coordination_number.is_nan());
+        assert!(back.report.interior_porosity.is_nan());
+        assert_eq!(back.report.surface_z_m, 0.02);
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// Beyond its size cap the cache drops the least recently used beds (a load counts as a
+    /// use), never the bed just stored: with room for two beds, storing a third after loading
+    /// the first drops the second; with room for none, a stored bed stays alone.
+    #[test]
+    fn beyond_its_size_cap_the_cache_drops_the_least_recently_used_beds() {
+        let dir = std::env::temp_dir().join(format!("soilbin-bed-cap-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let (a, b, c, d) = ("aaaa", "bbbb", "cccc", "dddd");
+        let def = serde_json::json!({"test": true});
+        // File times move in steps of a few milliseconds: space the uses apart.
+        let pause = || std::thread::sleep(std::time::Duration::from_millis(30));
+        let probe = BedCache::new(&dir);
+        probe.store(&one_ball_bed(a), &def, "a").unwrap();
+        let one = probe.list().unwrap()[0].bytes;
+        let cache = BedCache::new(&dir).with_cap(2 * one + one / 2);
+        pause();
+        cache.store(&one_ball_bed(b), &def, "b").unwrap();
+        pause();
+        assert!(cache.load(a).unwrap().is_some());
+        pause();
+        cache.store(&one_ball_bed(c), &def, "c").unwrap();
+        let kept: Vec<String> = cache.list().unwrap().into_iter().map(|e| e.hash).collect();
+        assert_eq!(
+            kept,
+            vec![c.to_string(), a.to_string()],
+            "most recent first"
+        );
+        assert!(
+            cache.load(b).unwrap().is_none(),
+            "the least recently used bed went"
+        );
+        let tiny = BedCache::new(&dir).with_cap(1);
+        pause();
+        tiny.store(&one_ball_bed(d), &def, "d").unwrap();
+        let kept: Vec<String> = tiny.list().unwrap().into_iter().map(|e| e.hash).collect();
+        assert_eq!(kept, vec![d.to_string()]);
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// A one-ball bed (too small for an interior: NaN porosity and coordination).
+    fn one_ball_bed(hash: &str) -> BedSnapshot {
+        BedSnapshot {
             hash: hash.to_string(),
             balls: vec![BedBall {
                 pos: [0.0, 0.0, 0.01],
@@ -398,15 +451,6 @@ mod tests {
                 warnings: Vec::new(),
                 solid_fraction_profile: Vec::new(),
             },
-        };
-        cache
-            .store(&bed, &serde_json::json!({"test": true}), "nan bed")
-            .expect("store");
-        let back = cache.load(hash).expect("loads").expect("present");
-        assert_eq!(back.balls, bed.balls);
-        assert!(back.report.coordination_number.is_nan());
-        assert!(back.report.interior_porosity.is_nan());
-        assert_eq!(back.report.surface_z_m, 0.02);
-        let _ = fs::remove_dir_all(&dir);
+        }
     }
 }
