@@ -1104,3 +1104,40 @@ fn disturbance_measures_match_the_hand_count_on_a_lattice_with_a_trench_and_a_ri
         );
     }
 }
+
+/// The working depth's reference, the bed surface, is where the slice solid fraction falls to
+/// half its bulk value. On a simple cubic lattice (12 x 12 x 8 balls of radius r, touching)
+/// a slice at height delta above the top layer's centres holds pi (r^2 - delta^2) / (2r)^2,
+/// the bulk pi / 6, so the surface lies r sqrt(2/3) above the top centres: within 0.1 r (the
+/// profile's slices are r / 2 thick and interpolated linearly). Interior balls have the
+/// lattice's 6 contacts exactly.
+#[test]
+fn the_surface_of_a_cubic_lattice_is_where_its_slices_fall_to_half_the_bulk_solid_fraction() {
+    use soilbin::engine::*;
+    let r = 0.005;
+    let s = 2.0 * r * (1.0 - 1e-6);
+    let mut specs = Vec::new();
+    for ix in 0..12 {
+        for iy in 0..12 {
+            for iz in 0..8 {
+                let p = DVec3::new(r + ix as f64 * s, r + iy as f64 * s, r + iz as f64 * s);
+                specs.push(BallSpec::new(p, r, 2650.0, 1e4, 1e4, 0.5));
+            }
+        }
+    }
+    let params = SimParams {
+        gravity: DVec3::ZERO,
+        ..SimParams::default()
+    };
+    let w = World::new(params, &specs, vec![], None).unwrap();
+    let side = 12.0 * s;
+    let m = soilbin::runner::bed_metrics::measure(&w, [0.0, 0.0], [side, side], 0.0);
+    let top = r + 7.0 * s;
+    let want = top + r * (2.0f64 / 3.0).sqrt();
+    assert!(
+        (m.surface_z - want).abs() <= 0.1 * r,
+        "surface {} m against {want} m (top centres at {top} m)",
+        m.surface_z
+    );
+    assert_eq!(m.coordination, 6.0, "interior coordination");
+}
