@@ -49,9 +49,27 @@ pub struct LoopReportOptions {
     pub cache_dir: PathBuf,
 }
 
-/// The study's draft errors against the field, as the study states them [%] (the range, not
-/// data: nothing is reconstructed from it).
-pub const STUDY_DRAFT_ERROR_PCT: (f64, f64) = (13.4, 60.4);
+/// The study's draft errors against the field, as the study states them [%]: the smallest
+/// and largest over its depths in `data/study-dem-results.csv` (the range, not data: nothing
+/// is reconstructed from it).
+pub fn study_draft_error_pct() -> (f64, f64) {
+    super::published::study_dem_results()
+        .iter()
+        .filter(|r| r.quantity == "draft_relative_error")
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
+            (lo.min(r.low), hi.max(r.high))
+        })
+}
+
+/// The study's cone calibration error [%], from `data/study-dem-results.csv`.
+fn study_calibration_error_pct() -> f64 {
+    super::published::find(
+        &super::published::study_dem_results(),
+        "cone_calibration_relative_error",
+        None,
+    )
+    .map_or(f64::NAN, |r| r.low)
+}
 
 /// One row of the sensitivity table.
 #[derive(Clone, Debug)]
@@ -185,6 +203,7 @@ pub fn loop_report(o: &LoopReportOptions) -> Result<String, String> {
             .collect()
     };
     let wall = t0.elapsed().as_secs_f64();
+    let study_error = study_draft_error_pct();
     let table = json!({
         "depths_m": o.depths_m,
         "seeds": seeds,
@@ -195,7 +214,7 @@ pub fn loop_report(o: &LoopReportOptions) -> Result<String, String> {
             "unit": r.unit,
             "change_pct": r.change_pct.iter().map(|x| x.map(|(m, sd)| json!({"mean": m, "sd": sd}))).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
-        "study_draft_error_pct": [STUDY_DRAFT_ERROR_PCT.0, STUDY_DRAFT_ERROR_PCT.1],
+        "study_draft_error_pct": [study_error.0, study_error.1],
     });
     std::fs::write(
         run_dir.join("sensitivity.json"),
@@ -394,7 +413,8 @@ fn resolved(x: Option<(f64, f64)>, n: usize) -> bool {
 
 /// Whether a change reaches the study's error band (by its magnitude).
 fn in_band(x: Option<(f64, f64)>) -> bool {
-    x.is_some_and(|(m, _)| m.abs() >= STUDY_DRAFT_ERROR_PCT.0 && m.abs() <= STUDY_DRAFT_ERROR_PCT.1)
+    let (lo, hi) = study_draft_error_pct();
+    x.is_some_and(|(m, _)| m.abs() >= lo && m.abs() <= hi)
 }
 
 /// `{mape_pct, rmse, unit}` in words.
@@ -411,7 +431,8 @@ fn error_words(e: &Value) -> String {
 
 /// Whether a change exceeds the study's error band (a smaller magnitude would reach it).
 fn beyond_band(x: Option<(f64, f64)>) -> bool {
-    x.is_some_and(|(m, _)| m.abs() > STUDY_DRAFT_ERROR_PCT.1)
+    let hi = study_draft_error_pct().1;
+    x.is_some_and(|(m, _)| m.abs() > hi)
 }
 
 fn markdown(i: &MdInput<'_>) -> String {
@@ -439,14 +460,15 @@ fn markdown(i: &MdInput<'_>) -> String {
          seed(s) per point, the cone pushed at 30 mm/s. Target: the field's {:.0} kPa mean over \
          {:.3}-{:.3} m (`data/field-cone-index-summary.csv`). Error: the relative error of the \
          seed-mean band mean, and the share of the {:.3} m readings inside the stated \
-         450-600 kPa range. The study reached 7.7%.\n",
+         450-600 kPa range. The study reached {:.1}%.\n",
         o.grid.0,
         o.grid.1,
         o.seeds,
         c.target.mean_kpa,
         c.target.from_m,
         c.target.to_m,
-        c.target.range_depth_m
+        c.target.range_depth_m,
+        study_calibration_error_pct()
     );
     match c.best.map(|k| &c.grid[k]) {
         Some(b) => {
@@ -534,8 +556,8 @@ fn markdown(i: &MdInput<'_>) -> String {
             .pointer("/tools/0/preset/offset_deg")
             .unwrap_or(&json!(0)),
         o.seeds,
-        STUDY_DRAFT_ERROR_PCT.0,
-        STUDY_DRAFT_ERROR_PCT.1
+        study_draft_error_pct().0,
+        study_draft_error_pct().1
     );
     let mut head = String::from("| effect | magnitude |");
     let mut rule = String::from("|---|---|");
@@ -622,7 +644,8 @@ fn markdown(i: &MdInput<'_>) -> String {
              need either larger magnitudes than probed, more seeds to resolve them, or \
              something outside the catalogue (tool geometry, the soil's bulk density, the bin's \
              side walls).\n",
-            STUDY_DRAFT_ERROR_PCT.0, STUDY_DRAFT_ERROR_PCT.1
+            study_draft_error_pct().0,
+            study_draft_error_pct().1
         );
     } else {
         let _ = writeln!(

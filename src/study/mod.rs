@@ -11,6 +11,7 @@ pub mod loop_cli;
 pub mod loop_report;
 pub mod loop_stats;
 pub mod measured;
+pub mod published;
 pub mod report;
 pub mod reproduction;
 pub mod residual_loop;

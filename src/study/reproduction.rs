@@ -4,6 +4,7 @@
 //! study's ambiguities run side by side (how its damping and its bond stiffness are read).
 
 use super::execute::{ExecOptions, execute_scenario};
+use super::published::{self, PublishedValue};
 use super::sweep::set_path;
 use crate::output::svg::{ErrorSeries, error_plot};
 use crate::runner::{Observer, Status};
@@ -190,6 +191,18 @@ fn write_report(
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
+    // The study's own numbers, from `data/study-dem-results.csv`.
+    let published = published::study_dem_results();
+    let need = |q: &str| -> Result<PublishedValue, String> {
+        published::find(&published, q, None)
+            .ok_or_else(|| format!("data/study-dem-results.csv has no `{q}`"))
+    };
+    let (rise, plateau) = (
+        need("vertical_force_per_tine")?,
+        need("vertical_force_plateau")?,
+    );
+    let band = |p: &PublishedValue| p.depth_m.unwrap_or((f64::NAN, f64::NAN));
+    let (rise_band, plateau_band) = (band(&rise), band(&plateau));
     let mut md = String::new();
     let _ = writeln!(md, "# Reproducing the AerWay shatter-tine study\n");
     let _ = writeln!(
@@ -344,9 +357,11 @@ fn write_report(
         .filter_map(|r| r["kpa"].as_f64())
         .collect::<Vec<_>>();
     let (ci0, _) = mean_sd(&base_ci);
+    let cal = published::find(&published, "cone_calibration_relative_error", None)
+        .map_or(f64::NAN, |p| p.low);
     let _ = writeln!(
         md,
-        "The study reports a 7.7% calibration error at kn = 1e4 N/m with kn_bar = 1e3 Pa/m. \
+        "The study reports a {cal:.1}% calibration error at kn = 1e4 N/m with kn_bar = 1e3 Pa/m. \
          With those values our bed gives a mean cone index of {ci0:.1} kPa over 25-150 mm, \
          {:.0}% from the field's 490 kPa. With bonds that carry almost nothing (read per \
          area), the bed is a cohesionless packing whose cone resistance follows the overburden \
@@ -374,15 +389,18 @@ fn write_report(
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
     let study = |z: f64| -> String {
-        match z {
-            z if (z - 0.075).abs() < 1e-6 => "60.4".into(),
-            z if (z - 0.1).abs() < 1e-6 || (z - 0.125).abs() < 1e-6 => {
-                "13.4-16.0 (which depth is not stated)".into()
+        match published::find(&published, "draft_relative_error", Some(z)) {
+            Some(p) => {
+                let qualifier = if p.note.contains("which depth") {
+                    " (which depth is not stated)"
+                } else if p.note.contains("extended regression") {
+                    " (extended regression)"
+                } else {
+                    ""
+                };
+                format!("{}{qualifier}", p.value_text())
             }
-            z if (z - 0.15).abs() < 1e-6 => "31.2".into(),
-            z if (z - 0.175).abs() < 1e-6 => "39.0 (extended regression)".into(),
-            z if (z - 0.2).abs() < 1e-6 => "30.7 (extended regression)".into(),
-            _ => "-".into(),
+            None => "-".into(),
         }
     };
     for &z in &depths {
@@ -450,8 +468,15 @@ fn write_report(
                     points: vr.clone(),
                 },
                 ErrorSeries {
-                    label: "study's prediction, 350-700 N per shatter tine",
-                    points: vec![(0.075, 350.0, 0.0), (0.15, 700.0, 0.0), (0.2, 700.0, 0.0)],
+                    label: &format!(
+                        "study's prediction, {:.0}-{:.0} N per shatter tine",
+                        rise.low, rise.high
+                    ),
+                    points: vec![
+                        (rise_band.0, rise.low, 0.0),
+                        (rise_band.1, rise.high, 0.0),
+                        (plateau_band.1, plateau.high, 0.0),
+                    ],
                 },
             ],
         ),
@@ -460,24 +485,32 @@ fn write_report(
         md,
         "\n![draft]({rel}/fig5_draft.svg)\n\n![vertical]({rel}/fig6_vertical.svg)\n"
     );
-    let v15 = vr
-        .iter()
-        .find(|p| (p.0 - 0.15).abs() < 1e-9)
-        .map(|p| p.1)
-        .unwrap_or(f64::NAN);
+    let at = |z: f64| {
+        vr.iter()
+            .find(|p| (p.0 - z).abs() < 1e-9)
+            .map(|p| p.1)
+            .unwrap_or(f64::NAN)
+    };
+    let v15 = at(rise_band.1);
     let _ = writeln!(
         md,
-        "The study predicts 350-700 N of vertical force \"per shatter tine\", rising to a \
-         plateau near 0.15 m. A shatter tine in the AerWay sense is the whole four-blade \
+        "The study predicts {:.0}-{:.0} N of vertical force \"per shatter tine\", rising to a \
+         plateau near {} m. A shatter tine in the AerWay sense is the whole four-blade \
          wheel (one roller of the gang), so we compare the wheel; the largest single-blade \
-         mean is in the table too. At 0.15 m our wheel carries {v15:.1} N, {:.2} times the \
-         study's 700 N. Where the two differ, the likely cause is the model rather than the \
+         mean is in the table too. At {} m our wheel carries {v15:.1} N, {:.2} times the \
+         study's {:.0} N.{} Where the two differ, the likely cause is the model rather than the \
          solver: read per area, the calibrated bonds add springs about 1e5 times softer than \
          the balls that break only at stretches of metres, so the bed is a cohesionless, soft \
          granular medium (see the ambiguity table for the per-bond reading). The study's draft \
          measurements (McLaughlin et al. 2006) are not available as numbers, so we compute no \
          relative errors against them and do not rebuild them from the study's percentages.\n",
-        v15 / 700.0
+        rise.low,
+        rise.high,
+        rise_band.1,
+        rise_band.1,
+        v15 / rise.high,
+        rise.high,
+        plateau_text(v15, at(plateau_band.1), plateau_band),
     );
     // Ambiguities.
     let _ = writeln!(
@@ -544,4 +577,28 @@ fn write_report(
         serde_json::to_string_pretty(&results).unwrap_or_default(),
     )?;
     w(o.doc.clone(), md)
+}
+
+/// Whether our vertical force levels off over the study's plateau band as the study's does:
+/// a sentence when it still rises (or falls) by more than 10% from `v0` at the band's top to
+/// `v1` at its bottom, none when it levels off or a value is missing.
+fn plateau_text(v0: f64, v1: f64, band: (f64, f64)) -> String {
+    if !(v0.is_finite() && v1.is_finite() && v0 > 0.0) {
+        return String::new();
+    }
+    let change = v1 / v0 - 1.0;
+    if change.abs() <= 0.1 {
+        return format!(
+            " Like the study's, ours levels off from {} to {} m ({v0:.1} to {v1:.1} N).",
+            band.0, band.1
+        );
+    }
+    format!(
+        " Unlike the study's, ours does not level off from {} to {} m: it {} from {v0:.1} to \
+         {v1:.1} N ({:+.0}%).",
+        band.0,
+        band.1,
+        if change > 0.0 { "still rises" } else { "falls" },
+        100.0 * change
+    )
 }
