@@ -141,6 +141,31 @@ pub fn run_command(
             Status::Cancelled => ExitCode::from(4),
         });
     }
+    if crate::study::soil_tests::spec::is_soil_test(&raw) {
+        let file: crate::study::soil_tests::spec::SoilTestFile =
+            crate::scenario::error::parse_value(raw)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+        if !quiet {
+            eprintln!("soil test: preparing and running the sample (minutes for large ones)");
+        }
+        let doc = pool.install(|| crate::study::soil_tests::spec::run_soil_test(&file, out))?;
+        let s = &doc["summary"];
+        match doc["kind"].as_str() {
+            Some("direct_shear") => println!(
+                "cohesion_pa={:.1} phi_deg={:.2} r_squared={:.4}",
+                s["cohesion_pa"].as_f64().unwrap_or(f64::NAN),
+                s["phi_deg"].as_f64().unwrap_or(f64::NAN),
+                s["peak_fit"]["r_squared"].as_f64().unwrap_or(f64::NAN)
+            ),
+            _ => println!(
+                "angle_deg={:.2} r_squared={:.4}",
+                s["angle_deg"].as_f64().unwrap_or(f64::NAN),
+                s["fit_r_squared"].as_f64().unwrap_or(f64::NAN)
+            ),
+        }
+        println!("wrote {}", out.join("result.json").display());
+        return Ok(ExitCode::SUCCESS);
+    }
     drop(raw);
     let sc: Scenario = crate::scenario::error::parse_json(&text)
         .map_err(|e| format!("{}: {e}", path.display()))?;

@@ -351,6 +351,10 @@ fn examples_parse_and_validate() {
                 let runs = soilbin::study::sweep::expand(&spec, &base)
                     .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
                 assert!(!runs.is_empty());
+            } else if soilbin::study::soil_tests::spec::is_soil_test(&raw) {
+                let _: soilbin::study::soil_tests::spec::SoilTestFile =
+                    soilbin::scenario::error::parse_value(raw)
+                        .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
             } else {
                 let sc = soilbin::cli::load_scenario(&p).unwrap();
                 scenario::validate::validate(&sc)

@@ -22,6 +22,9 @@ fn schema() -> Value {
 fn parser_accepts(doc: &Value) -> bool {
     if is_sweep(doc) {
         serde_json::from_value::<SweepSpec>(doc.clone()).is_ok_and(|s| s.check_base().is_ok())
+    } else if soilbin::study::soil_tests::spec::is_soil_test(doc) {
+        serde_json::from_value::<soilbin::study::soil_tests::spec::SoilTestFile>(doc.clone())
+            .is_ok()
     } else {
         serde_json::from_value::<Scenario>(doc.clone()).is_ok()
     }

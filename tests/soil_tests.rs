@@ -367,3 +367,85 @@ fn angle_of_repose_rises_with_rolling_resistance() {
         r.angle_deg
     );
 }
+
+/// A soil test is a file `soilbin run` reads (`"kind": "direct_shear"`): a small box (6
+/// largest diameters, 1 and 3 kPa) through the command line gives the library's c and phi for
+/// the same soil bit for bit, writes its curves and plots, and refuses a field out of range
+/// (named, with the range), an unknown field and a single normal stress.
+#[test]
+fn a_direct_shear_file_runs_through_soilbin_run_as_the_library_does() {
+    use serde_json::{Value, json};
+    use std::process::Command;
+    let dir = std::env::temp_dir().join(format!("soilbin-soiltest-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = json!({
+        "kind": "direct_shear", "seed": 7,
+        "soil": {"radius_m": {"min": 1.6e-3, "max": 2.4e-3}, "kn_n_m": 5e3, "mu": 0.5},
+        "normal_stresses_pa": [1000.0, 3000.0], "side_diameters": 6.0,
+        "max_displacement_ratio": 0.05, "inertial_number": 0.02
+    });
+    let run = |doc: &Value, name: &str| {
+        let f = dir.join(format!("{name}.json"));
+        std::fs::write(&f, doc.to_string()).unwrap();
+        Command::new(env!("CARGO_BIN_EXE_soilbin"))
+            .arg("run")
+            .arg(&f)
+            .arg("--out")
+            .arg(dir.join(name))
+            .args(["--quiet", "--threads", "1"])
+            .output()
+            .unwrap()
+    };
+    let o = run(&file, "ok");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let doc: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("ok/result.json")).unwrap())
+            .unwrap();
+    assert_eq!(doc["kind"], "direct_shear");
+    let s = &doc["summary"];
+    assert_eq!(s["tests"].as_array().unwrap().len(), 2);
+    assert!(s["tests"][0]["curve"].as_array().unwrap().len() > 10);
+    for p in ["mohr_coulomb.svg", "shear_curves.svg"] {
+        let svg = std::fs::read_to_string(dir.join("ok/plots").join(p)).unwrap();
+        assert!(svg.contains("<polyline"), "{p}");
+    }
+
+    let soil = SoilSpec::cohesionless(1.6e-3, 2.4e-3, 2650.0, 5e3, 0.5, 7);
+    let cfg = DirectShearConfig {
+        normal_stresses_pa: vec![1000.0, 3000.0],
+        side_diameters: 6.0,
+        max_displacement_ratio: 0.05,
+        inertial_number: 0.02,
+        ..DirectShearConfig::default()
+    };
+    let sample = prepare_shear_sample(&soil, &cfg).unwrap();
+    let lib = direct_shear(&soil, &sample, &cfg).unwrap();
+    println!(
+        "command line: c = {} Pa, phi = {} deg; library: c = {} Pa, phi = {} deg",
+        s["cohesion_pa"], s["phi_deg"], lib.peak_fit.cohesion_pa, lib.peak_fit.phi_deg
+    );
+    assert_eq!(s["cohesion_pa"].as_f64().unwrap(), lib.peak_fit.cohesion_pa);
+    assert_eq!(s["phi_deg"].as_f64().unwrap(), lib.peak_fit.phi_deg);
+    assert_eq!(s["balls"].as_u64().unwrap() as usize, lib.ball_count);
+
+    let mut bad = file.clone();
+    bad["soil"]["mu"] = json!(-0.5);
+    let e = String::from_utf8_lossy(&run(&bad, "mu").stderr).into_owned();
+    assert!(
+        e.contains("soil.mu") && e.contains("allowed [0, 10]"),
+        "{e}"
+    );
+    let mut bad = file.clone();
+    bad["soil"]["colour"] = json!("brown");
+    let e = String::from_utf8_lossy(&run(&bad, "stray").stderr).into_owned();
+    assert!(e.contains("colour"), "{e}");
+    let mut bad = file.clone();
+    bad["normal_stresses_pa"] = json!([2000.0]);
+    let e = String::from_utf8_lossy(&run(&bad, "one").stderr).into_owned();
+    assert!(
+        e.contains("normal_stresses_pa") && e.contains("at least 2"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -20,6 +20,9 @@ enum ScenarioFile {
     Scenario(Box<Scenario>),
     /// A sweep (`"kind": "sweep"`) of a base scenario over lists of parameter values.
     Sweep(Box<SweepSpec>),
+    /// A soil test (`"kind": "direct_shear"` or `"angle_of_repose"`): the DEM soil's own
+    /// c and phi, or its angle of repose.
+    SoilTest(Box<crate::study::soil_tests::spec::SoilTestFile>),
 }
 
 /// The schema of a measured data set's JSON sidecar (JSON Schema 2020-12), as
@@ -57,7 +60,8 @@ pub fn scenario_file_schema() -> Value {
     let mut schema = headed(
         schemars::schema_for!(ScenarioFile).to_value(),
         "soilbin scenario file",
-        "One run (a Scenario) or a sweep of one (a SweepSpec, \"kind\": \"sweep\"). SI units, \
+        "One run (a Scenario), a sweep of one (a SweepSpec, \"kind\": \"sweep\") or a soil test \
+         (a SoilTestFile, \"kind\": \"direct_shear\" or \"angle_of_repose\"). SI units, \
          named in the field names. Unknown fields are rejected. Value ranges are checked when \
          the file is loaded (`soilbin run`, or POST /jobs), with a message that names the field \
          and the allowed range. Integer fields take integers written without a fraction (4, \

@@ -738,12 +738,21 @@ pub async fn method_not_allowed() -> ApiError {
 mod tests {
     use super::*;
 
+    /// Every scenario and sweep example is offered by the service (soil test files run with
+    /// `soilbin run` only, and are not).
     #[test]
     fn every_example_file_is_embedded() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
         let mut on_disk: Vec<String> = std::fs::read_dir(&dir)
             .expect("examples/")
             .flatten()
+            .filter(|e| {
+                let doc: Value = std::fs::read_to_string(e.path())
+                    .ok()
+                    .and_then(|t| serde_json::from_str(&t).ok())
+                    .unwrap_or(Value::Null);
+                !crate::study::soil_tests::spec::is_soil_test(&doc)
+            })
             .filter_map(|e| {
                 let n = e.file_name().to_string_lossy().into_owned();
                 n.strip_suffix(".json").map(str::to_string)

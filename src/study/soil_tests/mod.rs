@@ -9,6 +9,7 @@
 
 pub mod angle_of_repose;
 pub mod direct_shear;
+pub mod spec;
 
 pub use angle_of_repose::{AngleOfReposeConfig, AngleOfReposeResult, ProfileBin, angle_of_repose};
 pub use direct_shear::{
