@@ -1224,3 +1224,120 @@ fn the_loop_refuses_a_row_its_tool_cannot_take_before_any_run() {
     assert!(!d.join("cache").exists() || std::fs::read_dir(d.join("cache")).unwrap().count() == 0);
     assert!(t0.elapsed().as_secs() < 60, "refused before any run");
 }
+
+/// `soilbin loop` end to end on a small walled blade bin (about 600 balls, four depths, two
+/// packing seeds, one effect tried, no adequacy knobs): exit 0, a verdict among the four, the
+/// contract's keys in `report.json` (validated against `api/report.schema.json`), runs counted,
+/// `report.md` and its plots written.
+#[test]
+fn soilbin_loop_runs_end_to_end_and_writes_the_contracts_report() {
+    let dir = tmp("loop-cli");
+    let base = json!({
+        "name": "loop CLI test: small blade bin",
+        "seed": 1,
+        "soil": {"packing": {"kind": "bed", "radius_m": {"min": 0.005, "max": 0.008}, "depth_m": 0.06},
+                 "kn_n_m": 1e4, "ks_n_m": 1e4, "mu": 0.5},
+        "contact": {"dashpot": {"kind": "critical", "beta_n": 0.3}},
+        "container": {"lo_m": [0, 0, 0], "hi_m": [0.25, 0.1, 0.3],
+                      "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.42}},
+        "tools": [{"name": "blade", "preset": {"kind": "blade",
+            "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.01, "length_m": 0.1},
+            "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.03, "pass_length_m": 0.02,
+            "travel_m": 0.08}}],
+        "run": {}
+    });
+    std::fs::write(dir.join("base.json"), base.to_string()).unwrap();
+    std::fs::write(
+        dir.join("data.csv"),
+        "depth_m,speed_m_s,draft_n,draft_n_sd\n0.02,0.5,3.0,0.4\n0.025,0.5,4.0,0.5\n\
+         0.03,0.5,4.8,0.5\n0.035,0.5,6.0,0.6\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("data.json"),
+        json!({
+            "tool": "flat blade 40 mm, rake 60 deg (test)",
+            "soil": "a small DEM bin (test)",
+            "units": {"depth_m": "m", "speed_m_s": "m/s", "draft_n": "N", "draft_n_sd": "N"},
+            "source": "tests/scenario_cli.rs: made-up drafts",
+            "sd": {"draft_n_sd": {"method": "synthetic", "text": "about a tenth of the value"}}
+        })
+        .to_string(),
+    )
+    .unwrap();
+    let out = dir.join("loop");
+    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .arg("loop")
+        .arg("--measured")
+        .arg(dir.join("data.csv"))
+        .arg("--scenario")
+        .arg(dir.join("base.json"))
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--seeds",
+            "2",
+            "--trace-seeds",
+            "1",
+            "--effects",
+            "tool_adhesion",
+        ])
+        .args(["--knobs", "none", "--threads", "2"])
+        .arg("--cache-dir")
+        .arg(dir.join("cache"))
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "exit {:?}: {}",
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let verdicts = [
+        "effect",
+        "unexplained",
+        "nothing_to_explain",
+        "insufficient_data",
+    ];
+    assert!(
+        verdicts.contains(&report["verdict"].as_str().unwrap_or("")),
+        "{report}"
+    );
+    for key in [
+        "verdict",
+        "effect",
+        "ranking",
+        "confounded_with",
+        "split",
+        "error_before",
+        "error_after",
+        "runs",
+        "wall_time_s",
+    ] {
+        assert!(report.get(key).is_some(), "report.json lacks `{key}`");
+    }
+    assert!(report["runs"].as_u64().unwrap() >= 8, "{}", report["runs"]);
+    let schema: Value = serde_json::from_str(
+        &std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/api/report.schema.json"
+        ))
+        .unwrap(),
+    )
+    .unwrap();
+    let v = jsonschema::validator_for(&schema).expect("the schema compiles");
+    let errors: Vec<String> = v.iter_errors(&report).map(|e| e.to_string()).collect();
+    assert!(errors.is_empty(), "{errors:?}");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains(report["verdict"].as_str().unwrap()), "{md}");
+    let svgs = std::fs::read_dir(out.join("plots"))
+        .map(|rd| {
+            rd.flatten()
+                .filter(|e| e.path().extension().is_some_and(|x| x == "svg"))
+                .count()
+        })
+        .unwrap_or(0);
+    assert!(svgs >= 1, "no plots written");
+}
