@@ -172,6 +172,23 @@ pub struct Calibration {
     pub wall_time_s: f64,
 }
 
+impl Calibration {
+    /// The grid's axes as a spec (its distinct kn and kn_bar values; no seeds).
+    fn spec_axes(&self) -> CalibrationSpec {
+        let axis = |f: fn(&GridPoint) -> f64| {
+            let mut v: Vec<f64> = self.grid.iter().map(f).collect();
+            v.sort_by(f64::total_cmp);
+            v.dedup();
+            v
+        };
+        CalibrationSpec {
+            kn: axis(|g| g.kn_n_m),
+            kn_bar: axis(|g| g.kn_bar_pa_m),
+            seeds: Vec::new(),
+        }
+    }
+}
+
 /// The scenario of one grid point and seed.
 pub fn grid_scenario(
     base: &Value,
@@ -404,6 +421,47 @@ fn identifiability_text(
         } else {
             "At this grid's resolution the valley is one point, but a second observable (a profile with depth, a shear test) is still needed to confirm two parameters."
         }
+    ) + &edge_text(&best_on_edge(&grid[b], spec))
+}
+
+/// The parameters whose best value lies on the grid's edge (its smallest or largest of at
+/// least two values), with that value and which end: `("kn", 5e4, "largest")`.
+pub fn best_on_edge(
+    best: &GridPoint,
+    spec: &CalibrationSpec,
+) -> Vec<(&'static str, f64, &'static str)> {
+    let mut out = Vec::new();
+    for (name, v, axis) in [
+        ("kn", best.kn_n_m, &spec.kn),
+        ("kn_bar", best.kn_bar_pa_m, &spec.kn_bar),
+    ] {
+        if axis.len() < 2 {
+            continue;
+        }
+        let lo = axis.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = axis.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if v == lo {
+            out.push((name, v, "smallest"));
+        } else if v == hi {
+            out.push((name, v, "largest"));
+        }
+    }
+    out
+}
+
+/// The sentence that warns of a best point on the grid's edge (empty when it is inside).
+fn edge_text(edges: &[(&str, f64, &str)]) -> String {
+    if edges.is_empty() {
+        return String::new();
+    }
+    let what: Vec<String> = edges
+        .iter()
+        .map(|(n, v, end)| format!("{n} = {v:.3e}, the grid's {end}"))
+        .collect();
+    format!(
+        " The best point lies on the grid's edge ({}): the error may fall further beyond it, so \
+         extend the grid before trusting the best point.",
+        what.join("; ")
     )
 }
 
@@ -420,6 +478,7 @@ pub fn calibration_json(c: &Calibration) -> Value {
         })),
         "valley": c.valley.iter().map(|&i| json!({"kn_n_m": c.grid[i].kn_n_m, "kn_bar_pa_m": c.grid[i].kn_bar_pa_m, "rel_err": c.grid[i].rel_err})).collect::<Vec<_>>(),
         "valley_tolerance": c.valley_tolerance,
+        "best_on_edge": c.best.map(|b| best_on_edge(&c.grid[b], &c.spec_axes()).iter().map(|(n, v, end)| json!({"parameter": n, "value": v, "end": end})).collect::<Vec<_>>()),
         "identifiability": c.identifiability,
         "grid": c.grid,
         "runs": c.runs,
@@ -517,6 +576,66 @@ pub fn write_calibration(dir: &Path, c: &Calibration) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn point(kn: f64, kb: f64, rel: f64) -> GridPoint {
+        GridPoint {
+            kn_n_m: kn,
+            kn_bar_pa_m: kb,
+            band_mean_kpa: vec![Some(490.0 * (1.0 + rel))],
+            range_depth_kpa: vec![None],
+            mean_kpa: Some(490.0 * (1.0 + rel)),
+            sd_kpa: Some(0.0),
+            rel_err: Some(rel),
+            share_in_range: None,
+            failures: Vec::new(),
+        }
+    }
+
+    /// What the data can identify, on hand-made grids: a valley along kn_bar at one kn pins
+    /// kn and leaves kn_bar free; a valley across both pins neither; a best point on the
+    /// grid's edge is flagged with its parameter, value and end, and one inside is not.
+    #[test]
+    fn identifiability_names_the_valley_and_flags_a_best_point_on_the_grids_edge() {
+        let spec = CalibrationSpec {
+            kn: vec![1e4, 2e4, 4e4],
+            kn_bar: vec![1e2, 1e5, 1e8],
+            seeds: vec![1],
+        };
+        let grid_of = |rel: &dyn Fn(usize, usize) -> f64| -> Vec<GridPoint> {
+            let mut g = Vec::new();
+            for (a, &kn) in spec.kn.iter().enumerate() {
+                for (b, &kb) in spec.kn_bar.iter().enumerate() {
+                    g.push(point(kn, kb, rel(a, b)));
+                }
+            }
+            g
+        };
+        // A valley along kn_bar at the middle kn (index 1): points 3, 4, 5.
+        let g = grid_of(&|a, b| if a == 1 { 0.05 + 0.001 * b as f64 } else { 0.5 });
+        let t = identifiability_text(&g, Some(3), &[3, 4, 5], 0.02, &spec);
+        assert!(t.contains("pins the ball stiffness"), "{t}");
+        assert!(t.contains("3 of 9 grid points"), "{t}");
+        // kn in the middle, kn_bar at its smallest: the edge is flagged for kn_bar only.
+        assert_eq!(
+            best_on_edge(&g[3], &spec),
+            vec![("kn_bar", 1e2, "smallest")]
+        );
+        assert!(
+            t.contains("grid's edge (kn_bar = 1.000e2, the grid's smallest)"),
+            "{t}"
+        );
+        // A valley across both, best at the largest kn and the middle kn_bar.
+        let g = grid_of(&|a, b| 0.05 + 0.001 * (a + b) as f64);
+        let t = identifiability_text(&g, Some(7), &[4, 5, 7, 8], 0.02, &spec);
+        assert!(t.contains("Neither parameter is pinned"), "{t}");
+        assert!(t.contains("kn = 4.000e4, the grid's largest"), "{t}");
+        assert_eq!(best_on_edge(&g[7], &spec), vec![("kn", 4e4, "largest")]);
+        // Inside the grid on both axes: no edge sentence.
+        let t = identifiability_text(&g, Some(4), &[4], 0.02, &spec);
+        assert!(best_on_edge(&g[4], &spec).is_empty());
+        assert!(!t.contains("edge"), "{t}");
+        assert!(t.contains("the valley is one point"), "{t}");
+    }
 
     #[test]
     fn log_grid_spans_the_range() {
