@@ -1141,3 +1141,71 @@ fn the_surface_of_a_cubic_lattice_is_where_its_slices_fall_to_half_the_bulk_soli
     );
     assert_eq!(m.coordination, 6.0, "interior coordination");
 }
+
+/// A bed generated with periodic sides across the bin (y) settles into the same random loose
+/// packing as a walled one (porosity 0.37-0.47, 3.5-6.5 contacts per ball, the surface within
+/// a mean radius of its level), has no side walls in y (no `wall_y_*` columns in the time
+/// series, where the walled bed has them), and is another bed under another cache key.
+#[test]
+fn a_bed_with_periodic_sides_settles_like_a_walled_one_without_its_side_walls() {
+    let dir = tmp("periodic");
+    let mut v = small_bed(6);
+    v["periodic"] = json!({"y": true, "lo_m": [0, 0, 0], "hi_m": [0.12, 0.12, 0.4]});
+    let doc = run_cli(&v, &dir, "p", &["--no-cache"]);
+    let b = &doc["summary"]["bed"];
+    let n = b["interior_porosity"].as_f64().unwrap();
+    assert!((0.37..=0.47).contains(&n), "porosity {n}");
+    let z = b["coordination_number"].as_f64().unwrap();
+    assert!((3.5..=6.5).contains(&z), "coordination {z}");
+    let depth = b["depth_m"].as_f64().unwrap();
+    assert!((depth - 0.08).abs() < 0.00625, "surface depth {depth}");
+    let head = |name: &str| {
+        std::fs::read_to_string(dir.join(name).join("timeseries.csv"))
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap()
+            .to_string()
+    };
+    assert!(!head("p").contains("wall_y_lo"), "{}", head("p"));
+    assert!(head("p").contains("wall_x_lo"), "{}", head("p"));
+    run_cli(&small_bed(6), &dir, "w", &["--no-cache"]);
+    assert!(head("w").contains("wall_y_lo"), "{}", head("w"));
+    let sc =
+        |v: &Value| -> soilbin::scenario::Scenario { serde_json::from_value(v.clone()).unwrap() };
+    assert_ne!(
+        soilbin::scenario::bed::bed_hash(&sc(&v)).unwrap(),
+        soilbin::scenario::bed::bed_hash(&sc(&small_bed(6))).unwrap()
+    );
+}
+
+/// The bed cache key is a hash of the bed's whole definition, which carries the engine's
+/// physics version and the bed format's version beside the seed: a new physics version gives
+/// every bed a new key. The key recomputed from the definition's text matches, and another
+/// seed gives another key.
+#[test]
+fn the_bed_cache_key_hashes_a_definition_that_carries_the_physics_version() {
+    use soilbin::scenario::bed::{BED_FORMAT_VERSION, bed_definition, bed_hash, fnv1a64};
+    let sc =
+        |v: &Value| -> soilbin::scenario::Scenario { serde_json::from_value(v.clone()).unwrap() };
+    let s = sc(&small_bed(3));
+    let def = bed_definition(&s).expect("a generated bed");
+    assert_eq!(
+        def["physics_version"],
+        json!(soilbin::engine::PHYSICS_VERSION)
+    );
+    assert_eq!(def["bed_format"], json!(BED_FORMAT_VERSION));
+    assert_eq!(def["seed"], json!(3));
+    let text = serde_json::to_string(&def).unwrap();
+    let mut salted = b"soilbin-bed:".to_vec();
+    salted.extend_from_slice(text.as_bytes());
+    let want = format!("{:016x}{:016x}", fnv1a64(text.as_bytes()), fnv1a64(&salted));
+    assert_eq!(bed_hash(&s).unwrap(), want);
+    // The version is part of the hashed text: the same definition with another version
+    // hashes differently.
+    let mut newer = def.clone();
+    newer["physics_version"] = json!(soilbin::engine::PHYSICS_VERSION + 1);
+    let t2 = serde_json::to_string(&newer).unwrap();
+    assert_ne!(fnv1a64(t2.as_bytes()), fnv1a64(text.as_bytes()));
+    assert_ne!(bed_hash(&sc(&small_bed(4))), bed_hash(&s));
+}

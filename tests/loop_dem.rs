@@ -77,14 +77,16 @@ fn null_data_have_nothing_to_explain() {
 }
 
 /// A change outside the catalogue (a worn, blunter tine: its tip wedge ground from 36 to
-/// 120 deg) gives `unexplained`, `nothing_to_explain` or an effect with confidence below 0.5.
-/// Measured on this bin (with the fit's side runs one sigma out, before they went two):
-/// rolling resistance ranks first (a blunter tip raises the three forces much as a stiffer
-/// rolling contact does) and is fitted at 0.086, then rejected on the held-out points
-/// (chi^2/n 3.09 against its 2.41 bar): `unexplained`. That is one
-/// realisation of the data: with the bin's earlier 0.2 m of travel the same case accepted
-/// rolling resistance (0.083 +- 0.020, held-out chi^2/n 2.07), so the margin is the held-out
-/// test's alone, as noisy as one set of packings makes it. About 4 minutes.
+/// 120 deg) gives `unexplained` or an effect with confidence below 0.5, as the issue asks
+/// (`nothing_to_explain`, which the test once also took, would mean the change went unseen).
+/// Measured on this bin today: rolling resistance ranks first (score 18.9; a blunter tip
+/// raises the three forces much as a stiffer rolling contact does) and is fitted at
+/// 0.132 +- 0.101, within 2 sds of absent: `unexplained`. Earlier, with the fit's side runs one
+/// sigma out, it was fitted at 0.086 and rejected on the held-out points (chi^2/n 3.09 against
+/// its 2.41 bar); with the bin's earlier 0.2 m of travel the same case accepted rolling
+/// resistance (0.083 +- 0.020, held-out chi^2/n 2.07): the margin is as noisy as one set of
+/// packings makes it. The data and the loop are deterministic (fixed packings and noise
+/// salt). About 3 minutes.
 #[test]
 fn a_worn_tine_is_not_forced_onto_an_effect() {
     let mut sim = sim();
@@ -94,9 +96,18 @@ fn a_worn_tine_is_not_forced_onto_an_effect() {
         Some(("tools.0.preset.geometry.bevel_deg", json!(120.0))),
     );
     let o = TINE.run(&mut sim, &TINE.data(&worn, 900));
-    let ok_worn = o.verdict == Verdict::Unexplained
-        || o.verdict == Verdict::NothingToExplain
-        || o.effect.as_ref().is_some_and(|e| e.confidence < 0.5);
+    println!(
+        "worn tine: verdict {}, effect {:?}, ranking {:?}; {}",
+        o.verdict.as_str(),
+        o.effect,
+        o.ranking
+            .iter()
+            .map(|r| (r.name, r.score))
+            .collect::<Vec<_>>(),
+        o.reason
+    );
+    let ok_worn =
+        o.verdict == Verdict::Unexplained || o.effect.as_ref().is_some_and(|e| e.confidence < 0.5);
     assert!(
         ok_worn,
         "worn tine: verdict {} effect {:?} ({})",
