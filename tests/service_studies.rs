@@ -219,6 +219,58 @@ fn a_calibration_job_runs_over_several_dispatches_and_matches_a_direct_calibrati
     );
 }
 
+/// A worker with two threads takes a study's runs two at a time: the 8 cone runs of the
+/// calibration go in 4 dispatches of 2 runs side by side, and the result is the same, bit for
+/// bit, as the same calibration called directly on one thread (each run is deterministic on
+/// any thread count).
+#[test]
+fn a_worker_with_two_threads_runs_a_studys_runs_two_at_a_time_with_the_same_result() {
+    let d = tmp("calibration-2");
+    let dispatches = Arc::new(AtomicUsize::new(0));
+    let n = dispatches.clone();
+    let exec: Executor = Arc::new(move |job, env, obs| {
+        n.fetch_add(1, Ordering::SeqCst);
+        execute_job(job, env, obs)
+    });
+    let mut config = test_config(&d);
+    config.threads_per_worker = Some(2);
+    let srv = InProc::start(config, Some(exec));
+    let c = srv.client();
+    let id = submit(&c, &calibration_body());
+    let j = c.wait_for(&id, &["done", "failed"], Duration::from_secs(60));
+    assert_eq!(j["state"], "done", "{j}");
+    assert_eq!(
+        dispatches.load(Ordering::SeqCst),
+        4,
+        "two runs per dispatch"
+    );
+    let s = &j["summary"];
+    assert_eq!(s["dem_runs_executed"], 8, "{s}");
+    assert_eq!(s["dem_runs_executed_last_dispatch"], 2, "{s}");
+    let served = c.get(&format!("/api/jobs/{id}/result")).json();
+    let data = measured::parse(
+        "measured.csv",
+        CONE_CSV,
+        "measured.sidecar",
+        &cone_sidecar().to_string(),
+    )
+    .expect("data");
+    let target = ConeTarget::from_data(&data).expect("target");
+    let mut o = DemOptions::new(d.join("cache"));
+    o.threads = 1;
+    let mut sim = DemSimulator::new(tiny_cone(), &d.join("inputs"), o).expect("simulator");
+    let spec = CalibrationSpec {
+        kn: vec![1e4, 2e4],
+        kn_bar: vec![1e3, 1e5],
+        seeds: vec![1, 2],
+    };
+    let direct = calibrate(&mut sim, &target, &spec).expect("calibrate");
+    assert_eq!(
+        without_wall_time(served),
+        without_wall_time(calibration_json(&direct))
+    );
+}
+
 #[test]
 fn a_loop_job_on_a_tiny_blade_bin_ends_with_a_verdict() {
     let d = tmp("loop");
