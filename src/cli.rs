@@ -148,7 +148,17 @@ pub fn run_command(
         if !quiet {
             eprintln!("soil test: preparing and running the sample (minutes for large ones)");
         }
-        let doc = pool.install(|| crate::study::soil_tests::spec::run_soil_test(&file, out))?;
+        let doc = match pool.install(|| crate::study::soil_tests::spec::run_soil_test(&file, out)) {
+            Ok(doc) => doc,
+            Err(crate::study::soil_tests::spec::SoilTestRunError::Invalid(m)) => {
+                return Err(format!("{}: {m}", path.display()));
+            }
+            Err(crate::study::soil_tests::spec::SoilTestRunError::Failed(m)) => {
+                eprintln!("error: the soil test did not finish: {m}");
+                println!("wrote {}", out.join("result.json").display());
+                return Ok(ExitCode::from(3));
+            }
+        };
         let s = &doc["summary"];
         match doc["kind"].as_str() {
             Some("direct_shear") => println!(

@@ -978,10 +978,9 @@ fn a_rolling_tine_runs_outputs_are_the_arithmetic_of_its_forces() {
         1e-12,
         "over the field's",
     );
-    assert_eq!(
-        warned("times the field's"),
-        !(0.8..=1.25).contains(&ratio),
-        "unit weight ratio {ratio}"
+    assert!(
+        ratio > 1.25 && warned("times the field's"),
+        "unit weight ratio {ratio}: warned of above 1.25"
     );
 }
 

@@ -543,6 +543,20 @@ fn operator_limits_queue_balls_steps_and_body() {
     let e = r.json();
     assert_eq!(e["field"], "scenario.run.duration_s");
     assert!(e["error"].as_str().unwrap_or("").contains("--max-steps"));
+    // A soil test file sent as a run's scenario: refused, saying where soil tests run.
+    let soil_test: Value =
+        serde_json::from_str(include_str!("../examples/soil-direct-shear.json")).unwrap();
+    let r = c.post(
+        "/api/jobs",
+        &json!({"kind": "run", "scenario": soil_test, "owner": "x"}),
+    );
+    assert_eq!(r.status, 422, "{}", r.text());
+    let e = r.json();
+    assert_eq!(e["field"], "scenario.kind");
+    assert!(
+        e["error"].as_str().unwrap_or("").contains("soilbin run"),
+        "{e}"
+    );
     gate.store(true, Ordering::Relaxed);
 }
 

@@ -63,8 +63,9 @@ pub fn scenario_file_schema() -> Value {
         "One run (a Scenario), a sweep of one (a SweepSpec, \"kind\": \"sweep\") or a soil test \
          (a SoilTestFile, \"kind\": \"direct_shear\" or \"angle_of_repose\"). SI units, \
          named in the field names. Unknown fields are rejected. Value ranges are checked when \
-         the file is loaded (`soilbin run`, or POST /jobs), with a message that names the field \
-         and the allowed range. Integer fields take integers written without a fraction (4, \
+         the file is loaded (`soilbin run`, or POST /jobs for runs and sweeps; soil tests run \
+         with `soilbin run` only), with a message that names the field and the allowed range. \
+         Integer fields take integers written without a fraction (4, \
          not 4.0).",
     );
     // A sweep gives its base inline or by path: exactly one of the two.

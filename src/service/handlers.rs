@@ -91,6 +91,16 @@ pub(crate) fn parse_scenario(raw: &Value, prefix: &str) -> ApiResult<Scenario> {
             format!("`{prefix}` must be a JSON object (a scenario file's content)"),
         ));
     }
+    if crate::study::soil_tests::spec::is_soil_test(raw) {
+        return Err(ApiError::invalid(
+            format!("{prefix}.kind"),
+            format!(
+                "`{prefix}` is a soil test file (`kind` {}): soil tests run with `soilbin run` \
+                 only; the service takes runs, sweeps, calibrations and loops",
+                raw["kind"]
+            ),
+        ));
+    }
     let sc: Scenario = serde_path_to_error::deserialize(raw.clone()).map_err(|e| {
         let path = e.path().to_string();
         let field = if path.is_empty() || path == "." {

@@ -387,30 +387,31 @@ mod tests {
         let _ = fs::remove_dir_all(&dir);
         let (a, b, c, d) = ("aaaa", "bbbb", "cccc", "dddd");
         let def = serde_json::json!({"test": true});
-        // File times move in steps of a few milliseconds: space the uses apart.
-        let pause = || std::thread::sleep(std::time::Duration::from_millis(30));
         let probe = BedCache::new(&dir);
         probe.store(&one_ball_bed(a), &def, "a").unwrap();
         let one = probe.list().unwrap()[0].bytes;
         let cache = BedCache::new(&dir).with_cap(2 * one + one / 2);
-        pause();
         cache.store(&one_ball_bed(b), &def, "b").unwrap();
-        pause();
+        // Last uses set by hand, minutes apart (file times are coarse on some systems): a
+        // before b; then the load of a makes it the most recent.
+        let now = SystemTime::now();
+        for (h, ago) in [(a, 300), (b, 200)] {
+            let f = fs::File::options()
+                .append(true)
+                .open(cache.bed_path(h))
+                .unwrap();
+            f.set_modified(now - Duration::from_secs(ago)).unwrap();
+        }
         assert!(cache.load(a).unwrap().is_some());
-        pause();
         cache.store(&one_ball_bed(c), &def, "c").unwrap();
-        let kept: Vec<String> = cache.list().unwrap().into_iter().map(|e| e.hash).collect();
-        assert_eq!(
-            kept,
-            vec![c.to_string(), a.to_string()],
-            "most recent first"
-        );
+        let mut kept: Vec<String> = cache.list().unwrap().into_iter().map(|e| e.hash).collect();
+        kept.sort();
+        assert_eq!(kept, vec![a.to_string(), c.to_string()]);
         assert!(
             cache.load(b).unwrap().is_none(),
             "the least recently used bed went"
         );
         let tiny = BedCache::new(&dir).with_cap(1);
-        pause();
         tiny.store(&one_ball_bed(d), &def, "d").unwrap();
         let kept: Vec<String> = tiny.list().unwrap().into_iter().map(|e| e.hash).collect();
         assert_eq!(kept, vec![d.to_string()]);

@@ -425,7 +425,8 @@ fn identifiability_text(
 }
 
 /// The parameters whose best value lies on the grid's edge (its smallest or largest of at
-/// least two values), with that value and which end: `("kn", 5e4, "largest")`.
+/// least three values: on an axis of two every value is an end, and the edge says nothing),
+/// with that value and which end: `("kn", 5e4, "largest")`.
 pub fn best_on_edge(
     best: &GridPoint,
     spec: &CalibrationSpec,
@@ -435,7 +436,7 @@ pub fn best_on_edge(
         ("kn", best.kn_n_m, &spec.kn),
         ("kn_bar", best.kn_bar_pa_m, &spec.kn_bar),
     ] {
-        if axis.len() < 2 {
+        if axis.len() < 3 {
             continue;
         }
         let lo = axis.iter().copied().fold(f64::INFINITY, f64::min);
@@ -630,6 +631,13 @@ mod tests {
         assert!(t.contains("Neither parameter is pinned"), "{t}");
         assert!(t.contains("kn = 4.000e4, the grid's largest"), "{t}");
         assert_eq!(best_on_edge(&g[7], &spec), vec![("kn", 4e4, "largest")]);
+        // An axis of two values has no inside: no edge is flagged on it.
+        let two = CalibrationSpec {
+            kn: vec![1e4, 2e4],
+            kn_bar: vec![1e2, 1e5, 1e8],
+            seeds: vec![1],
+        };
+        assert!(best_on_edge(&point(2e4, 1e5, 0.1), &two).is_empty());
         // Inside the grid on both axes: no edge sentence.
         let t = identifiability_text(&g, Some(4), &[4], 0.02, &spec);
         assert!(best_on_edge(&g[4], &spec).is_empty());

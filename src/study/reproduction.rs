@@ -579,9 +579,10 @@ fn write_report(
     w(o.doc.clone(), md)
 }
 
-/// Whether our vertical force levels off over the study's plateau band as the study's does:
-/// a sentence when it still rises (or falls) by more than 10% from `v0` at the band's top to
-/// `v1` at its bottom, none when it levels off or a value is missing.
+/// Whether our vertical force levels off over the study's plateau band as the study's does,
+/// in one sentence: that it still rises (or falls) when it changes by more than 10% from `v0`
+/// at the band's top to `v1` at its bottom, else that it levels off; none when a value is
+/// missing.
 fn plateau_text(v0: f64, v1: f64, band: (f64, f64)) -> String {
     if !(v0.is_finite() && v1.is_finite() && v0 > 0.0) {
         return String::new();

@@ -15,6 +15,43 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::path::Path;
 
+/// Why a soil test file did not give a result.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SoilTestRunError {
+    /// The file asks for something out of range (the message names the field): nothing ran.
+    Invalid(String),
+    /// The test ran and could not finish (a sample that would not settle, a stage past its
+    /// step limit): the message says why.
+    Failed(String),
+}
+
+impl std::fmt::Display for SoilTestRunError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SoilTestRunError::Invalid(m) | SoilTestRunError::Failed(m) => f.write_str(m),
+        }
+    }
+}
+
+/// A library message in the file's terms: its field names, and its fixed limits said to be
+/// the test's own.
+fn in_file_terms(msg: &str) -> String {
+    let m = msg
+        .replace("soil.radius_min_m", "soil.radius_m.min")
+        .replace("soil.radius_max_m", "soil.radius_m.max")
+        .replace("direct_shear.", "")
+        .replace("angle_of_repose.", "");
+    if m.contains("raise") && (m.contains("max_") || m.contains("ratio")) {
+        format!(
+            "{m} (step limits and shape ratios other than the file's fields are the test's \
+             defaults: a smaller sample, a shorter displacement or a larger inertial number \
+             shortens the run)"
+        )
+    } else {
+        m
+    }
+}
+
 /// Whether a scenario file's JSON is a soil test (by its `kind`).
 pub fn is_soil_test(raw: &Value) -> bool {
     matches!(
@@ -26,6 +63,7 @@ pub fn is_soil_test(raw: &Value) -> bool {
 /// Radii drawn uniformly between two bounds [m].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
+#[schemars(rename = "SoilTestRadiusRange")]
 pub struct RadiusRange {
     /// Smallest radius [m].
     pub min: f64,
@@ -33,7 +71,8 @@ pub struct RadiusRange {
     pub max: f64,
 }
 
-/// Critical dashpot ratios of the contacts.
+/// Critical dashpot ratios of the contacts (given without `beta_s`, the shear ratio is 0,
+/// as in a scenario's dashpot; the soil's default when `dashpot` is left out is 0.2 and 0.2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DashpotRatios {
@@ -402,10 +441,76 @@ fn repose_plot(r: &AngleOfReposeResult) -> Vec<(&'static str, String)> {
 }
 
 /// Run a soil test file and write `result.json` and its plots into `out`; returns the
-/// document written.
-pub fn run_soil_test(file: &SoilTestFile, out: &Path) -> Result<Value, String> {
+/// document written. A test that ran and could not finish writes `result.json` with
+/// `status: "failed"` and the reason, and returns [`SoilTestRunError::Failed`].
+pub fn run_soil_test(file: &SoilTestFile, out: &Path) -> Result<Value, SoilTestRunError> {
+    use SoilTestRunError::{Failed, Invalid};
     let t0 = std::time::Instant::now();
-    let (kind, name, summary, plots) = match file {
+    let write = |doc: &Value, plots: Vec<(&str, String)>| -> Result<(), SoilTestRunError> {
+        let io = |p: &Path, e: std::io::Error| Failed(format!("{}: {e}", p.display()));
+        let dir = out.join("plots");
+        std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
+        for (f, svg) in plots {
+            let p = dir.join(f);
+            std::fs::write(&p, svg).map_err(|e| io(&p, e))?;
+        }
+        let p = out.join("result.json");
+        std::fs::write(
+            &p,
+            serde_json::to_string_pretty(doc).unwrap_or_default() + "\n",
+        )
+        .map_err(|e| io(&p, e))
+    };
+    let doc_of =
+        |kind: &str, name: &Option<String>, status: &str, reason: Option<&str>, summary: Value| {
+            json!({
+                "schema_version": 1,
+                "kind": kind,
+                "name": name,
+                "status": status,
+                "reason": reason,
+                "summary": summary,
+                "wall_time_s": t0.elapsed().as_secs_f64(),
+                "provenance": {
+                    "version": env!("CARGO_PKG_VERSION"),
+                    "physics_version": crate::engine::PHYSICS_VERSION,
+                    "input": file,
+                },
+            })
+        };
+    let failed = |kind: &str, name: &Option<String>, msg: String| -> SoilTestRunError {
+        let msg = in_file_terms(&msg);
+        let doc = doc_of(kind, name, "failed", Some(&msg), Value::Null);
+        match write(&doc, Vec::new()) {
+            Ok(()) => Failed(msg),
+            Err(e) => Failed(format!("{msg}; and {e}")),
+        }
+    };
+    let (kind, name, summary, plots) = run_checked(file, &failed).map_err(|e| match e {
+        Invalid(m) => Invalid(in_file_terms(&m)),
+        f => f,
+    })?;
+    let doc = doc_of(kind, name, "done", None, summary);
+    write(&doc, plots)?;
+    Ok(doc)
+}
+
+type Checked<'a> = (
+    &'static str,
+    &'a Option<String>,
+    Value,
+    Vec<(&'static str, String)>,
+);
+
+/// Check the file, run its test; a failure of the run goes through `failed` (which writes
+/// the failed result).
+fn run_checked<'a>(
+    file: &'a SoilTestFile,
+    failed: &dyn Fn(&str, &Option<String>, String) -> SoilTestRunError,
+) -> Result<Checked<'a>, SoilTestRunError> {
+    use SoilTestRunError::Invalid;
+    let invalid = |m: String| Invalid(m);
+    match file {
         SoilTestFile::DirectShear {
             name,
             seed,
@@ -415,35 +520,47 @@ pub fn run_soil_test(file: &SoilTestFile, out: &Path) -> Result<Value, String> {
             max_displacement_ratio,
             inertial_number,
         } => {
-            let spec = soil.to_spec(*seed)?;
+            let spec = soil.to_spec(*seed).map_err(invalid)?;
             let mut cfg = DirectShearConfig::default();
             if let Some(s) = normal_stresses_pa {
                 if s.len() < 2 {
-                    return Err(format!(
+                    return Err(Invalid(format!(
                         "normal_stresses_pa holds {} value(s): a Mohr-Coulomb fit needs at least 2",
                         s.len()
-                    ));
+                    )));
                 }
                 for (k, &x) in s.iter().enumerate() {
-                    range(&format!("normal_stresses_pa[{k}]"), x, 0.0, 1e9, "Pa", true)?;
+                    range(&format!("normal_stresses_pa[{k}]"), x, 0.0, 1e9, "Pa", true)
+                        .map_err(invalid)?;
                 }
                 cfg.normal_stresses_pa = s.clone();
             }
             if let Some(x) = *side_diameters {
-                range("side_diameters", x, 4.0, 100.0, "largest diameters", false)?;
+                range(
+                    "side_diameters",
+                    x,
+                    4.0,
+                    MAX_DIAMETERS,
+                    "largest diameters",
+                    false,
+                )
+                .map_err(invalid)?;
                 cfg.side_diameters = x;
             }
             if let Some(x) = *max_displacement_ratio {
-                range("max_displacement_ratio", x, 0.0, 0.5, "", true)?;
+                range("max_displacement_ratio", x, 0.0, 0.5, "", true).map_err(invalid)?;
                 cfg.max_displacement_ratio = x;
             }
             if let Some(x) = *inertial_number {
-                range("inertial_number", x, 0.0, 0.1, "", true)?;
+                range("inertial_number", x, 0.0, 0.1, "", true).map_err(invalid)?;
                 cfg.inertial_number = x;
             }
-            let sample = prepare_shear_sample(&spec, &cfg).map_err(|e| e.0)?;
-            let r = direct_shear(&spec, &sample, &cfg).map_err(|e| e.0)?;
-            ("direct_shear", name, shear_json(&r), shear_plots(&r))
+            spec.validate().map_err(|e| Invalid(e.0))?;
+            cfg.validate().map_err(|e| Invalid(e.0))?;
+            let kind = "direct_shear";
+            let sample = prepare_shear_sample(&spec, &cfg).map_err(|e| failed(kind, name, e.0))?;
+            let r = direct_shear(&spec, &sample, &cfg).map_err(|e| failed(kind, name, e.0))?;
+            Ok((kind, name, shear_json(&r), shear_plots(&r)))
         }
         SoilTestFile::AngleOfRepose {
             name,
@@ -451,47 +568,29 @@ pub fn run_soil_test(file: &SoilTestFile, out: &Path) -> Result<Value, String> {
             soil,
             column_diameters,
         } => {
-            let spec = soil.to_spec(*seed)?;
+            let spec = soil.to_spec(*seed).map_err(invalid)?;
             let mut cfg = AngleOfReposeConfig::default();
             if let Some(x) = *column_diameters {
                 range(
                     "column_diameters",
                     x,
                     4.0,
-                    100.0,
+                    MAX_DIAMETERS,
                     "largest diameters",
                     false,
-                )?;
+                )
+                .map_err(invalid)?;
                 cfg.column_diameters = x;
             }
-            let r = angle_of_repose(&spec, &cfg).map_err(|e| e.0)?;
-            ("angle_of_repose", name, repose_json(&r), repose_plot(&r))
+            spec.validate().map_err(|e| Invalid(e.0))?;
+            cfg.validate().map_err(|e| Invalid(e.0))?;
+            let kind = "angle_of_repose";
+            let r = angle_of_repose(&spec, &cfg).map_err(|e| failed(kind, name, e.0))?;
+            Ok((kind, name, repose_json(&r), repose_plot(&r)))
         }
-    };
-    let doc = json!({
-        "schema_version": 1,
-        "kind": kind,
-        "name": name,
-        "status": "done",
-        "summary": summary,
-        "wall_time_s": t0.elapsed().as_secs_f64(),
-        "provenance": {
-            "version": env!("CARGO_PKG_VERSION"),
-            "physics_version": crate::engine::PHYSICS_VERSION,
-            "input": file,
-        },
-    });
-    let dir = out.join("plots");
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    for (f, svg) in plots {
-        let p = dir.join(f);
-        std::fs::write(&p, svg).map_err(|e| format!("{}: {e}", p.display()))?;
     }
-    let p = out.join("result.json");
-    std::fs::write(
-        &p,
-        serde_json::to_string_pretty(&doc).unwrap_or_default() + "\n",
-    )
-    .map_err(|e| format!("{}: {e}", p.display()))?;
-    Ok(doc)
 }
+
+/// The largest box side or column diameter a file may ask for [largest ball diameters]: at
+/// 40 a sample holds about 60,000-90,000 balls, under the tests' limit of 200,000.
+const MAX_DIAMETERS: f64 = 40.0;
