@@ -1341,3 +1341,43 @@ fn soilbin_loop_runs_end_to_end_and_writes_the_contracts_report() {
         .unwrap_or(0);
     assert!(svgs >= 1, "no plots written");
 }
+
+/// The study's examples hold its Table 1 (and the text's worked values): ball friction 0.5,
+/// kn = ks (ratio 1) at the calibrated 1e4 N/m (the text's 1e4-1.5e4), radii 10-20 mm;
+/// parallel bonds with radius multiplier 0.5, tau_bar 2000 Pa, sigma_bar = c cot(phi) at
+/// c = 2 kPa and phi = 28 deg (3761 Pa, within 1 Pa; Table 1 rounds it to 3700), kn_bar =
+/// ks_bar = the calibrated 1e3; steel tool and walls at 1e9 N/m with friction 0.42.
+#[test]
+fn the_study_examples_hold_the_studys_table_1() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/examples");
+    let sigma = 2000.0 / 28f64.to_radians().tan();
+    for name in ["study-tine", "study-cone"] {
+        let d: Value =
+            serde_json::from_str(&std::fs::read_to_string(format!("{dir}/{name}.json")).unwrap())
+                .unwrap();
+        let num = |p: &str| {
+            d.pointer(p)
+                .and_then(Value::as_f64)
+                .unwrap_or_else(|| panic!("{name}: no {p}"))
+        };
+        assert_eq!(num("/soil/mu"), 0.5, "{name}");
+        assert_eq!(num("/soil/kn_n_m"), 1e4, "{name}");
+        assert_eq!(num("/soil/ks_n_m"), num("/soil/kn_n_m"), "{name}");
+        assert_eq!(num("/soil/packing/radius_m/min"), 0.01, "{name}");
+        assert_eq!(num("/soil/packing/radius_m/max"), 0.02, "{name}");
+        assert_eq!(d["bonds"]["kind"], "parallel", "{name}");
+        assert_eq!(num("/bonds/radius_mult"), 0.5, "{name}");
+        assert_eq!(num("/bonds/shear_pa"), 2000.0, "{name}");
+        assert!(
+            (num("/bonds/tensile_pa") - sigma).abs() <= 1.0,
+            "{name}: {sigma}"
+        );
+        assert_eq!(num("/bonds/kn_pa_m"), 1e3, "{name}");
+        assert_eq!(num("/bonds/ks_pa_m"), num("/bonds/kn_pa_m"), "{name}");
+        for m in ["/container/material", "/tools/0/preset/material"] {
+            assert_eq!(num(&format!("{m}/kn_n_m")), 1e9, "{name}{m}");
+            assert_eq!(num(&format!("{m}/ks_n_m")), 1e9, "{name}{m}");
+            assert_eq!(num(&format!("{m}/mu")), 0.42, "{name}{m}");
+        }
+    }
+}

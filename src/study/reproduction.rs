@@ -225,7 +225,9 @@ fn write_report(
             md,
             "## The bed\n\nTable 1 soil: radii 10-20 mm (PFC's ball size is a radius), 2650 kg/m^3, \
              kn = ks = 1e4 N/m, mu 0.5; parallel bonds lambda 0.5, kn_bar = ks_bar = 1e3 Pa/m, \
-             sigma_bar 3761 Pa, tau_bar 2000 Pa; steel tool kn = ks = 1e9 N/m, mu 0.42. The tine \
+             sigma_bar 3761 Pa (c cot phi at c = 2 kPa and phi = 28 deg, as the study's text \
+             works it out; its Table 1 rounds it to 3700 Pa), tau_bar 2000 Pa; steel tool \
+             kn = ks = 1e9 N/m, mu 0.42. The tine \
              bin is 2 m long, 0.4 m wide and 0.4 m deep. Achieved: {} balls, interior porosity \
              {:.3}, bulk density {:.0} kg/m^3, coordination number {:.2}. The study quotes a \
              porosity of 0.5 (1300 kg/m^3); gravity-settled frictional spheres do not reach it, \
