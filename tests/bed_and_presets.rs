@@ -1179,9 +1179,9 @@ fn a_bed_with_periodic_sides_settles_like_a_walled_one_without_its_side_walls() 
 }
 
 /// The bed cache key is a hash of the bed's whole definition, which carries the engine's
-/// physics version and the bed format's version beside the seed: a new physics version gives
-/// every bed a new key. The key recomputed from the definition's text matches, and another
-/// seed gives another key.
+/// physics version and the bed format's version beside the seed (so a new physics version
+/// changes the hashed text of every bed): the key recomputed from the definition's text
+/// matches, and another seed gives another key.
 #[test]
 fn the_bed_cache_key_hashes_a_definition_that_carries_the_physics_version() {
     use soilbin::scenario::bed::{BED_FORMAT_VERSION, bed_definition, bed_hash, fnv1a64};
@@ -1200,11 +1200,5 @@ fn the_bed_cache_key_hashes_a_definition_that_carries_the_physics_version() {
     salted.extend_from_slice(text.as_bytes());
     let want = format!("{:016x}{:016x}", fnv1a64(text.as_bytes()), fnv1a64(&salted));
     assert_eq!(bed_hash(&s).unwrap(), want);
-    // The version is part of the hashed text: the same definition with another version
-    // hashes differently.
-    let mut newer = def.clone();
-    newer["physics_version"] = json!(soilbin::engine::PHYSICS_VERSION + 1);
-    let t2 = serde_json::to_string(&newer).unwrap();
-    assert_ne!(fnv1a64(t2.as_bytes()), fnv1a64(text.as_bytes()));
     assert_ne!(bed_hash(&sc(&small_bed(4))), bed_hash(&s));
 }

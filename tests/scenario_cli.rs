@@ -1232,39 +1232,10 @@ fn the_loop_refuses_a_row_its_tool_cannot_take_before_any_run() {
 #[test]
 fn soilbin_loop_runs_end_to_end_and_writes_the_contracts_report() {
     let dir = tmp("loop-cli");
-    let base = json!({
-        "name": "loop CLI test: small blade bin",
-        "seed": 1,
-        "soil": {"packing": {"kind": "bed", "radius_m": {"min": 0.005, "max": 0.008}, "depth_m": 0.06},
-                 "kn_n_m": 1e4, "ks_n_m": 1e4, "mu": 0.5},
-        "contact": {"dashpot": {"kind": "critical", "beta_n": 0.3}},
-        "container": {"lo_m": [0, 0, 0], "hi_m": [0.25, 0.1, 0.3],
-                      "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.42}},
-        "tools": [{"name": "blade", "preset": {"kind": "blade",
-            "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.01, "length_m": 0.1},
-            "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.03, "pass_length_m": 0.02,
-            "travel_m": 0.08}}],
-        "run": {}
-    });
-    std::fs::write(dir.join("base.json"), base.to_string()).unwrap();
-    std::fs::write(
-        dir.join("data.csv"),
-        "depth_m,speed_m_s,draft_n,draft_n_sd\n0.02,0.5,3.0,0.4\n0.025,0.5,4.0,0.5\n\
-         0.03,0.5,4.8,0.5\n0.035,0.5,6.0,0.6\n",
-    )
-    .unwrap();
-    std::fs::write(
-        dir.join("data.json"),
-        json!({
-            "tool": "flat blade 40 mm, rake 60 deg (test)",
-            "soil": "a small DEM bin (test)",
-            "units": {"depth_m": "m", "speed_m_s": "m/s", "draft_n": "N", "draft_n_sd": "N"},
-            "source": "tests/scenario_cli.rs: made-up drafts",
-            "sd": {"draft_n_sd": {"method": "synthetic", "text": "about a tenth of the value"}}
-        })
-        .to_string(),
-    )
-    .unwrap();
+    use common_service::{BLADE_CSV, blade_sidecar, tiny_blade_bin};
+    std::fs::write(dir.join("base.json"), tiny_blade_bin(0.08).to_string()).unwrap();
+    std::fs::write(dir.join("data.csv"), BLADE_CSV).unwrap();
+    std::fs::write(dir.join("data.json"), blade_sidecar().to_string()).unwrap();
     let out = dir.join("loop");
     let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
         .arg("loop")

@@ -41,38 +41,6 @@ fn calibration_body() -> Value {
     })
 }
 
-/// A small walled blade bin: 0.25 x 0.1 m, radius 5-8 mm, about 600
-/// balls, 80 mm of travel.
-fn tiny_blade_bin(travel_m: f64) -> Value {
-    json!({
-        "name": "service loop test: small blade bin",
-        "seed": 1,
-        "soil": {"packing": {"kind": "bed", "radius_m": {"min": 0.005, "max": 0.008}, "depth_m": 0.06},
-                 "kn_n_m": 1e4, "ks_n_m": 1e4, "mu": 0.5},
-        "contact": {"dashpot": {"kind": "critical", "beta_n": 0.3}},
-        "container": {"lo_m": [0, 0, 0], "hi_m": [0.25, 0.1, 0.3],
-                      "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.42}},
-        "tools": [{"name": "blade", "preset": {"kind": "blade",
-            "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.01, "length_m": 0.1},
-            "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.03, "pass_length_m": 0.02,
-            "travel_m": travel_m}}],
-        "run": {}
-    })
-}
-
-const BLADE_CSV: &str = "depth_m,speed_m_s,draft_n,draft_n_sd\n\
-0.02,0.5,3.0,0.4\n0.025,0.5,4.0,0.5\n0.03,0.5,4.8,0.5\n0.035,0.5,6.0,0.6\n";
-
-fn blade_sidecar() -> Value {
-    json!({
-        "tool": "flat blade 40 mm, rake 60 deg (test)",
-        "soil": "a small DEM bin (test)",
-        "units": {"depth_m": "m", "speed_m_s": "m/s", "draft_n": "N", "draft_n_sd": "N"},
-        "source": "tests/service_studies.rs: made-up drafts",
-        "sd": {"draft_n_sd": {"method": "synthetic", "text": "about a tenth of the value"}}
-    })
-}
-
 /// A loop on four depths with two seeds, one effect and no adequacy knobs.
 fn loop_body(travel_m: f64) -> Value {
     json!({
@@ -195,6 +163,14 @@ fn a_calibration_job_runs_over_several_dispatches_and_matches_a_direct_calibrati
     );
     // The same calibration called directly (the service's bed cache, so beds are not
     // settled again): the same numbers, bit for bit.
+    let (direct, runs) = direct_calibration(&d);
+    assert_eq!(runs, 8);
+    assert_eq!(without_wall_time(served), without_wall_time(direct));
+}
+
+/// [`calibration_body`]'s calibration called directly on one thread, with the service's bed
+/// cache and inputs under `d`: its JSON and the runs it executed.
+fn direct_calibration(d: &Path) -> (Value, usize) {
     let data = measured::parse(
         "measured.csv",
         CONE_CSV,
@@ -212,11 +188,7 @@ fn a_calibration_job_runs_over_several_dispatches_and_matches_a_direct_calibrati
         seeds: vec![1, 2],
     };
     let direct = calibrate(&mut sim, &target, &spec).expect("calibrate");
-    assert_eq!(sim.runs_executed(), 8);
-    assert_eq!(
-        without_wall_time(served),
-        without_wall_time(calibration_json(&direct))
-    );
+    (calibration_json(&direct), sim.runs_executed())
 }
 
 /// A worker with two threads takes a study's runs two at a time: the 8 cone runs of the
@@ -248,27 +220,8 @@ fn a_worker_with_two_threads_runs_a_studys_runs_two_at_a_time_with_the_same_resu
     assert_eq!(s["dem_runs_executed"], 8, "{s}");
     assert_eq!(s["dem_runs_executed_last_dispatch"], 2, "{s}");
     let served = c.get(&format!("/api/jobs/{id}/result")).json();
-    let data = measured::parse(
-        "measured.csv",
-        CONE_CSV,
-        "measured.sidecar",
-        &cone_sidecar().to_string(),
-    )
-    .expect("data");
-    let target = ConeTarget::from_data(&data).expect("target");
-    let mut o = DemOptions::new(d.join("cache"));
-    o.threads = 1;
-    let mut sim = DemSimulator::new(tiny_cone(), &d.join("inputs"), o).expect("simulator");
-    let spec = CalibrationSpec {
-        kn: vec![1e4, 2e4],
-        kn_bar: vec![1e3, 1e5],
-        seeds: vec![1, 2],
-    };
-    let direct = calibrate(&mut sim, &target, &spec).expect("calibrate");
-    assert_eq!(
-        without_wall_time(served),
-        without_wall_time(calibration_json(&direct))
-    );
+    let (direct, _) = direct_calibration(&d);
+    assert_eq!(without_wall_time(served), without_wall_time(direct));
 }
 
 #[test]

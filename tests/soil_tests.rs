@@ -429,23 +429,51 @@ fn a_direct_shear_file_runs_through_soilbin_run_as_the_library_does() {
     assert_eq!(s["phi_deg"].as_f64().unwrap(), lib.peak_fit.phi_deg);
     assert_eq!(s["balls"].as_u64().unwrap() as usize, lib.ball_count);
 
+    // Refused files: exit 2, the field named, nothing written.
+    let refused = |doc: &Value, name: &str| {
+        let o = run(doc, name);
+        assert_eq!(o.status.code(), Some(2), "{name}");
+        assert!(!dir.join(name).join("result.json").exists(), "{name}");
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
     let mut bad = file.clone();
     bad["soil"]["mu"] = json!(-0.5);
-    let e = String::from_utf8_lossy(&run(&bad, "mu").stderr).into_owned();
-    assert!(
-        e.contains("soil.mu") && e.contains("allowed [0, 10]"),
-        "{e}"
-    );
+    let e = refused(&bad, "mu");
+    assert!(e.contains("soil.mu") && e.contains("[0, 10]"), "{e}");
     let mut bad = file.clone();
     bad["soil"]["colour"] = json!("brown");
-    let e = String::from_utf8_lossy(&run(&bad, "stray").stderr).into_owned();
+    let e = refused(&bad, "stray");
     assert!(e.contains("colour"), "{e}");
     let mut bad = file.clone();
     bad["normal_stresses_pa"] = json!([2000.0]);
-    let e = String::from_utf8_lossy(&run(&bad, "one").stderr).into_owned();
+    let e = refused(&bad, "one");
     assert!(
         e.contains("normal_stresses_pa") && e.contains("at least 2"),
         "{e}"
+    );
+    let mut bad = file.clone();
+    bad["side_diameters"] = json!(60.0);
+    let e = refused(&bad, "side");
+    assert!(e.contains("side_diameters") && e.contains("40"), "{e}");
+    // A test that cannot finish (shearing so slow that it would need more steps than the
+    // test allows): exit 3 and a result that says why, in the file's own field names.
+    let mut slow = file.clone();
+    slow["inertial_number"] = json!(1e-8);
+    let o = run(&slow, "slow");
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let failed: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("slow/result.json")).unwrap())
+            .unwrap();
+    assert_eq!(failed["status"], "failed");
+    let why = failed["reason"].as_str().unwrap();
+    assert!(
+        why.contains("steps") && why.contains("inertial_number") && !why.contains("direct_shear."),
+        "{why}"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -64,7 +64,7 @@ pub fn study_draft_error_pct() -> (f64, f64) {
 /// The study's cone calibration error [%], from `data/study-dem-results.csv`.
 fn study_calibration_error_pct() -> f64 {
     super::published::find(
-        &super::published::study_dem_results(),
+        super::published::study_dem_results(),
         "cone_calibration_relative_error",
         None,
     )

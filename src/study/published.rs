@@ -39,31 +39,13 @@ impl PublishedValue {
     }
 }
 
-/// Split one CSV line into fields (double quotes around a field that holds commas).
-fn fields(line: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut cur = String::new();
-    let mut quoted = false;
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match c {
-            '"' if quoted && chars.peek() == Some(&'"') => {
-                cur.push('"');
-                chars.next();
-            }
-            '"' => quoted = !quoted,
-            ',' if !quoted => out.push(std::mem::take(&mut cur)),
-            _ => cur.push(c),
-        }
-    }
-    out.push(cur);
-    out
-}
-
-/// Parse the published-results CSV; an error names the line and the field.
+/// Parse the published-results CSV (the measured data's CSV reader); an error names the line
+/// and the field.
 pub fn parse(text: &str) -> Result<Vec<PublishedValue>, String> {
-    let mut lines = text.lines().enumerate();
-    let head = lines.next().map(|(_, l)| fields(l)).unwrap_or_default();
+    let records =
+        super::measured::parse_csv("study-dem-results.csv", text).map_err(|e| e.to_string())?;
+    let mut records = records.into_iter();
+    let head = records.next().map(|r| r.fields).unwrap_or_default();
     let want = [
         "quantity",
         "depth_from_m",
@@ -77,13 +59,10 @@ pub fn parse(text: &str) -> Result<Vec<PublishedValue>, String> {
         return Err(format!("header {head:?}, expected {want:?}"));
     }
     let mut out = Vec::new();
-    for (k, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let f = fields(line);
+    for r in records {
+        let (line, f) = (r.line, r.fields);
         if f.len() != want.len() {
-            return Err(format!("line {}: {} fields, expected 7", k + 1, f.len()));
+            return Err(format!("line {line}: {} fields, expected 7", f.len()));
         }
         let num = |i: usize| -> Result<Option<f64>, String> {
             if f[i].trim().is_empty() {
@@ -92,17 +71,16 @@ pub fn parse(text: &str) -> Result<Vec<PublishedValue>, String> {
             f[i].trim()
                 .parse::<f64>()
                 .map(Some)
-                .map_err(|_| format!("line {}: `{}` is not a number in {}", k + 1, f[i], want[i]))
+                .map_err(|_| format!("line {line}: `{}` is not a number in {}", f[i], want[i]))
         };
         let depth = match (num(1)?, num(2)?) {
             (Some(a), Some(b)) => Some((a, b)),
             (None, None) => None,
-            _ => return Err(format!("line {}: a depth band needs both ends", k + 1)),
+            _ => return Err(format!("line {line}: a depth band needs both ends")),
         };
         let (Some(low), Some(high)) = (num(3)?, num(4)?) else {
             return Err(format!(
-                "line {}: value_low and value_high are required",
-                k + 1
+                "line {line}: value_low and value_high are required"
             ));
         };
         out.push(PublishedValue {
@@ -117,9 +95,12 @@ pub fn parse(text: &str) -> Result<Vec<PublishedValue>, String> {
     Ok(out)
 }
 
-/// The study's published results, from the compiled-in CSV.
-pub fn study_dem_results() -> Vec<PublishedValue> {
-    parse(STUDY_DEM_RESULTS_CSV).expect("data/study-dem-results.csv parses (tested)")
+/// The study's published results, from the compiled-in CSV (parsed once).
+pub fn study_dem_results() -> &'static [PublishedValue] {
+    static ROWS: std::sync::OnceLock<Vec<PublishedValue>> = std::sync::OnceLock::new();
+    ROWS.get_or_init(|| {
+        parse(STUDY_DEM_RESULTS_CSV).expect("data/study-dem-results.csv parses (tested)")
+    })
 }
 
 /// The first published value of `quantity` (whose band holds `z`, when given).
@@ -138,21 +119,21 @@ mod tests {
     fn the_study_results_parse_with_the_texts_numbers() {
         let rows = study_dem_results();
         assert_eq!(rows.len(), 9);
-        let cal = find(&rows, "cone_calibration_relative_error", None).unwrap();
+        let cal = find(rows, "cone_calibration_relative_error", None).unwrap();
         assert_eq!((cal.low, cal.unit.as_str()), (7.7, "percent"));
-        let d = |z| find(&rows, "draft_relative_error", Some(z)).unwrap();
+        let d = |z| find(rows, "draft_relative_error", Some(z)).unwrap();
         assert_eq!(d(0.075).value_text(), "60.4");
         assert_eq!(d(0.1).value_text(), "13.4-16.0");
         assert_eq!(d(0.125).value_text(), "13.4-16.0");
         assert_eq!(d(0.15).value_text(), "31.2");
         assert_eq!(d(0.2).value_text(), "30.7");
         assert!(d(0.2).note.contains("extended regression"));
-        let v = find(&rows, "vertical_force_per_tine", None).unwrap();
+        let v = find(rows, "vertical_force_per_tine", None).unwrap();
         assert_eq!(
             (v.low, v.high, v.depth_m),
             (350.0, 700.0, Some((0.075, 0.15)))
         );
-        assert!(find(&rows, "draft_relative_error", Some(0.05)).is_none());
+        assert!(find(rows, "draft_relative_error", Some(0.05)).is_none());
     }
 
     /// Quoted fields keep their commas; a bad number or a short line names its line.

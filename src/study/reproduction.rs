@@ -194,7 +194,7 @@ fn write_report(
     // The study's own numbers, from `data/study-dem-results.csv`.
     let published = published::study_dem_results();
     let need = |q: &str| -> Result<PublishedValue, String> {
-        published::find(&published, q, None)
+        published::find(published, q, None)
             .ok_or_else(|| format!("data/study-dem-results.csv has no `{q}`"))
     };
     let (rise, plateau) = (
@@ -359,7 +359,7 @@ fn write_report(
         .filter_map(|r| r["kpa"].as_f64())
         .collect::<Vec<_>>();
     let (ci0, _) = mean_sd(&base_ci);
-    let cal = published::find(&published, "cone_calibration_relative_error", None)
+    let cal = published::find(published, "cone_calibration_relative_error", None)
         .map_or(f64::NAN, |p| p.low);
     let _ = writeln!(
         md,
@@ -391,7 +391,7 @@ fn write_report(
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
     let study = |z: f64| -> String {
-        match published::find(&published, "draft_relative_error", Some(z)) {
+        match published::find(published, "draft_relative_error", Some(z)) {
             Some(p) => {
                 let qualifier = if p.note.contains("which depth") {
                     " (which depth is not stated)"

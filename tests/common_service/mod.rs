@@ -517,3 +517,37 @@ pub fn tiny_cone() -> Value {
     cone["shaft_length_m"] = json!(0.1);
     sc
 }
+
+/// A small walled blade bin: 0.25 x 0.1 m, radius 5-8 mm, about 600 balls, `travel_m` of
+/// travel.
+pub fn tiny_blade_bin(travel_m: f64) -> Value {
+    json!({
+        "name": "service loop test: small blade bin",
+        "seed": 1,
+        "soil": {"packing": {"kind": "bed", "radius_m": {"min": 0.005, "max": 0.008}, "depth_m": 0.06},
+                 "kn_n_m": 1e4, "ks_n_m": 1e4, "mu": 0.5},
+        "contact": {"dashpot": {"kind": "critical", "beta_n": 0.3}},
+        "container": {"lo_m": [0, 0, 0], "hi_m": [0.25, 0.1, 0.3],
+                      "material": {"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.42}},
+        "tools": [{"name": "blade", "preset": {"kind": "blade",
+            "blade": {"width_m": 0.04, "rake_deg": 60, "thickness_m": 0.01, "length_m": 0.1},
+            "depth_m": 0.03, "speed_m_s": 0.5, "entry_m": 0.03, "pass_length_m": 0.02,
+            "travel_m": travel_m}}],
+        "run": {}
+    })
+}
+
+/// Made-up drafts of [`tiny_blade_bin`] at four depths (a loop's measured data).
+pub const BLADE_CSV: &str = "depth_m,speed_m_s,draft_n,draft_n_sd\n\
+0.02,0.5,3.0,0.4\n0.025,0.5,4.0,0.5\n0.03,0.5,4.8,0.5\n0.035,0.5,6.0,0.6\n";
+
+/// The sidecar of [`BLADE_CSV`].
+pub fn blade_sidecar() -> Value {
+    json!({
+        "tool": "flat blade 40 mm, rake 60 deg (test)",
+        "soil": "a small DEM bin (test)",
+        "units": {"depth_m": "m", "speed_m_s": "m/s", "draft_n": "N", "draft_n_sd": "N"},
+        "source": "tests/common_service: made-up drafts",
+        "sd": {"draft_n_sd": {"method": "synthetic", "text": "about a tenth of the value"}}
+    })
+}

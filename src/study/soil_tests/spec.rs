@@ -10,6 +10,7 @@ use super::{
 };
 use crate::engine::{BondProps, ContactLaw, Dashpot, DashpotMode};
 use crate::output::svg::{Series, line_plot};
+use crate::scenario::error::{in_range, in_range_open_low};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -191,16 +192,15 @@ pub enum SoilTestFile {
     },
 }
 
+/// The scenario format's range check (`[lo, hi]`, or `(lo, hi]` with `open_low`), its
+/// message naming the field and the range.
 fn range(field: &str, v: f64, lo: f64, hi: f64, unit: &str, open_low: bool) -> Result<(), String> {
-    let ok = v.is_finite() && if open_low { v > lo } else { v >= lo } && v <= hi;
-    if ok {
-        Ok(())
+    let check = if open_low {
+        in_range_open_low
     } else {
-        let l = if open_low { "(" } else { "[" };
-        Err(format!(
-            "{field} = {v} is out of range: allowed {l}{lo}, {hi}] {unit}"
-        ))
-    }
+        in_range
+    };
+    check(field, v, lo, hi, unit).map_err(|e| e.to_string())
 }
 
 impl SoilTestSoil {
@@ -592,5 +592,7 @@ fn run_checked<'a>(
 }
 
 /// The largest box side or column diameter a file may ask for [largest ball diameters]: at
-/// 40 a sample holds about 60,000-90,000 balls, under the tests' limit of 200,000.
+/// 40, by the tests' own volume estimates, a shear box holds about 37,000 balls of one size
+/// (61,000 with radii from 2/3 of the largest up) and a repose column about 58,000 (96,000),
+/// under the tests' limit of 200,000.
 const MAX_DIAMETERS: f64 = 40.0;
