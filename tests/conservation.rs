@@ -373,10 +373,20 @@ fn energy_balance_over_a_tool_run() {
 /// made while stepping (those of construction and bond installation left out), balls, the
 /// most contacts on the blade at once).
 fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize, u32) {
+    let (h, breaks, rebuilds, n, blade, _) = bonded_cut_run_zoned(steps, None);
+    (h, breaks, rebuilds, n, blade)
+}
+
+/// [`bonded_cut_run`] with an active zone `ahead` [m] in front of the blade (the balls then
+/// stored along x, as generated beds are), also giving the balls held at the end.
+fn bonded_cut_run_zoned(
+    steps: u64,
+    ahead: Option<f64>,
+) -> (u64, usize, u64, usize, u32, Option<usize>) {
     let mut rng = Rng(21);
     let r = 0.005;
     // 21 x 20 x 5 = 2100 balls, exactly touching on a cubic lattice.
-    let specs = lattice(
+    let mut specs = lattice(
         &mut rng,
         [21, 20, 5],
         DVec3::splat(r),
@@ -386,6 +396,9 @@ fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize, u32) {
         1e4,
         0.5,
     );
+    if ahead.is_some() {
+        specs.sort_by(|a, b| a.pos.x.total_cmp(&b.pos.x));
+    }
     let blade = box_blade(
         DVec3::new(-0.0005 - 0.01, 0.1, 0.02 + 0.05),
         0.01,
@@ -426,6 +439,7 @@ fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize, u32) {
         shear: 2e4,
         radius_mult: 0.5,
     });
+    w.set_active_zone(ahead).unwrap();
     let builds_before_stepping = w.rebuilds;
     let mut blade_contacts = 0;
     for _ in 0..steps {
@@ -438,6 +452,7 @@ fn bonded_cut_run(steps: u64) -> (u64, usize, u64, usize, u32) {
         w.rebuilds - builds_before_stepping,
         w.balls.len(),
         blade_contacts,
+        w.active_zone().map(|z| z.held(w.balls.len())),
     )
 }
 
@@ -482,6 +497,41 @@ fn state_hash_same_on_1_2_3_threads() {
         assert_eq!(r.0, h1, "hash on {} threads differs from 1 thread", k + 1);
         assert_eq!(r.1, breaks);
         assert_eq!(r.2, rebuilds);
+    }
+}
+
+/// Bitwise determinism with an active zone: the bonded cut of
+/// [`state_hash_same_on_1_2_3_threads`] with the balls more than 30 mm ahead of the blade
+/// held gives the same state on 1, 2 and 3 threads, with balls still held at the end.
+#[test]
+fn state_hash_same_on_1_2_3_threads_with_an_active_zone() {
+    let steps = 1000;
+    let results: Vec<_> = [1, 2, 3]
+        .into_iter()
+        .map(|threads| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| bonded_cut_run_zoned(steps, Some(0.03)))
+        })
+        .collect();
+    let first = results[0];
+    println!("hash {:016x}, {:?} held at the end", first.0, first.5);
+    let held = first.5.unwrap();
+    assert!(
+        held > 100 && held < first.3,
+        "{held} of {} balls held",
+        first.3
+    );
+    assert!(first.4 >= 10, "the blade touched at most {} balls", first.4);
+    for (k, r) in results.iter().enumerate() {
+        assert_eq!(
+            *r,
+            first,
+            "state on {} threads differs from 1 thread",
+            k + 1
+        );
     }
 }
 

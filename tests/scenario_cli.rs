@@ -1352,3 +1352,39 @@ fn the_study_examples_hold_the_studys_table_1() {
         }
     }
 }
+
+/// `run.active_zone`: its distance is range-checked with the field named (at most 100 m, and
+/// at least two Verlet skins of the world as built), and a run with it reports the zone and
+/// the balls it still held at the end in the sanity report: the blade travels 60 mm of the
+/// 150 mm box, so the far end is never reached.
+#[test]
+fn an_active_zone_is_range_checked_and_reported() {
+    for (ahead, want) in [
+        (json!(0.0), "must be in (0, 100] m"),
+        (json!(1000.0), "must be in (0, 100] m"),
+        (json!(1e-4), "at least two skins"),
+    ] {
+        let mut v = small_blade();
+        v["run"]["active_zone"] = json!({ "ahead_m": ahead });
+        let e = build_err(v);
+        assert!(e.contains("run.active_zone.ahead_m"), "{e}");
+        assert!(e.contains(want), "wanted {want} in: {e}");
+    }
+    let mut v = small_blade();
+    v["run"]["active_zone"] = json!({"ahead_m": 0.02, "behind_m": 0.1});
+    assert!(parse(v).unwrap_err().contains("behind_m"));
+    let mut v = small_blade();
+    v["run"]["active_zone"] = json!({"ahead_m": 0.02});
+    let dir = tmp("active-zone");
+    let (code, doc, _) = run_cli(&v, &dir, 2);
+    assert_eq!(code, 0, "{doc}");
+    let z = &doc["sanity"]["active_zone"];
+    assert_eq!(z["ahead_m"], json!(0.02), "{doc}");
+    let held = z["balls_held_at_end"].as_u64().unwrap();
+    let balls = doc["summary"]["balls"].as_u64().unwrap();
+    assert!(held > 0 && held < balls, "{held} of {balls} held");
+    // Without the field the report says so.
+    let (code, doc, _) = run_cli(&small_blade(), &tmp("no-active-zone"), 2);
+    assert_eq!(code, 0);
+    assert_eq!(doc["sanity"]["active_zone"], Value::Null);
+}

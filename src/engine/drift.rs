@@ -57,6 +57,9 @@ pub(crate) struct DriftInputs<'a> {
     pub x_tool_build: &'a [DVec3],
     /// Whether any tool moves (else the tool displacement is not tracked).
     pub tools_move: bool,
+    /// Balls from this index on are held still (an active zone): their sums are cleared,
+    /// nothing else.
+    pub n_move: usize,
 }
 
 /// Half-kick and drift the balls of one chunk starting at ball `base`; zeroes their force
@@ -73,6 +76,11 @@ pub(crate) fn drift_chunk<const E: bool>(
     let mut out = DriftChunk::default();
     for k in 0..s.pos.len() {
         let i = base + k;
+        if i >= inp.n_move {
+            s.force[k] = DVec3::ZERO;
+            s.torque[k] = DVec3::ZERO;
+            continue;
+        }
         let iv = &inp.inv[i];
         let v = s.vel[k] + s.force[k] * (h * iv.inv_mass);
         s.omega[k] += s.torque[k] * (h * iv.inv_inertia);

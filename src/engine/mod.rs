@@ -4,6 +4,7 @@
 //! or contact bonds, optional rolling resistance and soil-tool adhesion, and rigid tools with
 //! prescribed motions. The order of one step is documented in [`world`].
 
+pub mod active_zone;
 pub mod balls;
 pub mod contact;
 mod drift;
@@ -25,6 +26,7 @@ pub mod tool;
 pub mod tool_contacts;
 pub mod world;
 
+pub use active_zone::ActiveZone;
 pub use balls::{BallSpec, Balls};
 pub use parallel_bond::{BondProps, BreakMode, ContactBondProps, ParallelBond};
 pub use params::{ContactLaw, Dashpot, DashpotMode, DashpotRule, SimParams, TimeStep};

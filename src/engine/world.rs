@@ -22,6 +22,7 @@
 //! Every sum has an order fixed by the data (blocks, pair order, candidate order), never by
 //! the threads, so the same input gives bitwise the same state on any number of threads.
 
+use super::active_zone::ActiveZone;
 use super::balls::{BallSpec, Balls};
 use super::contact::{ContactConstants, series};
 use super::drift::{DriftChunk, DriftInputs, DriftPlan, DriftSlices, drift_chunk, lists_hold};
@@ -202,6 +203,8 @@ pub struct World {
     /// Largest squared ball speed and whether any velocity or spin was not finite, from
     /// the last force evaluation.
     last_speed: (f64, bool),
+    /// The balls held still ahead of the moving tools (none without a zone).
+    zone: Option<ActiveZone>,
 }
 
 impl World {
@@ -311,6 +314,7 @@ impl World {
             needs_build: true,
             lanes: true,
             last_speed: (0.0, false),
+            zone: None,
         };
         w.tool_reach = w.compute_tool_reach();
         w.uniform_material = w.balls.mat.first().and_then(|m0| {
@@ -350,6 +354,64 @@ impl World {
     /// numbers as the general path, bit for bit; forbidding them is for checking that.
     pub fn set_simd_lanes(&mut self, allowed: bool) {
         self.lanes = allowed;
+    }
+
+    /// Hold the balls more than `ahead` [m] beyond the moving tools' foremost reach still
+    /// until the tools come near ([`ActiveZone`]); `None` moves every ball (the default).
+    /// The zone starts afresh from the balls' and tools' current positions; the balls it
+    /// holds are set at rest (a held ball's contacts see it still). Refused with
+    /// periodic x sides (ahead would wrap round to behind) and for an `ahead` under two
+    /// skins or not finite.
+    pub fn set_active_zone(&mut self, ahead: Option<f64>) -> Result<(), ConfigError> {
+        let Some(a) = ahead else {
+            self.zone = None;
+            return Ok(());
+        };
+        if self.periodic.is_some_and(|p| p.x) {
+            return Err(ConfigError(
+                "an active zone needs walls, not periodic sides, along x".into(),
+            ));
+        }
+        let min = 2.0 * self.params.skin;
+        if !(a.is_finite() && a >= min) {
+            return Err(ConfigError(format!(
+                "the active zone's distance ahead must be finite and at least two skins, \
+                 {min} m, got {a}"
+            )));
+        }
+        // A held ball's damping work is never evaluated: it must not keep an old one.
+        self.damp_diss.iter_mut().for_each(|d| *d = 0.0);
+        let mut z = ActiveZone::new(a);
+        z.update(&self.balls.pos, &self.tools, &self.poses, self.params.skin);
+        // A held ball does not move, and its contacts must see it so: its velocity and spin
+        // are zero until it is released (it starts again from rest).
+        let n = self.balls.len();
+        for i in z.n_move.min(n)..n {
+            self.balls.vel[i] = DVec3::ZERO;
+            self.balls.omega[i] = DVec3::ZERO;
+        }
+        self.zone = Some(z);
+        Ok(())
+    }
+
+    /// The active zone, if one is set.
+    pub fn active_zone(&self) -> Option<&ActiveZone> {
+        self.zone.as_ref()
+    }
+
+    /// (balls moved, balls with their forces summed): all of them without a zone.
+    fn live_balls(&self) -> (usize, usize) {
+        let n = self.balls.len();
+        match &self.zone {
+            Some(z) => (z.n_move.min(n), z.n_force.min(n)),
+            None => (n, n),
+        }
+    }
+
+    fn update_zone(&mut self) {
+        if let Some(z) = &mut self.zone {
+            z.update(&self.balls.pos, &self.tools, &self.poses, self.params.skin);
+        }
     }
 
     /// Force a neighbour build before the next force evaluation (after moving balls or
@@ -502,6 +564,7 @@ impl World {
         }
         self.x_tool_build.clone_from(&self.balls.pos);
         self.poses_build.clone_from(&self.poses);
+        self.update_zone();
     }
 
     /// Re-evaluate the automatic time step from the current contacts and bonds.
@@ -751,6 +814,8 @@ impl World {
     /// Step 1 on its own: the first half-kick and drift of every ball, in parallel over
     /// ball chunks, their reports folded in chunk order.
     fn drift<const E: bool>(&mut self, dt: f64, tools_move: bool) -> DriftChunk {
+        // Balls `n_move..` are held still (an active zone): their sums are cleared alone.
+        let (n_move, _) = self.live_balls();
         let b = &mut self.balls;
         let inp = DriftInputs {
             dt,
@@ -759,6 +824,7 @@ impl World {
             x_build: &self.x_build,
             x_tool_build: &self.x_tool_build,
             tools_move,
+            n_move,
         };
         let chunks: Vec<DriftChunk> = b
             .pos
@@ -816,6 +882,11 @@ impl World {
         }
         let law = self.params.law;
         let np = self.pairs.len();
+        // Balls `n_move..` are held still (an active zone), and the pairs of two balls
+        // `nf..` are not evaluated. Every ball's tool contacts are, so that a wall's load
+        // counts the held balls (constant while they are held).
+        let (n_move, nf) = self.live_balls();
+        let nb = self.balls.len();
         let contact_bond = match self.bond_model {
             BondModel::Parallel => None,
             BondModel::Contact(p) => Some(p),
@@ -854,7 +925,6 @@ impl World {
         let pairs = &self.pairs;
         let balls = &self.balls;
         let periodic = !pairs.shift.is_empty();
-        let nb = balls.len();
         let pass = PairPass {
             pairs,
             balls,
@@ -873,7 +943,9 @@ impl World {
         };
         let simd = self.lanes && cpu_has_avx2();
         let block = self.block.max(1);
-        let nblocks = nb.div_ceil(block);
+        // The pairs of balls `nf..` join two held balls (listed under the first of their
+        // balls, so they come after every pair of a summed ball) and are skipped.
+        let nblocks = nf.div_ceil(block);
         // Each block's broken bonds and each ball chunk's (largest v^2, non-finite) go to
         // their own slots, read afterwards in a fixed order.
         let mut broken: Vec<Vec<(u32, BreakMode, u32)>> = vec![Vec::new(); nblocks];
@@ -891,6 +963,7 @@ impl World {
             x_build: &self.x_build,
             x_tool_build: &self.x_tool_build,
             tools_move: plan.is_some_and(|p| p.tools_move),
+            n_move,
         };
         let drift_one = |c: usize| {
             let base = c * BALL_CHUNK;
@@ -920,7 +993,7 @@ impl World {
         };
         let pair_block = |blk: usize| {
             let b0 = blk * block;
-            let b1 = (b0 + block).min(nb);
+            let b1 = (b0 + block).min(nf);
             let out = pass.run::<E>(b0, b1, simd);
             // SAFETY: block blk's slot is written by its task only.
             unsafe { *broken_at.at(blk) = out };
@@ -1009,6 +1082,8 @@ impl World {
                 *to = t;
                 // Work on registers and store once (no reload of a value just stored).
                 let (mut v, mut w) = (*vel, *om);
+                // A held ball stays at rest (and in its place).
+                let kick = kick && i < n_move;
                 if kick {
                     v += f * (h * iv.inv_mass);
                     w += t * (h * iv.inv_inertia);
@@ -1016,8 +1091,13 @@ impl World {
                     *om = w;
                 }
                 if E && alpha > 0.0 {
+                    let work = if kick {
+                        -(fd.dot(v) + td.dot(w)) * dt
+                    } else {
+                        0.0
+                    };
                     // SAFETY: ball i is this task's.
-                    unsafe { *damp.at(i) = -(fd.dot(v) + td.dot(w)) * dt };
+                    unsafe { *damp.at(i) = work };
                 }
                 let v2 = v.length_squared();
                 vmax2 = vmax2.max(v2);
@@ -1172,7 +1252,9 @@ impl World {
             }
         }
         if E && kick {
-            for (k, d) in self.diss.iter().enumerate() {
+            // The pairs of balls `nf..` were not evaluated.
+            let np_live = self.pairs.start.get(nf).map_or(np, |&p| p as usize);
+            for (k, d) in self.diss.iter().enumerate().take(np_live) {
                 slip += d.slip;
                 if d.fd != DVec3::ZERO {
                     let (i, j) = (self.pairs.i[k] as usize, self.pairs.j[k] as usize);

@@ -168,6 +168,7 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
         vtk_every,
         bed,
         track_balls,
+        active_zone_ahead_m,
     } = built;
     let mut track = BallTrack::new(track_balls);
     let mut start_overlap: Option<f64> = None;
@@ -257,6 +258,12 @@ pub fn run(built: BuiltScenario, obs: &mut dyn Observer) -> RunOutput {
     {
         install_bonds(&mut world, b);
         bonds_installed = world.bonds.len();
+    }
+    // The zone starts from the run's first positions (settling held the tools still).
+    if status == Status::Done
+        && let Err(e) = world.set_active_zone(active_zone_ahead_m)
+    {
+        status = Status::Unstable(format!("run.active_zone: {e}"));
     }
     let dt = world.dt_info.dt;
     // Run length: a step count, or simulated time (the automatic step may change on the way).

@@ -112,6 +112,10 @@ pub fn sanity(world: &World, moving_tool: bool) -> Value {
         "local_damping": world.params.local_damping,
         "neighbour_builds": world.rebuilds,
         "tool_candidate_builds": world.tool_rebuilds,
+        "active_zone": world.active_zone().map(|z| json!({
+            "ahead_m": z.ahead,
+            "balls_held_at_end": z.held(b.len()),
+        })),
         "warnings": warnings,
     })
 }

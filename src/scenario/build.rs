@@ -108,6 +108,8 @@ pub struct BuiltScenario {
     pub bed: Option<super::bed::BedReport>,
     /// Balls whose state is recorded (`run.track_balls`), checked against the ball count.
     pub track_balls: Vec<usize>,
+    /// The run's active zone: its distance ahead of the moving tools [m] (`run.active_zone`).
+    pub active_zone_ahead_m: Option<f64>,
 }
 
 fn v3(a: [f64; 3]) -> DVec3 {
@@ -534,6 +536,16 @@ pub fn build_world_on_bed(
     let world =
         World::new(params, &specs, tools, periodic).map_err(|e| field_err("scenario", e.0))?;
 
+    let mut world = world;
+    if let Some(z) = s.run.active_zone {
+        // Checked on the world as built (the skin, the sides); set again when the run starts.
+        world
+            .set_active_zone(Some(z.ahead_m))
+            .map_err(|e| field_err("run.active_zone.ahead_m", e.0))?;
+        world
+            .set_active_zone(None)
+            .map_err(|e| field_err("run.active_zone", e.0))?;
+    }
     check_bond_fields(s, &world)?;
     let bonds = s.bonds.as_ref().map(|b| match b {
         BondSpec::Parallel {
@@ -590,6 +602,7 @@ pub fn build_world_on_bed(
     }
     Ok(BuiltScenario {
         track_balls: s.run.track_balls.iter().map(|&b| b as usize).collect(),
+        active_zone_ahead_m: s.run.active_zone.map(|z| z.ahead_m),
         world,
         settle: s.settle,
         bonds,

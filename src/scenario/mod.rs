@@ -655,4 +655,21 @@ pub struct RunSpec {
     /// data files are stored slab by slab), at most 1000 of them, each once. Default: none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub track_balls: Vec<u64>,
+    /// Hold the balls far ahead of the moving tools still until the tools come near (default:
+    /// none, every ball moves). Saves the steps of the undisturbed bed on a long bin; it is an
+    /// approximation, to be checked against a run without it (README, "Active zone").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub active_zone: Option<ActiveZoneSpec>,
+}
+
+/// The active zone of a run: a ball whose centre lies more than `ahead_m` beyond the
+/// foremost point any moving tool can reach (along +x, the presets' travel direction) is
+/// not moved, and the pairs between two such balls are not evaluated, until the tools come
+/// within `ahead_m` of it; from then on it moves freely to the end of the run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ActiveZoneSpec {
+    /// Distance ahead of the tools' reach beyond which balls are held [m], at least two
+    /// Verlet skins and at most 100 m.
+    pub ahead_m: f64,
 }

@@ -616,6 +616,9 @@ fn validate_run(r: &RunSpec, s: &Scenario) -> Result<(), FieldError> {
     if let Some(v) = r.max_speed_m_s {
         in_range_open_low("run.max_speed_m_s", v, 0.0, 1e6, "m/s")?;
     }
+    if let Some(z) = r.active_zone {
+        in_range_open_low("run.active_zone.ahead_m", z.ahead_m, 0.0, 100.0, "m")?;
+    }
     if r.track_balls.len() > MAX_TRACKED_BALLS {
         return Err(field_err(
             "run.track_balls",

@@ -647,6 +647,10 @@ pub const EXAMPLES: &[(&str, &str)] = &[
     ),
     ("study-tine", include_str!("../../examples/study-tine.json")),
     (
+        "study-tine-fast",
+        include_str!("../../examples/study-tine-fast.json"),
+    ),
+    (
         "study-tine-depths",
         include_str!("../../examples/study-tine-depths.json"),
     ),

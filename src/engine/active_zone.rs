@@ -1,0 +1,100 @@
+//! The active zone: balls far ahead of every moving tool held still until the tools come
+//! near (the idea of EDEM's dynamic domain, kept deterministic and one-sided).
+//!
+//! A soil bin's tool works one end of a long bed at a time. Ahead of it the settled bed lies
+//! at rest, and stepping it changes little but the cost. With a zone of `ahead` metres, a
+//! ball whose centre lies more than `ahead` beyond the foremost point any moving tool can
+//! reach (the bounding spheres of its parts, along +x, the presets' travel direction) is
+//! held: set at rest, not moved, and the pairs between two held balls are not evaluated
+//! (their contact and bond state stays as it is, as two balls at rest would keep it). Once a
+//! ball is released it stays free to the end of the run, so the disturbed soil behind a tool
+//! always settles freely.
+//!
+//! Balls are stored in slabs along the bed's long axis ([`crate::engine::ordering`]), so the
+//! free balls are a prefix of the ball indices, `0..n_move`. A second, longer prefix
+//! `0..n_force` (at least two skins further ahead) has all its pairs evaluated, so that a ball
+//! is released with the whole force of its last step, as the leapfrog's first half-kick needs.
+//! Every ball's tool contacts are evaluated, held or not: a wall's load counts the held balls
+//! (constant while they are held). The zone is updated at every neighbour build, between
+//! which no tool moves more than one skin.
+
+use super::tool::{Pose, Tool};
+use glam::DVec3;
+
+/// The balls held still ahead of the moving tools.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActiveZone {
+    /// Distance ahead of the tools' foremost reach beyond which balls are held [m].
+    pub ahead: f64,
+    /// Balls `0..n_move` are moved.
+    pub n_move: usize,
+    /// Balls `0..n_force` have all their pairs evaluated (`n_move <= n_force`).
+    pub n_force: usize,
+}
+
+impl ActiveZone {
+    /// A zone of `ahead` metres that holds nothing yet (the first [`ActiveZone::update`]
+    /// sets it).
+    pub fn new(ahead: f64) -> Self {
+        Self {
+            ahead,
+            n_move: 0,
+            n_force: 0,
+        }
+    }
+
+    /// The foremost x any moving tool can reach at its current pose [m]: the largest x of
+    /// the bounding spheres of its parts, carried by the pose. `None` when no tool moves;
+    /// `f64::INFINITY` when a moving tool has an unbounded part (a plane), which frees every
+    /// ball.
+    pub fn tool_front(tools: &[Tool], poses: &[Pose]) -> Option<f64> {
+        let mut front: Option<f64> = None;
+        for (t, p) in tools.iter().zip(poses) {
+            if !t.moves() {
+                continue;
+            }
+            for q in &t.parts {
+                let x = match q.shape.bounding_sphere() {
+                    Some((c, r)) => p.to_world(c).x + r,
+                    None => f64::INFINITY,
+                };
+                front = Some(front.map_or(x, |f: f64| f.max(x)));
+            }
+        }
+        front
+    }
+
+    /// Widen the zone to the tools' current reach: every ball within `ahead` of it is
+    /// moved from now on, and every ball within `ahead + 2 skin` has its pairs evaluated. The
+    /// prefixes only grow. Without a moving tool every ball is moved.
+    pub fn update(&mut self, pos: &[DVec3], tools: &[Tool], poses: &[Pose], skin: f64) {
+        let n = pos.len();
+        let Some(front) = Self::tool_front(tools, poses) else {
+            self.n_move = n;
+            self.n_force = n;
+            return;
+        };
+        let x_move = front + self.ahead;
+        let x_force = x_move + 2.0 * skin;
+        // One past the last ball index at or behind each limit.
+        let mut m = 0;
+        let mut f = 0;
+        for (i, p) in pos.iter().enumerate() {
+            // A non-finite position is caught by the step's checks; it frees its ball here.
+            let x = if p.x.is_nan() { f64::NEG_INFINITY } else { p.x };
+            if x <= x_move {
+                m = i + 1;
+            }
+            if x <= x_force {
+                f = i + 1;
+            }
+        }
+        self.n_move = self.n_move.max(m);
+        self.n_force = self.n_force.max(f).max(self.n_move);
+    }
+
+    /// Balls held still now.
+    pub fn held(&self, n: usize) -> usize {
+        n - self.n_move.min(n)
+    }
+}
