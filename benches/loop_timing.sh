@@ -11,6 +11,8 @@
 #   RADIUS_FACTOR scales tine-small's radius range (1: as given, 5,032 balls; 1.5: the
 #   loop's `coarse` fidelity, 1,471 balls). THREADS: runs at once (2 on 2 cores).
 #   OUT is emptied first, its bed cache with it, so the time includes building the beds.
+#   ACTIVE_ZONE=METRES (environment) gives the base and the data rows `run.active_zone`
+#   with that `ahead_m` (README, "Active zone"); unset, none.
 set -euo pipefail
 POS=()
 while [ $# -gt 0 ] && [ "$1" != "--" ]; do POS+=("$1"); shift; done
@@ -26,14 +28,17 @@ fresh_out "$OUT" .loop-timing
 mkdir -p "$OUT/data"
 CACHE="$OUT/cache"
 
-python3 - "$OUT" "$FACTOR" <<'PY'
+python3 - "$OUT" "$FACTOR" "${ACTIVE_ZONE:-}" <<'PY'
 import json, sys
-out, f = sys.argv[1], float(sys.argv[2])
+out, f, zone = sys.argv[1], float(sys.argv[2]), sys.argv[3]
 s = json.load(open("examples/tine-small.json"))
 r = s["soil"]["packing"]["radius_m"]
 r["min"] *= f
 r["max"] *= f
 s["name"] = f"tine-small, radius x{f}"
+if zone:
+    s.setdefault("run", {})["active_zone"] = {"ahead_m": float(zone)}
+    s["name"] += f", active zone {zone} m"
 json.dump(s, open(f"{out}/base.json", "w"), indent=1)
 k = 0
 for d in [0.05, 0.06, 0.07, 0.08, 0.09, 0.10]:
@@ -95,6 +100,8 @@ print(f"data set: 12 rows (6 depths x 2 speeds), made in {t1 - t0:.0f} s")
 print(f"fidelity: radius x{sys.argv[6]} of tine-small: radius {fid.get('radius_m')}, "
       f"bin {fid.get('bin_lo_m')} to {fid.get('bin_hi_m')} m, travel {fid.get('travel_m')} m")
 print(f"loop flags: --threads {sys.argv[7]} {sys.argv[8]}")
+base = json.load(open(f"{out}/base.json"))
+print(f"active zone: {json.dumps(base.get('run', {}).get('active_zone'))}")
 print(f"verdict: {rep['verdict']}; effect: {json.dumps(rep.get('effect'))[:200]}")
 print(f"runs: {rep['runs']} (by stage {json.dumps(rep.get('runs_by_stage'))}); "
       f"DEM scenarios executed {fid.get('dem_runs_executed')}")

@@ -167,17 +167,20 @@ fn holding_balls_that_feel_nothing_changes_no_bit_of_the_rest() {
     assert_eq!(h_free, h_zone, "holding idle balls changed the state");
 }
 
-/// Bad settings are refused with the reason: less than two skins ahead, not finite, and
-/// periodic x sides.
+/// Bad settings are refused with the reason: less than the largest radius plus two skins
+/// ahead (a tool moving a skin between the zone's updates could then reach a held ball), not
+/// finite, a tool travelling along -x, and periodic x sides.
 #[test]
-fn an_active_zone_under_two_skins_or_on_periodic_x_is_refused() {
+fn an_active_zone_too_short_against_travel_or_on_periodic_x_is_refused() {
     let balls = [pressed_ball(0.0, 0.0)];
     let mut w = World::new(params(), &balls, vec![floor(), roller()], None).unwrap();
-    for bad in [0.0, 1.5 * SKIN, f64::NAN, f64::INFINITY] {
+    let min = R + 2.0 * SKIN;
+    assert_eq!(ActiveZone::min_ahead(R, SKIN), min);
+    for bad in [0.0, 2.0 * SKIN, 0.999 * min, f64::NAN, f64::INFINITY] {
         let e = w.set_active_zone(Some(bad)).unwrap_err();
-        assert!(e.0.contains("two skins"), "{}", e.0);
+        assert!(e.0.contains("plus two skins"), "{}", e.0);
     }
-    assert!(w.set_active_zone(Some(2.0 * SKIN)).is_ok());
+    assert!(w.set_active_zone(Some(min)).is_ok());
     assert!(w.set_active_zone(None).is_ok());
     assert!(w.active_zone().is_none());
     let pbc = PeriodicBox {
@@ -189,4 +192,65 @@ fn an_active_zone_under_two_skins_or_on_periodic_x_is_refused() {
     let mut p = World::new(params(), &balls, vec![floor(), roller()], Some(pbc)).unwrap();
     let e = p.set_active_zone(Some(0.1)).unwrap_err();
     assert!(e.0.contains("periodic"), "{}", e.0);
+    let mut back = roller();
+    back.motion.velocity = DVec3::new(-V, 0.0, 0.0);
+    let b = World::new(params(), &balls, vec![floor(), back], None).unwrap();
+    let e = b.check_active_zone(0.1).unwrap_err();
+    assert!(e.0.contains("-x") && e.0.contains("roller"), "{}", e.0);
+}
+
+/// A free ball meets a held one as a fixed neighbour: pressed `delta` into a held ball
+/// (gravity off, no dashpot), it feels K delta before the first step (K the series stiffness
+/// KN / 2, to 1e-9 relative) and leaves at the speed a ball pushed off a fixed spring gets,
+/// delta sqrt(K / m) (within 0.5%), while the held ball keeps its place bit for bit.
+#[test]
+fn a_free_ball_meets_a_held_one_as_a_fixed_neighbour() {
+    let delta = 1e-5;
+    let ahead = 0.1;
+    // The roller's reach plus the zone ends at x = 0.054 + 0.1; the free ball's centre lies
+    // behind that, its neighbour's beyond it.
+    let front = (0.05f64 * 0.05 + 0.02 * 0.02).sqrt() + ahead;
+    let xa = front - 0.5 * R;
+    let xb = xa + 2.0 * R - delta;
+    assert!(xb > front + 2.0 * SKIN);
+    let up = DVec3::new(0.0, 0.0, 0.1);
+    let balls = [
+        BallSpec::new(DVec3::new(xa, 0.0, 0.0) + up, R, RHO, KN, KN, 0.5),
+        BallSpec::new(DVec3::new(xb, 0.0, 0.0) + up, R, RHO, KN, KN, 0.5),
+    ];
+    let mut slow = roller();
+    slow.motion.velocity = DVec3::new(0.01, 0.0, 0.0);
+    let k = 0.5 * KN;
+    let m = RHO * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3);
+    // About 500 steps over the contact's half period pi sqrt(m / K).
+    let fine = SimParams {
+        time_step: TimeStep::Fixed(std::f64::consts::PI * (m / k).sqrt() / 500.0),
+        ..params()
+    };
+    let mut w = World::new(fine, &balls, vec![floor(), slow], None).unwrap();
+    w.set_active_zone(Some(ahead)).unwrap();
+    assert_eq!(w.active_zone().unwrap().n_move, 1);
+    // The forces of the state before the first step.
+    w.prime();
+    let f = w.balls.force[0];
+    assert!(
+        (f.x + k * delta).abs() < 1e-9 * k * delta,
+        "force {f} N, K delta {}",
+        k * delta
+    );
+    let xb0 = w.balls.pos[1];
+    // A quarter period of sqrt(K / m) closes the contact; run well past it.
+    let quarter = 0.5 * std::f64::consts::PI * (m / k).sqrt();
+    while w.time < 4.0 * quarter {
+        w.step().unwrap();
+        assert_eq!(w.balls.pos[1], xb0, "the held ball moved");
+        assert_eq!(w.active_zone().unwrap().n_move, 1, "released too early");
+    }
+    let v = w.balls.vel[0];
+    let want = delta * (k / m).sqrt();
+    assert!(
+        (v.x + want).abs() < 5e-3 * want,
+        "left at {} m/s, closed form {want}",
+        v.x
+    );
 }

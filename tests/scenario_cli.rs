@@ -1354,7 +1354,8 @@ fn the_study_examples_hold_the_studys_table_1() {
 }
 
 /// `run.active_zone`: its distance is range-checked with the field named (at most 100 m, and
-/// at least two Verlet skins of the world as built), and a run with it reports the zone and
+/// at least the largest radius plus two Verlet skins of the world as built), a tool
+/// travelling along -x and periodic x sides are refused, and a run with it reports the zone and
 /// the balls it still held at the end in the sanity report: the blade travels 60 mm of the
 /// 150 mm box, so the far end is never reached.
 #[test]
@@ -1362,7 +1363,7 @@ fn an_active_zone_is_range_checked_and_reported() {
     for (ahead, want) in [
         (json!(0.0), "must be in (0, 100] m"),
         (json!(1000.0), "must be in (0, 100] m"),
-        (json!(1e-4), "at least two skins"),
+        (json!(1e-4), "plus two skins"),
     ] {
         let mut v = small_blade();
         v["run"]["active_zone"] = json!({ "ahead_m": ahead });
@@ -1370,6 +1371,19 @@ fn an_active_zone_is_range_checked_and_reported() {
         assert!(e.contains("run.active_zone.ahead_m"), "{e}");
         assert!(e.contains(want), "wanted {want} in: {e}");
     }
+    let mut v = small_blade();
+    v["run"]["active_zone"] = json!({"ahead_m": 0.02});
+    v["tools"][0]["motion"]["velocity_m_s"] = json!([-0.5, 0.0, 0.0]);
+    let e = build_err(v);
+    assert!(e.contains("run.active_zone") && e.contains("-x"), "{e}");
+    let mut v = small_blade();
+    v["run"]["active_zone"] = json!({"ahead_m": 0.02});
+    v["periodic"] = json!({"x": true, "lo_m": [0.0, 0.0, 0.0], "hi_m": [0.15, 0.06, 0.2]});
+    let e = build_err(v);
+    assert!(
+        e.contains("run.active_zone") && e.contains("periodic.x"),
+        "{e}"
+    );
     let mut v = small_blade();
     v["run"]["active_zone"] = json!({"ahead_m": 0.02, "behind_m": 0.1});
     assert!(parse(v).unwrap_err().contains("behind_m"));

@@ -6,17 +6,21 @@
 //! ball whose centre lies more than `ahead` beyond the foremost point any moving tool can
 //! reach (the bounding spheres of its parts, along +x, the presets' travel direction) is
 //! held: set at rest, not moved, and the pairs between two held balls are not evaluated
-//! (their contact and bond state stays as it is, as two balls at rest would keep it). Once a
-//! ball is released it stays free to the end of the run, so the disturbed soil behind a tool
-//! always settles freely.
+//! (their contact and bond state stays as it is, as two balls at rest would keep it). A pair
+//! of a held and a free ball is evaluated: the free ball meets the held one as a fixed
+//! neighbour. Once a ball is released it stays free to the end of the run, so the disturbed
+//! soil behind a tool always settles freely.
 //!
 //! Balls are stored in slabs along the bed's long axis ([`crate::engine::ordering`]), so the
-//! free balls are a prefix of the ball indices, `0..n_move`. A second, longer prefix
-//! `0..n_force` (at least two skins further ahead) has all its pairs evaluated, so that a ball
-//! is released with the whole force of its last step, as the leapfrog's first half-kick needs.
-//! Every ball's tool contacts are evaluated, held or not: a wall's load counts the held balls
-//! (constant while they are held). The zone is updated at every neighbour build, between
-//! which no tool moves more than one skin.
+//! free balls are a prefix of the ball indices, `0..n_move`, and the pairs to evaluate are
+//! those listed under them (a pair is listed under its lower index). The zone is updated at
+//! every neighbour build, which comes after a step's drift and before its forces: a ball
+//! released there has all its pairs evaluated in that step and gets that step's second
+//! half-kick, as a ball starting from rest at mid-step would. Between builds no tool moves
+//! more than one skin, so a tool never reaches a held ball while `ahead` is at least the
+//! largest radius plus two skins ([`ActiveZone::min_ahead`]). Every ball's tool contacts are
+//! evaluated, held or not: a wall's load counts the held balls (constant while they are
+//! held).
 
 use super::tool::{Pose, Tool};
 use glam::DVec3;
@@ -26,21 +30,22 @@ use glam::DVec3;
 pub struct ActiveZone {
     /// Distance ahead of the tools' foremost reach beyond which balls are held [m].
     pub ahead: f64,
-    /// Balls `0..n_move` are moved.
+    /// Balls `0..n_move` are moved, and the pairs listed under them evaluated.
     pub n_move: usize,
-    /// Balls `0..n_force` have all their pairs evaluated (`n_move <= n_force`).
-    pub n_force: usize,
 }
 
 impl ActiveZone {
     /// A zone of `ahead` metres that holds nothing yet (the first [`ActiveZone::update`]
     /// sets it).
     pub fn new(ahead: f64) -> Self {
-        Self {
-            ahead,
-            n_move: 0,
-            n_force: 0,
-        }
+        Self { ahead, n_move: 0 }
+    }
+
+    /// The least `ahead` [m] that keeps every tool off the held balls: the largest ball
+    /// radius `r_max` [m] plus two Verlet skins `skin` [m] (the tools move up to one skin
+    /// between the zone's updates).
+    pub fn min_ahead(r_max: f64, skin: f64) -> f64 {
+        r_max + 2.0 * skin
     }
 
     /// The foremost x any moving tool can reach at its current pose [m]: the largest x of
@@ -65,32 +70,23 @@ impl ActiveZone {
     }
 
     /// Widen the zone to the tools' current reach: every ball within `ahead` of it is
-    /// moved from now on, and every ball within `ahead + 2 skin` has its pairs evaluated. The
-    /// prefixes only grow. Without a moving tool every ball is moved.
-    pub fn update(&mut self, pos: &[DVec3], tools: &[Tool], poses: &[Pose], skin: f64) {
+    /// moved from now on. The prefix only grows. Without a moving tool every ball is moved.
+    pub fn update(&mut self, pos: &[DVec3], tools: &[Tool], poses: &[Pose]) {
         let n = pos.len();
         let Some(front) = Self::tool_front(tools, poses) else {
             self.n_move = n;
-            self.n_force = n;
             return;
         };
         let x_move = front + self.ahead;
-        let x_force = x_move + 2.0 * skin;
-        // One past the last ball index at or behind each limit.
+        // One past the last ball index at or behind the limit.
         let mut m = 0;
-        let mut f = 0;
         for (i, p) in pos.iter().enumerate() {
             // A non-finite position is caught by the step's checks; it frees its ball here.
-            let x = if p.x.is_nan() { f64::NEG_INFINITY } else { p.x };
-            if x <= x_move {
+            if p.x.is_nan() || p.x <= x_move {
                 m = i + 1;
-            }
-            if x <= x_force {
-                f = i + 1;
             }
         }
         self.n_move = self.n_move.max(m);
-        self.n_force = self.n_force.max(f).max(self.n_move);
     }
 
     /// Balls held still now.

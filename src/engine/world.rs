@@ -359,30 +359,18 @@ impl World {
     /// Hold the balls more than `ahead` [m] beyond the moving tools' foremost reach still
     /// until the tools come near ([`ActiveZone`]); `None` moves every ball (the default).
     /// The zone starts afresh from the balls' and tools' current positions; the balls it
-    /// holds are set at rest (a held ball's contacts see it still). Refused with
-    /// periodic x sides (ahead would wrap round to behind) and for an `ahead` under two
-    /// skins or not finite.
+    /// holds are set at rest (a held ball's contacts see it still). Refused as
+    /// [`World::check_active_zone`] says.
     pub fn set_active_zone(&mut self, ahead: Option<f64>) -> Result<(), ConfigError> {
         let Some(a) = ahead else {
             self.zone = None;
             return Ok(());
         };
-        if self.periodic.is_some_and(|p| p.x) {
-            return Err(ConfigError(
-                "an active zone needs walls, not periodic sides, along x".into(),
-            ));
-        }
-        let min = 2.0 * self.params.skin;
-        if !(a.is_finite() && a >= min) {
-            return Err(ConfigError(format!(
-                "the active zone's distance ahead must be finite and at least two skins, \
-                 {min} m, got {a}"
-            )));
-        }
+        self.check_active_zone(a)?;
         // A held ball's damping work is never evaluated: it must not keep an old one.
         self.damp_diss.iter_mut().for_each(|d| *d = 0.0);
         let mut z = ActiveZone::new(a);
-        z.update(&self.balls.pos, &self.tools, &self.poses, self.params.skin);
+        z.update(&self.balls.pos, &self.tools, &self.poses);
         // A held ball does not move, and its contacts must see it so: its velocity and spin
         // are zero until it is released (it starts again from rest).
         let n = self.balls.len();
@@ -394,23 +382,51 @@ impl World {
         Ok(())
     }
 
+    /// Whether an active zone of `ahead` [m] may be set: refused with periodic x sides
+    /// (ahead would wrap round to behind), with a moving tool whose velocity has a -x part
+    /// (the zone holds the soil ahead along +x, which would be behind it), and for an
+    /// `ahead` that is not finite or is under [`ActiveZone::min_ahead`] (a tool could reach
+    /// a held ball).
+    pub fn check_active_zone(&self, ahead: f64) -> Result<(), ConfigError> {
+        if self.periodic.is_some_and(|p| p.x) {
+            return Err(ConfigError(
+                "an active zone needs walls, not periodic sides, along x".into(),
+            ));
+        }
+        if let Some(t) = self
+            .tools
+            .iter()
+            .find(|t| t.moves() && t.motion.velocity.x < 0.0)
+        {
+            return Err(ConfigError(format!(
+                "an active zone holds the balls ahead along +x, but tool `{}` travels along -x",
+                t.name
+            )));
+        }
+        let min = ActiveZone::min_ahead(self.balls.max_radius(), self.params.skin);
+        if !(ahead.is_finite() && ahead >= min) {
+            return Err(ConfigError(format!(
+                "the active zone's distance ahead must be finite and at least the largest \
+                 ball radius plus two skins, {min} m, got {ahead}"
+            )));
+        }
+        Ok(())
+    }
+
     /// The active zone, if one is set.
     pub fn active_zone(&self) -> Option<&ActiveZone> {
         self.zone.as_ref()
     }
 
-    /// (balls moved, balls with their forces summed): all of them without a zone.
-    fn live_balls(&self) -> (usize, usize) {
+    /// Balls moved (and whose listed pairs are evaluated): all of them without a zone.
+    fn live_balls(&self) -> usize {
         let n = self.balls.len();
-        match &self.zone {
-            Some(z) => (z.n_move.min(n), z.n_force.min(n)),
-            None => (n, n),
-        }
+        self.zone.as_ref().map_or(n, |z| z.n_move.min(n))
     }
 
     fn update_zone(&mut self) {
         if let Some(z) = &mut self.zone {
-            z.update(&self.balls.pos, &self.tools, &self.poses, self.params.skin);
+            z.update(&self.balls.pos, &self.tools, &self.poses);
         }
     }
 
@@ -815,7 +831,7 @@ impl World {
     /// ball chunks, their reports folded in chunk order.
     fn drift<const E: bool>(&mut self, dt: f64, tools_move: bool) -> DriftChunk {
         // Balls `n_move..` are held still (an active zone): their sums are cleared alone.
-        let (n_move, _) = self.live_balls();
+        let n_move = self.live_balls();
         let b = &mut self.balls;
         let inp = DriftInputs {
             dt,
@@ -882,10 +898,11 @@ impl World {
         }
         let law = self.params.law;
         let np = self.pairs.len();
-        // Balls `n_move..` are held still (an active zone), and the pairs of two balls
-        // `nf..` are not evaluated. Every ball's tool contacts are, so that a wall's load
-        // counts the held balls (constant while they are held).
-        let (n_move, nf) = self.live_balls();
+        // Balls `n_move..` are held still (an active zone), and the pairs listed under them
+        // (pairs of two held balls) are not evaluated. Every ball's tool contacts are, so
+        // that a wall's load counts the held balls (constant while they are held).
+        let n_move = self.live_balls();
+        let nf = n_move;
         let nb = self.balls.len();
         let contact_bond = match self.bond_model {
             BondModel::Parallel => None,
@@ -943,8 +960,8 @@ impl World {
         };
         let simd = self.lanes && cpu_has_avx2();
         let block = self.block.max(1);
-        // The pairs of balls `nf..` join two held balls (listed under the first of their
-        // balls, so they come after every pair of a summed ball) and are skipped.
+        // The pairs listed under balls `nf..` join two held balls (a pair is listed under its
+        // lower index) and are skipped.
         let nblocks = nf.div_ceil(block);
         // Each block's broken bonds and each ball chunk's (largest v^2, non-finite) go to
         // their own slots, read afterwards in a fixed order.
@@ -1252,7 +1269,7 @@ impl World {
             }
         }
         if E && kick {
-            // The pairs of balls `nf..` were not evaluated.
+            // The pairs listed under balls `nf..` were not evaluated.
             let np_live = self.pairs.start.get(nf).map_or(np, |&p| p as usize);
             for (k, d) in self.diss.iter().enumerate().take(np_live) {
                 slip += d.slip;

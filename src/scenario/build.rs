@@ -536,15 +536,32 @@ pub fn build_world_on_bed(
     let world =
         World::new(params, &specs, tools, periodic).map_err(|e| field_err("scenario", e.0))?;
 
-    let mut world = world;
     if let Some(z) = s.run.active_zone {
-        // Checked on the world as built (the skin, the sides); set again when the run starts.
+        // Checked on the world as built (its radii, skin and tools); set when the run starts.
+        if s.periodic.as_ref().is_some_and(|p| p.x) {
+            return Err(field_err(
+                "run.active_zone",
+                "needs walls along x, but `periodic.x` is true (ahead would wrap round to \
+                 behind): drop one of the two",
+            ));
+        }
+        // The motions as given (a settling stage holds the world's tools still until the run).
+        for (t, m) in world.tools.iter().zip(&metas) {
+            let moves =
+                m.motion.velocity != DVec3::ZERO || m.motion.angular_velocity != DVec3::ZERO;
+            if moves && m.motion.velocity.x < 0.0 {
+                return Err(field_err(
+                    "run.active_zone",
+                    format!(
+                        "holds the balls ahead along +x, but tool `{}` travels along -x",
+                        t.name
+                    ),
+                ));
+            }
+        }
         world
-            .set_active_zone(Some(z.ahead_m))
+            .check_active_zone(z.ahead_m)
             .map_err(|e| field_err("run.active_zone.ahead_m", e.0))?;
-        world
-            .set_active_zone(None)
-            .map_err(|e| field_err("run.active_zone", e.0))?;
     }
     check_bond_fields(s, &world)?;
     let bonds = s.bonds.as_ref().map(|b| match b {

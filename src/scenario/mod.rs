@@ -664,12 +664,13 @@ pub struct RunSpec {
 
 /// The active zone of a run: a ball whose centre lies more than `ahead_m` beyond the
 /// foremost point any moving tool can reach (along +x, the presets' travel direction) is
-/// not moved, and the pairs between two such balls are not evaluated, until the tools come
-/// within `ahead_m` of it; from then on it moves freely to the end of the run.
+/// held at rest, and the pairs between two such balls are not evaluated, until the tools
+/// come within `ahead_m` of it; from then on it moves freely to the end of the run. Refused
+/// with periodic x sides and with a tool travelling along -x.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ActiveZoneSpec {
-    /// Distance ahead of the tools' reach beyond which balls are held [m], at least two
-    /// Verlet skins and at most 100 m.
+    /// Distance ahead of the tools' reach beyond which balls are held [m], at least the
+    /// largest ball radius plus two Verlet skins and at most 100 m.
     pub ahead_m: f64,
 }
