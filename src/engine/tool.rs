@@ -29,6 +29,11 @@ impl Default for Motion {
 }
 
 impl Motion {
+    /// Whether it moves at all: a velocity or a spin (start and stop times aside).
+    pub fn moves(&self) -> bool {
+        self.velocity != DVec3::ZERO || self.angular_velocity != DVec3::ZERO
+    }
+
     /// No motion.
     pub fn fixed() -> Self {
         Self {
@@ -265,7 +270,7 @@ impl Tool {
 
     /// Whether the tool moves at all.
     pub fn moves(&self) -> bool {
-        self.motion.velocity != DVec3::ZERO || self.motion.angular_velocity != DVec3::ZERO
+        self.motion.moves()
     }
 }
 

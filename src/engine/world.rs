@@ -367,8 +367,6 @@ impl World {
             return Ok(());
         };
         self.check_active_zone(a)?;
-        // A held ball's damping work is never evaluated: it must not keep an old one.
-        self.damp_diss.iter_mut().for_each(|d| *d = 0.0);
         let mut z = ActiveZone::new(a);
         z.update(&self.balls.pos, &self.tools, &self.poses);
         // A held ball does not move, and its contacts must see it so: its velocity and spin
@@ -902,7 +900,6 @@ impl World {
         // (pairs of two held balls) are not evaluated. Every ball's tool contacts are, so
         // that a wall's load counts the held balls (constant while they are held).
         let n_move = self.live_balls();
-        let nf = n_move;
         let nb = self.balls.len();
         let contact_bond = match self.bond_model {
             BondModel::Parallel => None,
@@ -960,9 +957,9 @@ impl World {
         };
         let simd = self.lanes && cpu_has_avx2();
         let block = self.block.max(1);
-        // The pairs listed under balls `nf..` join two held balls (a pair is listed under its
-        // lower index) and are skipped.
-        let nblocks = nf.div_ceil(block);
+        // The pairs listed under balls `n_move..` join two held balls (a pair is listed under
+        // its lower index) and are skipped.
+        let nblocks = n_move.div_ceil(block);
         // Each block's broken bonds and each ball chunk's (largest v^2, non-finite) go to
         // their own slots, read afterwards in a fixed order.
         let mut broken: Vec<Vec<(u32, BreakMode, u32)>> = vec![Vec::new(); nblocks];
@@ -1010,7 +1007,7 @@ impl World {
         };
         let pair_block = |blk: usize| {
             let b0 = blk * block;
-            let b1 = (b0 + block).min(nf);
+            let b1 = (b0 + block).min(n_move);
             let out = pass.run::<E>(b0, b1, simd);
             // SAFETY: block blk's slot is written by its task only.
             unsafe { *broken_at.at(blk) = out };
@@ -1269,8 +1266,8 @@ impl World {
             }
         }
         if E && kick {
-            // The pairs listed under balls `nf..` were not evaluated.
-            let np_live = self.pairs.start.get(nf).map_or(np, |&p| p as usize);
+            // The pairs listed under balls `n_move..` were not evaluated.
+            let np_live = self.pairs.start.get(n_move).map_or(np, |&p| p as usize);
             for (k, d) in self.diss.iter().enumerate().take(np_live) {
                 slip += d.slip;
                 if d.fd != DVec3::ZERO {

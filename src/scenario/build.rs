@@ -547,9 +547,7 @@ pub fn build_world_on_bed(
         }
         // The motions as given (a settling stage holds the world's tools still until the run).
         for (t, m) in world.tools.iter().zip(&metas) {
-            let moves =
-                m.motion.velocity != DVec3::ZERO || m.motion.angular_velocity != DVec3::ZERO;
-            if moves && m.motion.velocity.x < 0.0 {
+            if m.motion.moves() && m.motion.velocity.x < 0.0 {
                 return Err(field_err(
                     "run.active_zone",
                     format!(
