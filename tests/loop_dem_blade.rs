@@ -11,7 +11,7 @@
 
 mod loop_harness;
 
-use loop_harness::{Bin, REPLICATES, UNSEEN_SEED_BASE};
+use loop_harness::{Bin, replicates, unseen_seed};
 use serde_json::{Value, json};
 use soilbin::study::dem_simulator::DemSimulator;
 use soilbin::study::effects::EffectName;
@@ -164,7 +164,7 @@ fn blade_scatter_against_rolling_resistance() {
 }
 
 /// Per row, the mean draft and vertical force [N] over the loop's seeds 1-3 and over the
-/// [`REPLICATES`] unseen seeds `Bin::clean` makes that row's data on.
+/// [`replicates`] unseen seeds `Bin::clean` makes that row's data on.
 struct RowMeans {
     draft_loop: f64,
     draft_data: f64,
@@ -179,8 +179,7 @@ fn loop_and_data_means(sim: &mut DemSimulator, effect: Option<EffectSetting>) ->
         .into_iter()
         .enumerate()
         .flat_map(|(row, condition)| {
-            let unseen =
-                (0..REPLICATES).map(move |k| UNSEEN_SEED_BASE + REPLICATES * row as u64 + k);
+            let unseen = (0..replicates()).map(move |k| unseen_seed(row, k));
             [1u64, 2, 3]
                 .into_iter()
                 .chain(unseen)
@@ -195,7 +194,7 @@ fn loop_and_data_means(sim: &mut DemSimulator, effect: Option<EffectSetting>) ->
         })
         .collect();
     sim.simulate(&reqs)
-        .chunks(3 + REPLICATES as usize)
+        .chunks(3 + replicates() as usize)
         .map(|rs| {
             let get = |o: Observable| -> Vec<f64> {
                 rs.iter()

@@ -6,7 +6,11 @@
 //! test binary, so the base runs and the signatures are computed once.
 //!
 //! The magnitude draws: `SOILBIN_TEST_DRAW_SEED` fixes them (the seed in use is printed);
-//! without it they come from the clock.
+//! without it they come from the clock. For measurements beside the suite,
+//! `SOILBIN_TEST_REPLICATES` sets the beds a measured row averages (default [`REPLICATES`]),
+//! `SOILBIN_TEST_LOOP_SEEDS` the loop's packing seeds (1..=n, default 3) and
+//! `SOILBIN_TEST_UNSEEN_OFFSET` shifts the data's packing seeds (default 0: seeds 7000+), so
+//! that repeated cases can be made on independent packings.
 
 #![allow(dead_code)] // each test binary uses its own part of the harness
 
@@ -26,9 +30,42 @@ use std::sync::{Mutex, MutexGuard};
 pub const NOISE: f64 = 0.03;
 /// First packing seed of the synthetic measurements (the loop uses 1, 2, 3).
 pub const UNSEEN_SEED_BASE: u64 = 7000;
-/// Replicate beds per measured row: a soil bin's measured force is the mean of replicate
-/// runs, each on its own unseen packing seed.
+/// Replicate beds per measured row by default: a soil bin's measured force is the mean of
+/// replicate runs, each on its own unseen packing seed.
 pub const REPLICATES: u64 = 3;
+
+/// A positive integer from the environment variable `name`, or `default`.
+fn env_count(name: &str, default: u64) -> u64 {
+    match std::env::var(name) {
+        Ok(v) => match v.trim().parse::<u64>() {
+            Ok(n) if n >= 1 => n,
+            _ => panic!("{name} = {v:?}: expected a whole number >= 1"),
+        },
+        Err(_) => default,
+    }
+}
+
+/// Replicate beds per measured row: `SOILBIN_TEST_REPLICATES`, or [`REPLICATES`].
+pub fn replicates() -> u64 {
+    env_count("SOILBIN_TEST_REPLICATES", REPLICATES)
+}
+
+/// The loop's packing seeds: 1..=`SOILBIN_TEST_LOOP_SEEDS` (default 3).
+pub fn loop_seeds() -> Vec<u64> {
+    (1..=env_count("SOILBIN_TEST_LOOP_SEEDS", 3)).collect()
+}
+
+/// The data's packing seed of replicate `k` of row `row`: 7000 + `SOILBIN_TEST_UNSEEN_OFFSET`
+/// (default 0) + replicates x row + k.
+pub fn unseen_seed(row: usize, k: u64) -> u64 {
+    let offset = match std::env::var("SOILBIN_TEST_UNSEEN_OFFSET") {
+        Ok(v) => v.trim().parse::<u64>().unwrap_or_else(|_| {
+            panic!("SOILBIN_TEST_UNSEEN_OFFSET = {v:?}: expected a whole number")
+        }),
+        Err(_) => 0,
+    };
+    UNSEEN_SEED_BASE + offset + replicates() * row as u64 + k
+}
 
 /// A small soil bin the loop is tested on.
 pub struct Bin {
@@ -94,7 +131,7 @@ impl Bin {
             .collect()
     }
 
-    /// Clean synthetic forces per row, each the mean over [`REPLICATES`] unseen seeds: with
+    /// Clean synthetic forces per row, each the mean over [`replicates`] unseen seeds: with
     /// `effect`, or with the base's tool changed by `worn` (a path and value).
     pub fn clean(
         &self,
@@ -102,17 +139,18 @@ impl Bin {
         effect: Option<EffectSetting>,
         worn: Option<(&str, Value)>,
     ) -> Vec<Vec<f64>> {
+        let reps = replicates();
         let reqs: Vec<RunRequest> = self
             .conditions()
             .into_iter()
             .enumerate()
             .flat_map(|(row, condition)| {
-                (0..REPLICATES).map(move |k| RunRequest {
+                (0..reps).map(move |k| RunRequest {
                     row,
                     condition,
                     observables: self.observables.to_vec(),
                     effect,
-                    seed: UNSEEN_SEED_BASE + REPLICATES * row as u64 + k,
+                    seed: unseen_seed(row, k),
                     numerics: None,
                 })
             })
@@ -149,12 +187,12 @@ impl Bin {
                     .collect()
             }
         };
-        runs.chunks(REPLICATES as usize)
+        runs.chunks(reps as usize)
             .map(|rs| {
                 let mut m = vec![0.0; self.observables.len()];
                 for f in rs {
                     for (k, x) in f.iter().enumerate() {
-                        m[k] += x / REPLICATES as f64;
+                        m[k] += x / reps as f64;
                     }
                 }
                 m
@@ -199,20 +237,22 @@ impl Bin {
         }
         let sidecar = format!(
             r#"{{"tool": "{}", "soil": "DEM bin (test)", "units": {{{}}},
-            "source": "tests/loop_harness: means of 3 DEM runs per row on packing seeds 7000+, plus 3% noise",
+            "source": "tests/loop_harness: means of {} DEM runs per row on packing seeds 7000+, plus 3% noise",
             "sd": {{{}}}}}"#,
             self.tool,
             units.join(", "),
+            replicates(),
             sds.join(", ")
         );
         measured::parse("synthetic.csv", &csv, "synthetic.json", &sidecar)
             .unwrap_or_else(|e| panic!("synthetic data invalid: {e}"))
     }
 
-    /// The loop's options: seeds 1-3, a fit of at most 6 runs, this bin's effects.
+    /// The loop's options: [`loop_seeds`] (1-3 by default), a fit of at most 6 runs, this
+    /// bin's effects.
     pub fn options(&self) -> LoopOptions {
         LoopOptions {
-            seeds: vec![1, 2, 3],
+            seeds: loop_seeds(),
             trace_seeds: None,
             max_fit_evaluations: 6,
             effects: Some(self.tried.to_vec()),
@@ -347,6 +387,64 @@ impl Bin {
             let j = self.observables.iter().position(|x| *x == p.observable)?;
             Some(p.measured - c[p.row][j])
         });
+        // The floor the packings set: the model at the true magnitude, on the loop's own
+        // seeds, against the same held-out measurements (what a perfect fit would score).
+        let at_truth = {
+            let seeds = self.options().seeds;
+            let reqs: Vec<RunRequest> = held
+                .iter()
+                .flat_map(|&k| {
+                    let p = &o.points[k];
+                    seeds.iter().map(move |&seed| RunRequest {
+                        row: p.row,
+                        condition: p.condition,
+                        observables: self.observables.to_vec(),
+                        effect: Some(setting),
+                        seed,
+                        numerics: None,
+                    })
+                })
+                .collect();
+            let runs: Vec<Observed> = sim
+                .simulate(&reqs)
+                .into_iter()
+                .map(|r| r.expect("run at the true magnitude"))
+                .collect();
+            let n = seeds.len();
+            let sq: f64 = held
+                .iter()
+                .zip(runs.chunks(n))
+                .map(|(&k, rs)| {
+                    let p = &o.points[k];
+                    let m = rs.iter().map(|r| r.get(p.observable).unwrap()).sum::<f64>() / n as f64;
+                    let j = self.observables.iter().position(|x| *x == p.observable);
+                    eprintln!(
+                        "  held-out row {} {}: measured {:.3}, noise-free data {:.3}, before {:.3}, \
+                         after {:?}, model at the truth {m:.3} N",
+                        p.row,
+                        p.observable.column(),
+                        p.measured,
+                        j.map_or(f64::NAN, |j| c[p.row][j]),
+                        p.simulated_before,
+                        p.simulated_after.map(|a| (a * 1e3).round() / 1e3),
+                    );
+                    (p.measured - m).powi(2)
+                })
+                .sum();
+            (sq / held.len().max(1) as f64).sqrt()
+        };
+        eprintln!(
+            "{}: held-out RMSE of the model at the true magnitude on the loop's {} seeds: {at_truth:.4} N",
+            name.as_str(),
+            self.options().seeds.len()
+        );
+        // The noise's own RMS at those points: the sds it was drawn with (the draw above is
+        // one sample of six or so values, which scatters by about 30%).
+        let noise_sd = rms(&|k| o.points[k].sd_measured);
+        eprintln!(
+            "{}: noise at the held-out points: RMS of the draw {noise:.4?} N, of its sds {noise_sd:.4?} N",
+            name.as_str()
+        );
         let fit = o.fit.as_ref().map(|f| (f.effect.magnitude, f.effect.std));
         if let Some(f) = &o.fit {
             // In order of magnitude, as the fit reports them.
