@@ -628,7 +628,10 @@ fn the_bench_command_prints_the_law_the_contacts_the_energy_and_the_speed_last()
 /// The canonical bed's state after 300 steps, bit for bit, plain and with every contact
 /// bonded, as this physics version computes it. A speed-up must leave these unchanged; a
 /// deliberate change of the physics bumps `PHYSICS_VERSION` (which also keys the bed cache)
-/// and records the new hashes here.
+/// and records the new hashes here. (Recorded again when the hash came to take in the tool
+/// contacts' rolling moments and each break's time, mode, midpoint and stresses: the same
+/// states, checked under the earlier definition before the change, 0b14ba4bdf8d3917 and
+/// 8725f8b13fac77e8.)
 #[test]
 fn the_canonical_bed_state_is_pinned_bit_for_bit_for_this_physics_version() {
     assert_eq!(
@@ -637,8 +640,8 @@ fn the_canonical_bed_state_is_pinned_bit_for_bit_for_this_physics_version() {
         "the physics changed: record the new hashes below"
     );
     for (bonded, want) in [
-        (false, 0x0b14_ba4b_df8d_3917u64),
-        (true, 0x8725_f8b1_3fac_77e8),
+        (false, 0x33b5_67d5_7ff7_c957u64),
+        (true, 0xe10d_ed61_9fbb_7988),
     ] {
         let mut world = canonical_bed(300, bonded);
         world.prime();
@@ -666,7 +669,9 @@ fn fnv(words: impl IntoIterator<Item = u64>) -> u64 {
 /// The paths the canonical bed does not take, pinned bit for bit the same way: energy
 /// tracking, local damping, critical-ratio dashpots, rolling resistance, adhesive plane walls
 /// and a moving mesh blade (1500 steps). Besides the state hash, the energy ledger and every
-/// ball's moment sum, which the state hash leaves out.
+/// ball's moment sum, which the state hash leaves out. (The state hash recorded again with
+/// the tool contacts' rolling moments in it: under the earlier definition the same run gave
+/// 892f7c502977ccd1 before the change.)
 #[test]
 fn a_damped_adhesive_tool_run_is_pinned_bit_for_bit_for_this_physics_version() {
     assert_eq!(
@@ -752,7 +757,7 @@ fn a_damped_adhesive_tool_run_is_pinned_bit_for_bit_for_this_physics_version() {
     assert_eq!(
         got,
         (
-            0x892f_7c50_2977_ccd1,
+            0x6103_1a44_fd40_1590,
             0xcead_5975_3fbf_6d0e,
             0x0f4f_484b_28fd_08d1
         ),

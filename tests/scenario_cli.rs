@@ -1402,3 +1402,57 @@ fn an_active_zone_is_range_checked_and_reported() {
     assert_eq!(code, 0);
     assert_eq!(doc["sanity"]["active_zone"], Value::Null);
 }
+
+/// Bug: the broken-bond events (mode, step, position) were kept in the world but never
+/// written out, so a user saw only counts. `soilbin run` now writes `bond_breaks.csv`: one
+/// line per event, as many as `summary.bonds_broken`, split by mode as the summary splits
+/// them, in step order, each at a time within the run and a midpoint inside the container.
+#[test]
+fn broken_bond_events_are_written_with_mode_step_time_and_position() {
+    let mut v = small_blade();
+    v["bonds"] = json!({"kind": "parallel", "kn_pa_m": 1e7, "ks_pa_m": 1e7,
+                        "tensile_pa": 500, "shear_pa": 500, "radius_mult": 0.5,
+                        "gap_tol_m": 0.0005});
+    let dir = tmp("breaks");
+    let (code, doc, _) = run_cli(&v, &dir, 2);
+    assert_eq!(code, 0, "exit code: {doc}");
+    let s = &doc["summary"];
+    let broken = s["bonds_broken"].as_u64().unwrap() as usize;
+    assert!(broken > 10, "the blade should break bonds: {s}");
+    let csv = std::fs::read_to_string(dir.join("out/bond_breaks.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "step,t_s,mode,x_m,y_m,z_m,sigma_max_pa,tau_max_pa,bond"
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), broken, "one line per broken bond");
+    let count = |m: &str| rows.iter().filter(|r| r[2] == m).count() as u64;
+    assert_eq!(
+        count("tension"),
+        s["bonds_broken_tension"].as_u64().unwrap()
+    );
+    assert_eq!(count("shear"), s["bonds_broken_shear"].as_u64().unwrap());
+    // The run's clock starts at 0 after settling and ends at run.duration_s (0.12 s) or one
+    // step past it; the step count goes on from the settling's.
+    let t_end = 0.12 + 1e-3;
+    let mut last = 0u64;
+    for r in &rows {
+        assert_eq!(r.len(), 9, "{r:?}");
+        let step: u64 = r[0].parse().unwrap();
+        assert!(step >= last, "events in step order: {step} after {last}");
+        last = step;
+        let f = |k: usize| r[k].parse::<f64>().unwrap();
+        assert!(f(1) > 0.0 && f(1) <= t_end, "time {r:?}");
+        let (x, y, z) = (f(3), f(4), f(5));
+        assert!(
+            (0.0..=0.15).contains(&x) && (0.0..=0.06).contains(&y) && (0.0..=0.2).contains(&z),
+            "midpoint outside the container: {r:?}"
+        );
+        // A bond breaks when a stress reaches its strength (500 Pa either way).
+        assert!(
+            f(6) >= 500.0 * (1.0 - 1e-9) || f(7) >= 500.0 * (1.0 - 1e-9),
+            "{r:?}"
+        );
+    }
+}

@@ -62,6 +62,8 @@ pub struct BondBreak {
     pub mode: BreakMode,
     /// Step at which it broke.
     pub step: u64,
+    /// Time of that step (the time the step's forces are evaluated at) [s].
+    pub time: f64,
     /// Midpoint of the two balls then [m].
     pub position: DVec3,
     /// Largest tensile stress in the bond when it broke [Pa].
@@ -1220,6 +1222,7 @@ impl World {
                 bond: bidx,
                 mode,
                 step: self.step,
+                time: self.time,
                 position: mid,
                 sigma_max: bd.sigma_max(),
                 tau_max: bd.tau_max(),
@@ -1359,7 +1362,8 @@ impl World {
 
     /// A hash (FNV-1a, 64 bits) of the state: time and step, positions, velocities, spins and
     /// force sums, the pairs with their contact history, the bonds with their loads and
-    /// breaks, the tool contacts' shear and normals, and the tool loads. The moment sums and
+    /// breaks (each event's bond, step, time, mode, position and stresses), the tool contacts' shear,
+    /// rolling moment and normals, and the tool loads. The moment sums and
     /// the energy ledger are not in it. Different hashes mean different states; equal hashes
     /// mean equal states but for a collision (about 2^-64).
     pub fn state_hash(&self) -> u64 {
@@ -1394,6 +1398,7 @@ impl World {
         for s in &self.tool_list.state {
             for q in 0..s.len as usize {
                 h.v(s.c[q].hist.fs);
+                h.v(s.c[q].hist.mr);
                 h.v(s.c[q].n_prev);
             }
         }
@@ -1406,6 +1411,14 @@ impl World {
         for e in &self.breaks {
             h.u(e.bond as u64);
             h.u(e.step);
+            h.f(e.time);
+            h.u(match e.mode {
+                BreakMode::Tension => 1,
+                BreakMode::Shear => 2,
+            });
+            h.v(e.position);
+            h.f(e.sigma_max);
+            h.f(e.tau_max);
         }
         h.0
     }

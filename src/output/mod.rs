@@ -413,17 +413,47 @@ pub fn write_result(dir: &Path, doc: &Value) -> std::io::Result<()> {
 /// The overlap over radius at the first step above which a run warns [-].
 const START_OVERLAP_WARN: f64 = 0.5;
 
-/// Write `result.json`, `timeseries.csv` (and `balls.csv` with tracked balls) into `dir`.
+/// Write `result.json`, `timeseries.csv`, `bond_breaks.csv` (when bonds were installed) and
+/// `balls.csv` (with tracked balls) into `dir`.
 pub fn write_outputs(dir: &Path, out: &RunOutput, prov: &Provenance) -> std::io::Result<Value> {
     std::fs::create_dir_all(dir)?;
     let doc = result_json(out, prov);
     write_result(dir, &doc)?;
     std::fs::write(dir.join("timeseries.csv"), out.series.to_csv())?;
+    if out.bonds_installed > 0 {
+        std::fs::write(dir.join("bond_breaks.csv"), bond_breaks_csv(&out.world))?;
+    }
     if !out.track.is_empty() {
         std::fs::write(dir.join("balls.csv"), out.track.to_csv())?;
     }
     write_plots(&dir.join("plots"), out)?;
     Ok(doc)
+}
+
+/// The broken-bond events, one line each in the order they broke: step (the world's count,
+/// settling included), time [s] (the run's clock, from 0 after settling), mode
+/// (`tension` or `shear`), the bond's midpoint then [m], its largest tensile and shear
+/// stresses then [Pa] and its index in the world's bond list. Only the header when none broke.
+pub fn bond_breaks_csv(w: &crate::engine::World) -> String {
+    let mut s = String::from("step,t_s,mode,x_m,y_m,z_m,sigma_max_pa,tau_max_pa,bond\n");
+    for e in &w.breaks {
+        let mode = match e.mode {
+            crate::engine::BreakMode::Tension => "tension",
+            crate::engine::BreakMode::Shear => "shear",
+        };
+        s += &format!(
+            "{},{:e},{mode},{:e},{:e},{:e},{:e},{:e},{}\n",
+            e.step,
+            e.time,
+            e.position.x,
+            e.position.y,
+            e.position.z,
+            e.sigma_max,
+            e.tau_max,
+            e.bond
+        );
+    }
+    s
 }
 
 /// SVG plots of the time series: the travelling tool's forces, and the kinetic energy.

@@ -104,8 +104,10 @@ pub fn reproduce(
         let dir = runs_dir.join(label.replace([' ', '/', '=', ','], "_"));
         eprintln!("reproduce: {label}");
         let ex = execute_scenario(&sc, &o.examples, &dir, pool, obs, &exec)?;
-        // The time series are large; rerun the scenario in result.json to get them back.
+        // The time series and break lists are large; rerun the scenario in result.json to get
+        // them back.
         let _ = std::fs::remove_file(dir.join("timeseries.csv"));
+        let _ = std::fs::remove_file(dir.join("bond_breaks.csv"));
         if let Status::Unstable(r) = &ex.status {
             eprintln!("reproduce: {label} went unstable: {r}");
         }
