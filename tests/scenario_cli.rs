@@ -1456,3 +1456,46 @@ fn broken_bond_events_are_written_with_mode_step_time_and_position() {
         );
     }
 }
+
+/// `soilbin run` without `--quiet` shows its progress on stderr: off a terminal a bar line
+/// about every 10% of the whole run (settling and run, one count; 12.5% at most between two
+/// lines), the percentage never
+/// going back, each line with its stage, time and forces, the last at 100% of the run.
+#[test]
+fn run_shows_its_progress_on_stderr_with_stage_time_and_forces() {
+    let dir = tmp("progress");
+    let sc = dir.join("scenario.json");
+    std::fs::write(&sc, serde_json::to_string_pretty(&small_blade()).unwrap()).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_soilbin"))
+        .args(["run", sc.to_str().unwrap(), "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    let err = String::from_utf8_lossy(&o.stderr);
+    let bars: Vec<&str> = err.lines().filter(|l| l.starts_with('[')).collect();
+    let pct = |l: &str| -> f64 {
+        l.split(']')
+            .nth(1)
+            .unwrap()
+            .trim()
+            .split('%')
+            .next()
+            .unwrap()
+            .trim()
+            .parse()
+            .unwrap()
+    };
+    let p: Vec<f64> = bars.iter().map(|l| pct(l)).collect();
+    assert!(p.len() >= 9 && p[0] <= 12.5, "{bars:?}");
+    assert!(
+        p.windows(2).all(|w| w[1] >= w[0] && w[1] - w[0] <= 12.5),
+        "{p:?}"
+    );
+    assert!(bars.iter().any(|l| l.contains("% settle ")), "{bars:?}");
+    let last = bars.last().expect("bar lines");
+    assert!(last.contains("100.0% run"), "{last}");
+    for key in ["t=", "draft=", "vertical=", "broken=", "eta="] {
+        assert!(last.contains(key), "{key} in {last}");
+    }
+}
