@@ -8,7 +8,8 @@
 //! The magnitude draws: `SOILBIN_TEST_DRAW_SEED` fixes them (the seed in use is printed);
 //! without it they come from the clock. For measurements beside the suite,
 //! `SOILBIN_TEST_REPLICATES` sets the beds a measured row averages (default [`REPLICATES`]),
-//! `SOILBIN_TEST_LOOP_SEEDS` the loop's packing seeds (1..=n, default 3) and
+//! `SOILBIN_TEST_LOOP_SEEDS` the loop's packing seeds (1..=n, default 3; shifted by
+//! `SOILBIN_TEST_LOOP_SEED_OFFSET`, default 0) and
 //! `SOILBIN_TEST_UNSEEN_OFFSET` shifts the data's packing seeds (default 0: seeds 7000+), so
 //! that repeated cases can be made on independent packings.
 
@@ -50,21 +51,30 @@ pub fn replicates() -> u64 {
     env_count("SOILBIN_TEST_REPLICATES", REPLICATES)
 }
 
-/// The loop's packing seeds: 1..=`SOILBIN_TEST_LOOP_SEEDS` (default 3).
+/// The loop's packing seeds: 1..=`SOILBIN_TEST_LOOP_SEEDS` (default 3), each shifted by
+/// `SOILBIN_TEST_LOOP_SEED_OFFSET` (default 0).
 pub fn loop_seeds() -> Vec<u64> {
-    (1..=env_count("SOILBIN_TEST_LOOP_SEEDS", 3)).collect()
+    let offset = env_offset("SOILBIN_TEST_LOOP_SEED_OFFSET");
+    (1..=env_count("SOILBIN_TEST_LOOP_SEEDS", 3))
+        .map(|s| s + offset)
+        .collect()
 }
 
 /// The data's packing seed of replicate `k` of row `row`: 7000 + `SOILBIN_TEST_UNSEEN_OFFSET`
 /// (default 0) + replicates x row + k.
 pub fn unseen_seed(row: usize, k: u64) -> u64 {
-    let offset = match std::env::var("SOILBIN_TEST_UNSEEN_OFFSET") {
-        Ok(v) => v.trim().parse::<u64>().unwrap_or_else(|_| {
-            panic!("SOILBIN_TEST_UNSEEN_OFFSET = {v:?}: expected a whole number")
-        }),
+    UNSEEN_SEED_BASE + env_offset("SOILBIN_TEST_UNSEEN_OFFSET") + replicates() * row as u64 + k
+}
+
+/// A whole number >= 0 from the environment variable `name`, or 0.
+fn env_offset(name: &str) -> u64 {
+    match std::env::var(name) {
+        Ok(v) => v
+            .trim()
+            .parse::<u64>()
+            .unwrap_or_else(|_| panic!("{name} = {v:?}: expected a whole number")),
         Err(_) => 0,
-    };
-    UNSEEN_SEED_BASE + offset + replicates() * row as u64 + k
+    }
 }
 
 /// A small soil bin the loop is tested on.
