@@ -1459,8 +1459,8 @@ fn broken_bond_events_are_written_with_mode_step_time_and_position() {
 
 /// `soilbin run` without `--quiet` shows its progress on stderr: off a terminal a bar line
 /// about every 10% of the whole run (settling and run, one count; 12.5% at most between two
-/// lines), the percentage never
-/// going back, each line with its stage, time and forces, the last at 100% of the run.
+/// lines), the percentage never going back, each line with its stage, time and forces, the
+/// last at 100% of the run.
 #[test]
 fn run_shows_its_progress_on_stderr_with_stage_time_and_forces() {
     let dir = tmp("progress");

@@ -22,8 +22,41 @@
 //! evaluated, held or not: a wall's load counts the held balls (constant while they are
 //! held).
 
-use super::tool::{Pose, Tool};
+use super::tool::{Motion, Pose, Tool};
 use glam::DVec3;
+
+/// Why an active zone is refused.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ZoneRefusal {
+    /// The x sides are periodic: ahead would wrap round to behind.
+    PeriodicX,
+    /// This moving tool's velocity has a -x part: the soil the zone holds would be behind it.
+    TravelsAlongMinusX(String),
+    /// `ahead` [m] is not finite or is under `min` [m] ([`ActiveZone::min_ahead`]).
+    TooClose { ahead: f64, min: f64 },
+}
+
+impl std::fmt::Display for ZoneRefusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ZoneRefusal::PeriodicX => write!(
+                f,
+                "an active zone needs walls along x, not periodic sides (ahead would wrap \
+                 round to behind)"
+            ),
+            ZoneRefusal::TravelsAlongMinusX(name) => write!(
+                f,
+                "an active zone holds the balls ahead along +x, but tool `{name}` travels \
+                 along -x"
+            ),
+            ZoneRefusal::TooClose { ahead, min } => write!(
+                f,
+                "the active zone's distance ahead must be finite and at least the largest \
+                 ball radius plus two skins, {min} m, got {ahead}"
+            ),
+        }
+    }
+}
 
 /// The balls held still ahead of the moving tools.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -46,6 +79,32 @@ impl ActiveZone {
     /// between the zone's updates).
     pub fn min_ahead(r_max: f64, skin: f64) -> f64 {
         r_max + 2.0 * skin
+    }
+
+    /// Whether a zone of `ahead` [m] may be set on a world with periodic x sides or not,
+    /// tools of these names and motions, balls of largest radius `r_max` [m] and a Verlet
+    /// skin `skin` [m].
+    pub fn check<'a>(
+        ahead: f64,
+        periodic_x: bool,
+        motions: impl IntoIterator<Item = (&'a str, &'a Motion)>,
+        r_max: f64,
+        skin: f64,
+    ) -> Result<(), ZoneRefusal> {
+        if periodic_x {
+            return Err(ZoneRefusal::PeriodicX);
+        }
+        if let Some((name, _)) = motions
+            .into_iter()
+            .find(|(_, m)| m.moves() && m.velocity.x < 0.0)
+        {
+            return Err(ZoneRefusal::TravelsAlongMinusX(name.to_string()));
+        }
+        let min = Self::min_ahead(r_max, skin);
+        if !(ahead.is_finite() && ahead >= min) {
+            return Err(ZoneRefusal::TooClose { ahead, min });
+        }
+        Ok(())
     }
 
     /// The foremost x any moving tool can reach at its current pose [m]: the largest x of

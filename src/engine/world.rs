@@ -382,35 +382,17 @@ impl World {
         Ok(())
     }
 
-    /// Whether an active zone of `ahead` [m] may be set: refused with periodic x sides
-    /// (ahead would wrap round to behind), with a moving tool whose velocity has a -x part
-    /// (the zone holds the soil ahead along +x, which would be behind it), and for an
-    /// `ahead` that is not finite or is under [`ActiveZone::min_ahead`] (a tool could reach
-    /// a held ball).
+    /// Whether an active zone of `ahead` [m] may be set on this world: [`ActiveZone::check`]
+    /// on its periodic sides, its tools' motions, its largest radius and its skin.
     pub fn check_active_zone(&self, ahead: f64) -> Result<(), ConfigError> {
-        if self.periodic.is_some_and(|p| p.x) {
-            return Err(ConfigError(
-                "an active zone needs walls, not periodic sides, along x".into(),
-            ));
-        }
-        if let Some(t) = self
-            .tools
-            .iter()
-            .find(|t| t.moves() && t.motion.velocity.x < 0.0)
-        {
-            return Err(ConfigError(format!(
-                "an active zone holds the balls ahead along +x, but tool `{}` travels along -x",
-                t.name
-            )));
-        }
-        let min = ActiveZone::min_ahead(self.balls.max_radius(), self.params.skin);
-        if !(ahead.is_finite() && ahead >= min) {
-            return Err(ConfigError(format!(
-                "the active zone's distance ahead must be finite and at least the largest \
-                 ball radius plus two skins, {min} m, got {ahead}"
-            )));
-        }
-        Ok(())
+        ActiveZone::check(
+            ahead,
+            self.periodic.is_some_and(|p| p.x),
+            self.tools.iter().map(|t| (t.name.as_str(), &t.motion)),
+            self.balls.max_radius(),
+            self.params.skin,
+        )
+        .map_err(|e| ConfigError(e.to_string()))
     }
 
     /// The active zone, if one is set.
@@ -1389,11 +1371,7 @@ impl World {
             h.v(b.fs);
             h.f(b.mn);
             h.v(b.ms);
-            h.u(match b.broken {
-                None => 0,
-                Some(BreakMode::Tension) => 1,
-                Some(BreakMode::Shear) => 2,
-            });
+            h.u(mode_code(b.broken));
         }
         for s in &self.tool_list.state {
             for q in 0..s.len as usize {
@@ -1412,15 +1390,21 @@ impl World {
             h.u(e.bond as u64);
             h.u(e.step);
             h.f(e.time);
-            h.u(match e.mode {
-                BreakMode::Tension => 1,
-                BreakMode::Shear => 2,
-            });
+            h.u(mode_code(Some(e.mode)));
             h.v(e.position);
             h.f(e.sigma_max);
             h.f(e.tau_max);
         }
         h.0
+    }
+}
+
+/// A bond's break mode as a number for the state hash: 0 unbroken, 1 tension, 2 shear.
+fn mode_code(m: Option<BreakMode>) -> u64 {
+    match m {
+        None => 0,
+        Some(BreakMode::Tension) => 1,
+        Some(BreakMode::Shear) => 2,
     }
 }
 

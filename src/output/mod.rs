@@ -437,14 +437,11 @@ pub fn write_outputs(dir: &Path, out: &RunOutput, prov: &Provenance) -> std::io:
 pub fn bond_breaks_csv(w: &crate::engine::World) -> String {
     let mut s = String::from("step,t_s,mode,x_m,y_m,z_m,sigma_max_pa,tau_max_pa,bond\n");
     for e in &w.breaks {
-        let mode = match e.mode {
-            crate::engine::BreakMode::Tension => "tension",
-            crate::engine::BreakMode::Shear => "shear",
-        };
         s += &format!(
-            "{},{:e},{mode},{:e},{:e},{:e},{:e},{:e},{}\n",
+            "{},{:e},{},{:e},{:e},{:e},{:e},{:e},{}\n",
             e.step,
             e.time,
+            e.mode.as_str(),
             e.position.x,
             e.position.y,
             e.position.z,

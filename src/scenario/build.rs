@@ -537,29 +537,27 @@ pub fn build_world_on_bed(
         World::new(params, &specs, tools, periodic).map_err(|e| field_err("scenario", e.0))?;
 
     if let Some(z) = s.run.active_zone {
-        // Checked on the world as built (its radii, skin and tools); set when the run starts.
-        if s.periodic.as_ref().is_some_and(|p| p.x) {
-            return Err(field_err(
-                "run.active_zone",
-                "needs walls along x, but `periodic.x` is true (ahead would wrap round to \
-                 behind): drop one of the two",
-            ));
-        }
-        // The motions as given (a settling stage holds the world's tools still until the run).
-        for (t, m) in world.tools.iter().zip(&metas) {
-            if m.motion.moves() && m.motion.velocity.x < 0.0 {
-                return Err(field_err(
-                    "run.active_zone",
-                    format!(
-                        "holds the balls ahead along +x, but tool `{}` travels along -x",
-                        t.name
-                    ),
-                ));
+        // Checked with the motions as given (a settling stage holds the world's tools still
+        // until the run, when the world checks the zone again as it sets it).
+        use crate::engine::active_zone::{ActiveZone, ZoneRefusal};
+        ActiveZone::check(
+            z.ahead_m,
+            s.periodic.as_ref().is_some_and(|p| p.x),
+            world
+                .tools
+                .iter()
+                .zip(&metas)
+                .map(|(t, m)| (t.name.as_str(), &m.motion)),
+            world.balls.max_radius(),
+            world.params.skin,
+        )
+        .map_err(|e| match e {
+            ZoneRefusal::PeriodicX => {
+                field_err("run.active_zone", format!("{e}: drop it or `periodic.x`"))
             }
-        }
-        world
-            .check_active_zone(z.ahead_m)
-            .map_err(|e| field_err("run.active_zone.ahead_m", e.0))?;
+            ZoneRefusal::TravelsAlongMinusX(_) => field_err("run.active_zone", e.to_string()),
+            ZoneRefusal::TooClose { .. } => field_err("run.active_zone.ahead_m", e.to_string()),
+        })?;
     }
     check_bond_fields(s, &world)?;
     let bonds = s.bonds.as_ref().map(|b| match b {
