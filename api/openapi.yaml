@@ -409,7 +409,7 @@ components:
           description: A cone_index_kpa row (a depth or a band); the sidecar is optional here (without it, no sd column)
         kn: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1, maxItems: 20, description: "Ball stiffnesses [N/m] (default 5 from 5e3 to 5e4)"}
         kn_bar: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1, maxItems: 20, description: "Bond stiffnesses [Pa/m] (default 8 from 1e2 to 1e9)"}
-        seeds: {type: integer, minimum: 1, maximum: 10, description: "Packing seeds per grid point (default 2); at most 1000 runs in all"}
+        seeds: {type: integer, minimum: 1, maximum: 16, description: "Packing seeds per grid point (default 2); at most 1000 runs in all"}
         fidelity: {$ref: "#/components/schemas/Fidelity"}
     LoopRequest:
       type: object
@@ -434,7 +434,7 @@ components:
           additionalProperties: false
           description: The loop's settings (a subset of its options; the rest as the command line)
           properties:
-            seeds: {type: integer, minimum: 2, maximum: 10, description: "Packing seeds (default 3)"}
+            seeds: {type: integer, minimum: 2, maximum: 16, description: "Packing seeds (default 3)"}
             trace_seeds: {type: integer, minimum: 1, description: "Seeds the signatures and the fit run on (at most `seeds`; default all)"}
             adequacy_seeds: {type: integer, minimum: 1, description: "Seeds the adequacy check's halved and doubled knobs run on (at most `seeds`; default all)"}
             split:

@@ -924,7 +924,7 @@ fn refused(args: &[&str]) -> String {
 
 #[test]
 fn command_line_values_out_of_range_are_refused_not_clamped() {
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 7] = [
         (&["serve", "--workers", "0"], "--workers"),
         (&["serve", "--retention-days=-1"], "--retention-days"),
         (
@@ -959,6 +959,20 @@ fn command_line_values_out_of_range_are_refused_not_clamped() {
                 "21",
             ],
             "--calibrated-parameters",
+        ),
+        (
+            &[
+                "loop",
+                "--measured",
+                "m.csv",
+                "--scenario",
+                "s.json",
+                "--out",
+                "o",
+                "--seeds",
+                "17",
+            ],
+            "--seeds: 17; must be in 2..=16",
         ),
     ];
     for (args, flag) in cases {

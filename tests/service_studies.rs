@@ -479,7 +479,13 @@ fn hostile_study_requests_are_refused_naming_the_field_and_nothing_is_stored() {
         &post(&opt(json!({"seeds": 1}))),
         422,
         "options.seeds",
-        "[2, 10]",
+        "[2, 16]",
+    );
+    err_of(
+        &post(&opt(json!({"seeds": 17}))),
+        422,
+        "options.seeds",
+        "[2, 16]",
     );
     err_of(
         &post(&opt(json!({"seeds": 3, "trace_seeds": 5}))),
@@ -544,7 +550,7 @@ fn hostile_study_requests_are_refused_naming_the_field_and_nothing_is_stored() {
         &post(&with(cal.clone(), "seeds", json!(0))),
         422,
         "seeds",
-        "[1, 10]",
+        "[1, 16]",
     );
     err_of(
         &post(&with(cal.clone(), "seeds", json!(2.5))),

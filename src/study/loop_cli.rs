@@ -329,6 +329,8 @@ fn cli_knobs(names: Option<&[String]>) -> Result<Option<Vec<NumericalKnob>>, Str
 
 /// `soilbin loop`: exit 0 for any verdict, an error only when the loop cannot run.
 pub fn loop_command(a: &LoopArgs) -> Result<ExitCode, String> {
+    // The flags first: a value out of range is refused before any file is read.
+    let options = cli_loop_options(a)?;
     let data = measured::load(&a.measured, a.sidecar.as_deref()).map_err(|e| e.to_string())?;
     let mut base = read_scenario(&a.scenario)?;
     apply_fidelity(&mut base, a.fidelity)?;
@@ -337,7 +339,7 @@ pub fn loop_command(a: &LoopArgs) -> Result<ExitCode, String> {
         base,
         base_dir: a.scenario.parent().unwrap_or(Path::new(".")).to_path_buf(),
         fidelity: a.fidelity,
-        options: cli_loop_options(a)?,
+        options,
     };
     let mut opts = DemOptions::new(&a.cache_dir);
     opts.knobs = cli_knobs(a.knobs.as_deref())?;

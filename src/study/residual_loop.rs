@@ -228,8 +228,10 @@ pub trait Simulator {
 }
 
 /// The most packing seeds a loop (or a calibration point) takes from the command line or the
-/// service.
-pub const MAX_SEEDS: usize = 10;
+/// service. A small bin's forces are one draw of the trajectory's chaos each, and its loop
+/// needs about 12 seeds a side before the held-out error reaches the noise (README, "Twelve
+/// beds a side").
+pub const MAX_SEEDS: usize = 16;
 
 /// The loop's settings. Every one is written into the report.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
