@@ -11,7 +11,7 @@
 
 mod loop_harness;
 
-use loop_harness::{Bin, replicates, unseen_seed};
+use loop_harness::{Bin, DataSeeds, replicates, unseen_seed};
 use serde_json::{Value, json};
 use soilbin::study::dem_simulator::DemSimulator;
 use soilbin::study::effects::EffectName;
@@ -294,5 +294,138 @@ fn blade_rolling_resistance_response_on_the_loops_seeds_against_unseen_seeds() {
     assert!(
         (mr - 1.0).abs() < 3.0 * se,
         "the loop's packings respond {mr} times the data's (standard error {se})"
+    );
+}
+
+/// Where the rolling-resistance fits' low side comes from, one part at a time (same draw,
+/// same loop): data made on the loop's own packings without noise (the fit's search and
+/// surrogate alone), the same with the noise (the noise's share), and on unseen packings
+/// without noise (the data's packings' share).
+fn decompose(seeds: DataSeeds, noise_scale: f64) {
+    let mut sim = sim();
+    BLADE.recover_from(
+        &mut sim,
+        EffectName::RollingResistance,
+        (0.1, 0.16),
+        37,
+        |s| 100 + 37 + 1000 * (s % 1000),
+        seeds,
+        noise_scale,
+    );
+}
+
+#[test]
+#[ignore = "a measurement: about 3 minutes"]
+fn blade_rolling_resistance_fit_on_the_loops_own_beds_without_noise() {
+    decompose(DataSeeds::Loop, 0.0);
+}
+
+#[test]
+#[ignore = "a measurement: about 3 minutes"]
+fn blade_rolling_resistance_fit_on_the_loops_own_beds_with_noise() {
+    decompose(DataSeeds::Loop, 1.0);
+}
+
+#[test]
+#[ignore = "a measurement: about 3 minutes"]
+fn blade_rolling_resistance_fit_on_unseen_beds_without_noise() {
+    decompose(DataSeeds::Unseen, 0.0);
+}
+
+/// What the scatter between runs is: per row, one run's sd over the packings (seeds 1-6) and
+/// the sd of the change a tool friction higher by 1e-7 (0.42 to 0.420000042) makes on each of
+/// those same packings, over sqrt(2); root mean square over the rows. A change that small
+/// moves nothing in the mechanics, so what it moves is the trajectory's chaos: a run's forces
+/// are one draw of it, whatever the bed. Measured with `soilbin run` on 16 packings at 36 mm
+/// and 0.3 m/s: draft 0.188 N from the nudge against 0.168 N between packings, vertical 0.191
+/// against 0.275 N; here (8 rows, 51 s) draft 0.208 against 0.251 N, vertical 0.236 against
+/// 0.336 N: at least two thirds of the draft's variance between runs and half the vertical
+/// force's is the chaos. A blade 1 nm thicker (its back face moves, the front face the soil
+/// rides up does not) moved the draft by 0.097 N only: a nudge that few contacts feel
+/// decorrelates less within a run. Asserts that the friction's nudge moves the draft by at
+/// least half the packings' scatter.
+#[test]
+#[ignore = "a measurement: about 2 minutes"]
+fn blade_scatter_between_runs_is_chaos_not_the_packing() {
+    let mut sim = sim();
+    let seeds: Vec<u64> = (1..=6).collect();
+    let reqs: Vec<RunRequest> = BLADE
+        .conditions()
+        .into_iter()
+        .enumerate()
+        .flat_map(|(row, condition)| {
+            seeds.iter().map(move |&seed| RunRequest {
+                row,
+                condition,
+                observables: BLADE.observables.to_vec(),
+                effect: None,
+                seed,
+                numerics: None,
+            })
+        })
+        .collect();
+    let forces = |o: &soilbin::study::residual_loop::Observed| {
+        [
+            o.get(Observable::Draft).expect("draft"),
+            o.get(Observable::Vertical).expect("vertical"),
+        ]
+    };
+    let base: Vec<[f64; 2]> = sim
+        .simulate(&reqs)
+        .into_iter()
+        .map(|r| forces(&r.expect("base run")))
+        .collect();
+    // The base's tool material (the preset's default) with its friction nudged.
+    let jobs: Vec<(Value, Value)> = reqs
+        .iter()
+        .map(|r| {
+            let (mut a, b) = sim.scenarios_for(r).expect("scenario");
+            soilbin::study::sweep::set_path(
+                &mut a,
+                "tools.0.preset.material",
+                json!({"kn_n_m": 1e9, "ks_n_m": 1e9, "mu": 0.420_000_042}),
+            )
+            .expect("tool material");
+            (a, b)
+        })
+        .collect();
+    let nudged: Vec<[f64; 2]> = sim
+        .run_scenarios(&jobs)
+        .into_iter()
+        .zip(&reqs)
+        .map(|(s, r)| {
+            forces(
+                &soilbin::study::dem_simulator::observed_from_summary(
+                    &s.expect("nudged run"),
+                    &r.condition,
+                    BLADE.observables,
+                )
+                .expect("forces"),
+            )
+        })
+        .collect();
+    let n = seeds.len();
+    let (mut packing2, mut chaos2) = ([0.0; 2], [0.0; 2]);
+    let rows = base.len() / n;
+    for (b, c) in base.chunks(n).zip(nudged.chunks(n)) {
+        for j in 0..2 {
+            let x: Vec<f64> = b.iter().map(|f| f[j]).collect();
+            let d: Vec<f64> = b.iter().zip(c).map(|(f, g)| g[j] - f[j]).collect();
+            packing2[j] += mean_sd(&x).1.powi(2) / rows as f64;
+            chaos2[j] += mean_sd(&d).1.powi(2) / (2.0 * rows as f64);
+        }
+    }
+    let (packing, chaos) = (packing2.map(f64::sqrt), chaos2.map(f64::sqrt));
+    eprintln!(
+        "one run's sd over {n} packings: draft {:.3} N, vertical {:.3} N; from the tool \
+         friction 1e-7 higher on the same packings: draft {:.3} N, vertical {:.3} N (rms over \
+         {rows} rows)",
+        packing[0], packing[1], chaos[0], chaos[1]
+    );
+    assert!(
+        chaos[0] >= 0.5 * packing[0],
+        "the nudge moved the draft by {} N against {} N between packings",
+        chaos[0],
+        packing[0]
     );
 }

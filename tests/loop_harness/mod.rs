@@ -77,6 +77,34 @@ fn env_offset(name: &str) -> u64 {
     }
 }
 
+/// The packings a synthetic data set is made on.
+#[derive(Clone, Copy, Debug)]
+pub enum DataSeeds {
+    /// [`replicates`] unseen packings a row ([`unseen_seed`]): the test's data.
+    Unseen,
+    /// The loop's own packings ([`loop_seeds`]), every row on all of them: a diagnosis of the
+    /// fit alone, with no packing of the data's own.
+    Loop,
+}
+
+impl DataSeeds {
+    /// Beds a row averages.
+    pub fn per_row(self) -> u64 {
+        match self {
+            DataSeeds::Unseen => replicates(),
+            DataSeeds::Loop => loop_seeds().len() as u64,
+        }
+    }
+
+    /// The packing seed of replicate `k` of row `row`.
+    pub fn seed(self, row: usize, k: u64) -> u64 {
+        match self {
+            DataSeeds::Unseen => unseen_seed(row, k),
+            DataSeeds::Loop => loop_seeds()[k as usize],
+        }
+    }
+}
+
 /// A small soil bin the loop is tested on.
 pub struct Bin {
     /// Short name (cache folder, messages).
@@ -149,7 +177,18 @@ impl Bin {
         effect: Option<EffectSetting>,
         worn: Option<(&str, Value)>,
     ) -> Vec<Vec<f64>> {
-        let reps = replicates();
+        self.clean_on(sim, effect, worn, DataSeeds::Unseen)
+    }
+
+    /// [`Bin::clean`] on the packings `seeds` names.
+    pub fn clean_on(
+        &self,
+        sim: &mut DemSimulator,
+        effect: Option<EffectSetting>,
+        worn: Option<(&str, Value)>,
+        seeds: DataSeeds,
+    ) -> Vec<Vec<f64>> {
+        let reps = seeds.per_row();
         let reqs: Vec<RunRequest> = self
             .conditions()
             .into_iter()
@@ -160,7 +199,7 @@ impl Bin {
                     condition,
                     observables: self.observables.to_vec(),
                     effect,
-                    seed: unseen_seed(row, k),
+                    seed: seeds.seed(row, k),
                     numerics: None,
                 })
             })
@@ -214,6 +253,11 @@ impl Bin {
     /// forces can be near zero, so every force of a row gets noise (and an sd column) of 3%
     /// of the row's largest force, rather than an sd of almost nothing.
     pub fn data(&self, clean: &[Vec<f64>], noise_seed: u64) -> MeasuredData {
+        self.data_scaled(clean, noise_seed, 1.0)
+    }
+
+    /// [`Bin::data`] with the noise added scaled by `scale` (0: none), its sds as stated.
+    pub fn data_scaled(&self, clean: &[Vec<f64>], noise_seed: u64, scale: f64) -> MeasuredData {
         let mut rng = Rng::new(noise_seed);
         let mut header = vec!["depth_m".to_string(), "speed_m_s".to_string()];
         let mut units = vec![
@@ -241,17 +285,16 @@ impl Bin {
                 c.speed_m_s.unwrap_or(0.0)
             );
             for x in f {
-                csv += &format!(",{},{sd}", x + sd * gaussian(&mut rng));
+                csv += &format!(",{},{sd}", x + scale * sd * gaussian(&mut rng));
             }
             csv += "\n";
         }
         let sidecar = format!(
             r#"{{"tool": "{}", "soil": "DEM bin (test)", "units": {{{}}},
-            "source": "tests/loop_harness: means of {} DEM runs per row on packing seeds 7000+, plus 3% noise",
+            "source": "tests/loop_harness: per row the mean of DEM runs on several packings, plus noise of {scale} times the stated sds",
             "sd": {{{}}}}}"#,
             self.tool,
             units.join(", "),
-            replicates(),
             sds.join(", ")
         );
         measured::parse("synthetic.csv", &csv, "synthetic.json", &sidecar)
@@ -340,6 +383,21 @@ impl Bin {
         salt: u64,
         noise_seed: impl Fn(u64) -> u64,
     ) -> Recovery {
+        self.recover_from(sim, name, range, salt, noise_seed, DataSeeds::Unseen, 1.0)
+    }
+
+    /// [`Bin::recover`] on data made on `seeds` with the noise scaled by `noise_scale`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn recover_from(
+        &self,
+        sim: &mut DemSimulator,
+        name: EffectName,
+        range: (f64, f64),
+        salt: u64,
+        noise_seed: impl Fn(u64) -> u64,
+        seeds: DataSeeds,
+        noise_scale: f64,
+    ) -> Recovery {
         let seed = draw_seed();
         let mut rng = Rng::new(seed ^ salt);
         let truth = range.0 + (range.1 - range.0) * rng.uniform();
@@ -351,8 +409,8 @@ impl Bin {
             name,
             magnitude: truth,
         };
-        let c = self.clean(sim, Some(setting), None);
-        let o = self.run(sim, &self.data(&c, noise_seed(seed)));
+        let c = self.clean_on(sim, Some(setting), None, seeds);
+        let o = self.run(sim, &self.data_scaled(&c, noise_seed(seed), noise_scale));
         let top = o.ranking.first().unwrap_or_else(|| {
             panic!(
                 "{}: nothing ranked: verdict {} ({})",
@@ -493,6 +551,20 @@ impl Bin {
                 o.verdict.as_str(),
                 o.reason
             ),
+        }
+        // The bars of closing-the-loop.md, as ratios: the magnitude within 2 stated sigmas
+        // with the sigma at most 30% of it, the held-out RMSE after within 1.3 times the
+        // noise RMS (against the draw, and against the sds it was drawn with).
+        if let (Some(f), Some(after)) = (&o.fit, after) {
+            let ratio = |n: Option<f64>| n.map(|n| after / n);
+            eprintln!(
+                "{}: bars: {:.2} stated sigmas off (2), sigma {:.0}% of the magnitude (30%),                  held-out RMSE after over the noise RMS {:.2?} as drawn, {:.2?} from its sds (1.3)",
+                name.as_str(),
+                (f.effect.magnitude - truth).abs() / f.effect.std,
+                100.0 * f.effect.std / f.effect.magnitude.abs(),
+                ratio(noise),
+                ratio(noise_sd)
+            );
         }
         Recovery {
             truth,
