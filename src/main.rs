@@ -54,8 +54,8 @@ enum Cmd {
         /// The examples folder with study-tine.json and study-cone.json.
         #[arg(long, default_value = "examples")]
         examples: PathBuf,
-        /// Packing seeds per point (1 to 10).
-        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=10))]
+        /// Packing seeds per point (1 to 16).
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=MAX_SEEDS_I64))]
         seeds: u32,
         /// `study` (the study's ball size) or `coarse` (1.5 times larger balls).
         #[arg(long, value_enum, default_value_t = soilbin::study::reproduction::Fidelity::Study)]
@@ -150,7 +150,7 @@ enum Cmd {
         /// `default` (the base as given), `coarse` (balls x1.5) or `test`.
         #[arg(long, value_enum, default_value_t = soilbin::study::loop_cli::LoopFidelity::Default)]
         fidelity: soilbin::study::loop_cli::LoopFidelity,
-        /// Packing seeds: seed, seed + 1, ... (2 to 10; 3 recommended).
+        /// Packing seeds: seed, seed + 1, ... (2 to 16; 3 recommended).
         #[arg(long, default_value_t = 3)]
         seeds: usize,
         /// How many of the seeds the signatures and the fit run on (default: all).
@@ -196,8 +196,8 @@ enum Cmd {
         /// `default` (the study's ball size), `coarse` (balls x1.5) or `test`.
         #[arg(long, value_enum, default_value_t = soilbin::study::loop_cli::LoopFidelity::Coarse)]
         fidelity: soilbin::study::loop_cli::LoopFidelity,
-        /// Packing seeds per point (1 to 10).
-        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=10))]
+        /// Packing seeds per point (1 to 16).
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=MAX_SEEDS_U64))]
         seeds: u64,
         /// Calibration grid: kn points, kn_bar points (at least 5 x 6).
         #[arg(long, value_delimiter = ',', value_parser = grid_points, default_values_t = vec![5usize, 6])]
@@ -229,8 +229,8 @@ enum Cmd {
         /// Bond stiffnesses kn_bar = ks_bar [Pa/m], comma separated (default 8 from 1e2 to 1e9).
         #[arg(long, value_delimiter = ',', value_parser = bond_stiffness_pa_m)]
         kn_bar: Vec<f64>,
-        /// Packing seeds per grid point (1 to 10).
-        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=10))]
+        /// Packing seeds per grid point (1 to 16).
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=MAX_SEEDS_U64))]
         seeds: u64,
         /// Runs at once, one thread each (default: all cores).
         #[arg(long, default_value_t = 0, value_parser = parse_threads)]
@@ -261,6 +261,12 @@ enum Cmd {
 
 /// The most worker threads a command may start.
 const MAX_THREADS: usize = 1024;
+
+/// The most packing seeds a command takes (the loop's, the calibration's and the service's
+/// bound, [`soilbin::study::residual_loop::MAX_SEEDS`]).
+const MAX_SEEDS_U64: u64 = soilbin::study::residual_loop::MAX_SEEDS as u64;
+/// The same bound for a parser that ranges over i64.
+const MAX_SEEDS_I64: i64 = soilbin::study::residual_loop::MAX_SEEDS as i64;
 
 /// `--threads N`: 0 (all cores) up to [`MAX_THREADS`].
 fn parse_threads(s: &str) -> Result<usize, String> {

@@ -5,7 +5,8 @@
 //! packings here, against about 70% on the small tine of `tests/loop_dem.rs`.
 //!
 //! Measurements, not part of the suite (about 9 minutes on 2 cores for the four loop cases,
-//! about 3 more for the scatter table, 90 s for the loop's beds against the data's):
+//! about 3 more for the scatter table, 90 s for the loop's beds against the data's, 381 s for
+//! the three cases that take the fit apart, 51 s for the chaos between runs):
 //! `cargo test --profile suite --test loop_dem_blade -- --ignored --nocapture --test-threads 1`.
 //! The README quotes what these cases printed. The data and the loop: see `tests/loop_harness`.
 
@@ -297,10 +298,11 @@ fn blade_rolling_resistance_response_on_the_loops_seeds_against_unseen_seeds() {
     );
 }
 
-/// Where the rolling-resistance fits' low side comes from, one part at a time (same draw,
-/// same loop): data made on the loop's own packings without noise (the fit's search and
-/// surrogate alone), the same with the noise (the noise's share), and on unseen packings
-/// without noise (the data's packings' share).
+/// Where the rolling-resistance fits' low side comes from, one part at a time (the same loop):
+/// data made on the loop's own packings without noise (the fit's search and surrogate alone),
+/// the same with the noise (the noise's share), and on unseen packings without noise (the
+/// data's own beds' share, their packings and their draws of the chaos together). Run them
+/// with `SOILBIN_TEST_DRAW_SEED` set, or each draws its own truth from the clock.
 fn decompose(seeds: DataSeeds, noise_scale: f64) {
     let mut sim = sim();
     BLADE.recover_from(
@@ -333,7 +335,7 @@ fn blade_rolling_resistance_fit_on_unseen_beds_without_noise() {
 }
 
 /// What the scatter between runs is: per row, one run's sd over the packings (seeds 1-6) and
-/// the sd of the change a tool friction higher by 1e-7 (0.42 to 0.420000042) makes on each of
+/// the sd of the change a tool friction higher by 1e-7 of itself (0.42 to 0.420000042) makes on each of
 /// those same packings, over sqrt(2); root mean square over the rows. A change that small
 /// moves nothing in the mechanics, so what it moves is the trajectory's chaos: a run's forces
 /// are one draw of it, whatever the bed. Measured with `soilbin run` on 16 packings at 36 mm
@@ -342,10 +344,11 @@ fn blade_rolling_resistance_fit_on_unseen_beds_without_noise() {
 /// 0.336 N: at least two thirds of the draft's variance between runs and half the vertical
 /// force's is the chaos. A blade 1 nm thicker (its back face moves, the front face the soil
 /// rides up does not) moved the draft by 0.097 N only: a nudge that few contacts feel
-/// decorrelates less within a run. Asserts that the friction's nudge moves the draft by at
-/// least half the packings' scatter.
+/// decorrelates less within a run. Asserts that the nudge's share of the draft's variance
+/// between runs is at least a half (measured 0.69), and that it moves the mean draft by no
+/// more than 3 standard errors of the changes (measured -0.85% +- 0.69%).
 #[test]
-#[ignore = "a measurement: about 2 minutes"]
+#[ignore = "a measurement: about 1 minute"]
 fn blade_scatter_between_runs_is_chaos_not_the_packing() {
     let mut sim = sim();
     let seeds: Vec<u64> = (1..=6).collect();
@@ -407,14 +410,22 @@ fn blade_scatter_between_runs_is_chaos_not_the_packing() {
     let n = seeds.len();
     let (mut packing2, mut chaos2) = ([0.0; 2], [0.0; 2]);
     let rows = base.len() / n;
+    // The draft's changes relative to each row's mean draft, for the mean's test.
+    let mut rel_change = Vec::new();
     for (b, c) in base.chunks(n).zip(nudged.chunks(n)) {
         for j in 0..2 {
             let x: Vec<f64> = b.iter().map(|f| f[j]).collect();
             let d: Vec<f64> = b.iter().zip(c).map(|(f, g)| g[j] - f[j]).collect();
             packing2[j] += mean_sd(&x).1.powi(2) / rows as f64;
             chaos2[j] += mean_sd(&d).1.powi(2) / (2.0 * rows as f64);
+            if j == 0 {
+                let m = mean_sd(&x).0;
+                rel_change.extend(d.iter().map(|v| v / m));
+            }
         }
     }
+    let (dm, dsd) = mean_sd(&rel_change);
+    let se = dsd / (rel_change.len() as f64).sqrt();
     let (packing, chaos) = (packing2.map(f64::sqrt), chaos2.map(f64::sqrt));
     eprintln!(
         "one run's sd over {n} packings: draft {:.3} N, vertical {:.3} N; from the tool \
@@ -422,10 +433,20 @@ fn blade_scatter_between_runs_is_chaos_not_the_packing() {
          {rows} rows)",
         packing[0], packing[1], chaos[0], chaos[1]
     );
+    eprintln!(
+        "the nudge's mean change of the draft: {:+.2}% +- {:.2}% (standard error over {} runs)",
+        100.0 * dm,
+        100.0 * se,
+        rel_change.len()
+    );
     assert!(
-        chaos[0] >= 0.5 * packing[0],
+        chaos[0].powi(2) >= 0.5 * packing[0].powi(2),
         "the nudge moved the draft by {} N against {} N between packings",
         chaos[0],
         packing[0]
+    );
+    assert!(
+        dm.abs() <= 3.0 * se,
+        "the nudge moved the mean draft by {dm} (standard error {se}): not a nudge"
     );
 }

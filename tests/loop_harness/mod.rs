@@ -11,7 +11,9 @@
 //! `SOILBIN_TEST_LOOP_SEEDS` the loop's packing seeds (1..=n, default 3; shifted by
 //! `SOILBIN_TEST_LOOP_SEED_OFFSET`, default 0) and
 //! `SOILBIN_TEST_UNSEEN_OFFSET` shifts the data's packing seeds (default 0: seeds 7000+), so
-//! that repeated cases can be made on independent packings.
+//! that repeated cases can be made on independent packings. [`DataSeeds::Loop`] makes the
+//! data on the loop's own packings instead, and [`Bin::data_scaled`] scales the noise (0:
+//! none): diagnoses of the fit, never the test's data.
 
 #![allow(dead_code)] // each test binary uses its own part of the harness
 
@@ -556,9 +558,11 @@ impl Bin {
         // with the sigma at most 30% of it, the held-out RMSE after within 1.3 times the
         // noise RMS (against the draw, and against the sds it was drawn with).
         if let (Some(f), Some(after)) = (&o.fit, after) {
-            let ratio = |n: Option<f64>| n.map(|n| after / n);
+            // No ratio to a noise of nothing (data made without noise).
+            let ratio = |n: Option<f64>| n.filter(|n| *n > 0.0).map(|n| after / n);
             eprintln!(
-                "{}: bars: {:.2} stated sigmas off (2), sigma {:.0}% of the magnitude (30%),                  held-out RMSE after over the noise RMS {:.2?} as drawn, {:.2?} from its sds (1.3)",
+                "{}: bars: {:.2} stated sigmas off (2), sigma {:.0}% of the magnitude (30%), \
+                 held-out RMSE after over the noise RMS {:.2?} as drawn, {:.2?} from its sds (1.3)",
                 name.as_str(),
                 (f.effect.magnitude - truth).abs() / f.effect.std,
                 100.0 * f.effect.std / f.effect.magnitude.abs(),
