@@ -229,8 +229,8 @@ pub trait Simulator {
 
 /// The most packing seeds a loop (or a calibration point) takes from the command line or the
 /// service. A small bin's forces are largely one draw of the trajectory's chaos each, and its
-/// loop needs 12-15 seeds a side before the held-out error comes within 1.3 times the noise's
-/// sds (README, "Twelve beds a side").
+/// loop needs 12 seeds a side or more before the held-out error comes within 1.3 times the
+/// noise's sds (README, "Twelve beds a side": met on some draws at 12, not on all).
 pub const MAX_SEEDS: usize = 16;
 
 /// The loop's settings. Every one is written into the report.
