@@ -55,7 +55,7 @@ enum Cmd {
         #[arg(long, default_value = "examples")]
         examples: PathBuf,
         /// Packing seeds per point (1 to 16).
-        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=MAX_SEEDS_I64))]
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=MAX_SEEDS as i64))]
         seeds: u32,
         /// `study` (the study's ball size) or `coarse` (1.5 times larger balls).
         #[arg(long, value_enum, default_value_t = soilbin::study::reproduction::Fidelity::Study)]
@@ -197,7 +197,7 @@ enum Cmd {
         #[arg(long, value_enum, default_value_t = soilbin::study::loop_cli::LoopFidelity::Coarse)]
         fidelity: soilbin::study::loop_cli::LoopFidelity,
         /// Packing seeds per point (1 to 16).
-        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=MAX_SEEDS_U64))]
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=MAX_SEEDS))]
         seeds: u64,
         /// Calibration grid: kn points, kn_bar points (at least 5 x 6).
         #[arg(long, value_delimiter = ',', value_parser = grid_points, default_values_t = vec![5usize, 6])]
@@ -230,7 +230,7 @@ enum Cmd {
         #[arg(long, value_delimiter = ',', value_parser = bond_stiffness_pa_m)]
         kn_bar: Vec<f64>,
         /// Packing seeds per grid point (1 to 16).
-        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=MAX_SEEDS_U64))]
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=MAX_SEEDS))]
         seeds: u64,
         /// Runs at once, one thread each (default: all cores).
         #[arg(long, default_value_t = 0, value_parser = parse_threads)]
@@ -264,9 +264,7 @@ const MAX_THREADS: usize = 1024;
 
 /// The most packing seeds a command takes (the loop's, the calibration's and the service's
 /// bound, [`soilbin::study::residual_loop::MAX_SEEDS`]).
-const MAX_SEEDS_U64: u64 = soilbin::study::residual_loop::MAX_SEEDS as u64;
-/// The same bound for a parser that ranges over i64.
-const MAX_SEEDS_I64: i64 = soilbin::study::residual_loop::MAX_SEEDS as i64;
+const MAX_SEEDS: u64 = soilbin::study::residual_loop::MAX_SEEDS as u64;
 
 /// `--threads N`: 0 (all cores) up to [`MAX_THREADS`].
 fn parse_threads(s: &str) -> Result<usize, String> {

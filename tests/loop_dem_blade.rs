@@ -75,12 +75,16 @@ fn blade_null_data_have_nothing_to_explain() {
     );
 }
 
+/// The data's noise seed of a case with `salt`: drawn afresh with the magnitude (from the
+/// draw seed `s`).
+fn noise_seed(salt: u64) -> impl Fn(u64) -> u64 {
+    move |s| 100 + salt + 1000 * (s % 1000)
+}
+
 /// One undeclared effect, its noise drawn afresh with the magnitude.
 fn recover(name: EffectName, range: (f64, f64), salt: u64) {
     let mut sim = sim();
-    BLADE.recover(&mut sim, name, range, salt, |s| {
-        100 + salt + 1000 * (s % 1000)
-    });
+    BLADE.recover(&mut sim, name, range, salt, noise_seed(salt));
 }
 
 #[test]
@@ -310,7 +314,7 @@ fn decompose(seeds: DataSeeds, noise_scale: f64) {
         EffectName::RollingResistance,
         (0.1, 0.16),
         37,
-        |s| 100 + 37 + 1000 * (s % 1000),
+        noise_seed(37),
         seeds,
         noise_scale,
     );
@@ -341,8 +345,8 @@ fn blade_rolling_resistance_fit_on_unseen_beds_without_noise() {
 /// are one draw of it, whatever the bed. Measured with `soilbin run` on 16 packings at 36 mm
 /// and 0.3 m/s: draft 0.188 N from the nudge against 0.168 N between packings, vertical 0.191
 /// against 0.275 N; here (8 rows, 51 s) draft 0.208 against 0.251 N, vertical 0.236 against
-/// 0.336 N: at least two thirds of the draft's variance between runs and half the vertical
-/// force's is the chaos. A blade 1 nm thicker (its back face moves, the front face the soil
+/// 0.336 N: about two thirds of the draft's variance between runs (0.69) and half the
+/// vertical force's (0.49) is the chaos. A blade 1 nm thicker (its back face moves, the front face the soil
 /// rides up does not) moved the draft by 0.097 N only: a nudge that few contacts feel
 /// decorrelates less within a run. Asserts that the nudge's share of the draft's variance
 /// between runs is at least a half (measured 0.69), and that it moves the mean draft by no

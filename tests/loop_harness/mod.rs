@@ -37,15 +37,25 @@ pub const UNSEEN_SEED_BASE: u64 = 7000;
 /// replicate runs, each on its own unseen packing seed.
 pub const REPLICATES: u64 = 3;
 
-/// A positive integer from the environment variable `name`, or `default`.
-fn env_count(name: &str, default: u64) -> u64 {
+/// A whole number of at least `min` from the environment variable `name`, or `default`.
+fn env_u64(name: &str, default: u64, min: u64) -> u64 {
     match std::env::var(name) {
         Ok(v) => match v.trim().parse::<u64>() {
-            Ok(n) if n >= 1 => n,
-            _ => panic!("{name} = {v:?}: expected a whole number >= 1"),
+            Ok(n) if n >= min => n,
+            _ => panic!("{name} = {v:?}: expected a whole number >= {min}"),
         },
         Err(_) => default,
     }
+}
+
+/// A count (>= 1) from the environment variable `name`, or `default`.
+fn env_count(name: &str, default: u64) -> u64 {
+    env_u64(name, default, 1)
+}
+
+/// An offset (>= 0) from the environment variable `name`, or 0.
+fn env_offset(name: &str) -> u64 {
+    env_u64(name, 0, 0)
 }
 
 /// Replicate beds per measured row: `SOILBIN_TEST_REPLICATES`, or [`REPLICATES`].
@@ -66,17 +76,6 @@ pub fn loop_seeds() -> Vec<u64> {
 /// (default 0) + replicates x row + k.
 pub fn unseen_seed(row: usize, k: u64) -> u64 {
     UNSEEN_SEED_BASE + env_offset("SOILBIN_TEST_UNSEEN_OFFSET") + replicates() * row as u64 + k
-}
-
-/// A whole number >= 0 from the environment variable `name`, or 0.
-fn env_offset(name: &str) -> u64 {
-    match std::env::var(name) {
-        Ok(v) => v
-            .trim()
-            .parse::<u64>()
-            .unwrap_or_else(|_| panic!("{name} = {v:?}: expected a whole number")),
-        Err(_) => 0,
-    }
 }
 
 /// The packings a synthetic data set is made on.
@@ -459,8 +458,9 @@ impl Bin {
         });
         // The floor the packings set: the model at the true magnitude, on the loop's own
         // seeds, against the same held-out measurements (what a perfect fit would score).
+        let truth_seeds = self.options().seeds;
         let at_truth = {
-            let seeds = self.options().seeds;
+            let seeds = &truth_seeds;
             let reqs: Vec<RunRequest> = held
                 .iter()
                 .flat_map(|&k| {
@@ -506,7 +506,7 @@ impl Bin {
         eprintln!(
             "{}: held-out RMSE of the model at the true magnitude on the loop's {} seeds: {at_truth:.4} N",
             name.as_str(),
-            self.options().seeds.len()
+            truth_seeds.len()
         );
         // The noise's own RMS at those points: the sds it was drawn with (the draw above is
         // one sample of six or so values, which scatters by about 30%).
