@@ -5,14 +5,14 @@
 //! packings here, against about 70% on the small tine of `tests/loop_dem.rs`.
 //!
 //! Measurements, not part of the suite (about 9 minutes on 2 cores for the four loop cases,
-//! about 3 more for the scatter table, 90 s for the loop's beds against the data's, 381 s for
+//! about 4 more for the scatter table, 90 s for the loop's beds against the data's, 381 s for
 //! the three cases that take the fit apart, 51 s for the chaos between runs):
 //! `cargo test --profile suite --test loop_dem_blade -- --ignored --nocapture --test-threads 1`.
 //! The README quotes what these cases printed. The data and the loop: see `tests/loop_harness`.
 
 mod loop_harness;
 
-use loop_harness::{Bin, DataSeeds, replicates, unseen_seed};
+use loop_harness::{Bin, DataSeeds, NOISE, replicates, unseen_seed};
 use serde_json::{Value, json};
 use soilbin::study::dem_simulator::DemSimulator;
 use soilbin::study::effects::EffectName;
@@ -110,8 +110,11 @@ fn blade_undeclared_tool_adhesion_is_named() {
 /// The scatter between packings against the magnitude of rolling resistance: per magnitude,
 /// one run's relative sd of the draft and the sd of the vertical force over 6 packings a row
 /// (the loop's seeds 1-3 and 3 unseen ones), root mean square over the rows, and the mean
-/// draft. Asserts what the README states: both sds grow with the magnitude, by at least 1.3
-/// times from mu_r 0 to 0.147 (measured: 4.0% to 6.7%, 0.34 to 0.83 N).
+/// draft; and from the same runs the beds a side the held-out bar needs even for a perfect
+/// fit ([`beds_for_the_held_out_bar`]). Asserts what the README states: both sds grow with
+/// the magnitude, by at least 1.3 times from mu_r 0 to 0.147 (measured: 4.0% to 6.7%, 0.34
+/// to 0.83 N), and at mu_r 0.147 the bar needs more than the suite's three beds a side
+/// (measured: 9.1, 13.2, 27.6 and 30.6 beds at mu_r 0, 0.07, 0.147 and 0.22).
 #[test]
 #[ignore = "a measurement: about 4 minutes"]
 fn blade_scatter_against_rolling_resistance() {
@@ -141,6 +144,9 @@ fn blade_scatter_against_rolling_resistance() {
             .collect();
         let runs = sim.simulate(&reqs);
         let (mut rel2, mut vert2, mut mean) = (0.0, 0.0, 0.0);
+        // Per point (a row's draft or vertical force): one run's variance between packings
+        // and the noise's variance, summed over the points [N^2].
+        let (mut scatter2, mut noise2) = (0.0, 0.0);
         for row in runs.chunks(6) {
             let d: Vec<f64> = row
                 .iter()
@@ -151,21 +157,41 @@ fn blade_scatter_against_rolling_resistance() {
                 .map(|r| r.as_ref().expect("run").get(Observable::Vertical).unwrap())
                 .collect();
             let (md, sd) = mean_sd(&d);
+            let (mv, sv) = mean_sd(&v);
             rel2 += (sd / md).powi(2);
-            vert2 += mean_sd(&v).1.powi(2);
+            vert2 += sv.powi(2);
             mean += md;
+            scatter2 += sd.powi(2) + sv.powi(2);
+            noise2 += 2.0 * (NOISE * md.abs().max(mv.abs())).powi(2);
         }
         let n = conds.len() as f64;
         let (rel, vert) = ((rel2 / n).sqrt(), (vert2 / n).sqrt());
+        let beds = beds_for_the_held_out_bar(scatter2, noise2);
         eprintln!(
-            "mu_r {m}: draft sd {:.1}% of the mean, vertical sd {vert:.2} N, mean draft {:.3} N",
+            "mu_r {m}: draft sd {:.1}% of the mean, vertical sd {vert:.2} N, mean draft {:.3} N; \
+             one run's scatter {:.3} N RMS against the noise's {:.3} N: the held-out bar needs \
+             at least {beds:.1} beds a side with a perfect fit",
             100.0 * rel,
-            mean / n
+            mean / n,
+            (scatter2 / (2.0 * n)).sqrt(),
+            (noise2 / (2.0 * n)).sqrt(),
         );
-        table.push((rel, vert));
+        table.push((rel, vert, beds));
     }
     assert!(table[2].0 >= 1.3 * table[0].0, "draft scatter {table:?}");
     assert!(table[2].1 >= 1.3 * table[0].1, "vertical scatter {table:?}");
+    // The suite's three beds a side cannot meet the bar at a magnitude the cases draw.
+    assert!(table[2].2 > 3.0, "beds needed at mu_r 0.147: {table:?}");
+}
+
+/// The beds a side (the data's replicates, and the loop's seeds, equal in number) at which
+/// the held-out RMSE of a perfect fit reaches the bar of 1.3 times the noise RMS, from the
+/// sums over the points of one run's variance between packings (`scatter2`) and of the
+/// noise's variance (`noise2`) [N^2]. Each side's mean of R runs adds scatter2 / R, and the
+/// noise adds its own: 2 scatter2 / R + noise2 <= 1.3^2 noise2. A real fit adds its error on
+/// top, so this is a floor.
+fn beds_for_the_held_out_bar(scatter2: f64, noise2: f64) -> f64 {
+    2.0 * scatter2 / ((1.3f64.powi(2) - 1.0) * noise2)
 }
 
 /// Per row, the mean draft and vertical force [N] over the loop's seeds 1-3 and over the
