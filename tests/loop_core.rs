@@ -130,6 +130,8 @@ struct AnalyticBin {
     incomparable: Option<NumericalKnob>,
     /// Relative sd of each packing's common factor on every force (0: none).
     bed_scatter: f64,
+    /// One run's relative sd between packings in place of [`run_sd`]'s (None: that).
+    seed_sd: Option<f64>,
     /// Relative sd of a factor drawn afresh for every magnitude of an effect (0: none): a
     /// DEM run that diverges from the base once the tool meets a changed soil.
     chaos: f64,
@@ -154,6 +156,7 @@ impl AnalyticBin {
             bursty: false,
             incomparable: None,
             bed_scatter: 0.0,
+            seed_sd: None,
             chaos: 0.0,
             curve: None,
             fails_above: None,
@@ -215,7 +218,9 @@ impl Simulator for AnalyticBin {
                     _ => 1.0,
                 };
                 let mut o = Observed::default();
-                let sd = run_sd(r.effect, self.bursty);
+                let sd = self
+                    .seed_sd
+                    .unwrap_or_else(|| run_sd(r.effect, self.bursty));
                 let k = k * bed_factor(r.seed, self.bed_scatter);
                 for obs in &r.observables {
                     let v = match obs {
@@ -483,6 +488,38 @@ fn null_data_have_nothing_to_explain() {
         );
         assert!(o.effect.is_none() && o.fit.is_none());
     }
+}
+
+/// The held-out error floor in `report.json` is what a model with nothing missing scores: on
+/// null data from a soil whose packings scatter by 6% a run, twice the noise (each measured
+/// row one more packing plus 3% noise; the loop's three seeds scatter alike), the mean
+/// square of the base model's held-out residuals over 40 noise draws, against the mean
+/// square of the floor's `rmse_expected`. Pooled over some 160 points the ratio's sd is about
+/// 0.11, so it must lie within 0.7-1.35; a floor of the data's sds alone would put it near
+/// 6, one that left out the seeds' mean near 1.2 (1 + 0.0036 / 0.0057).
+#[test]
+fn the_error_floor_is_what_a_model_with_nothing_missing_scores() {
+    const SCATTER: f64 = 0.06;
+    let (mut scored, mut expected) = (0.0, 0.0);
+    for noise_seed in 1000..1040u64 {
+        let s = synthetic_sd(None, false, &BOTH, &DEPTHS, noise_seed, SCATTER, 1.0);
+        let mut sim = AnalyticBin::new();
+        sim.seed_sd = Some(SCATTER);
+        let opts = LoopOptions {
+            seeds: (0..3).map(|k| 5000 + 3 * noise_seed + k).collect(),
+            ..LoopOptions::default()
+        };
+        let o = run_loop(&mut sim, &s.data, &opts).unwrap();
+        let held: Vec<_> = o.points.iter().filter(|p| p.held_out).collect();
+        let floor = report::error_floor(&held, false);
+        let n = held.len() as f64;
+        scored += n * o.error_before.held_out.rmse.unwrap().powi(2);
+        expected += n * floor.rmse_expected.unwrap().powi(2);
+        assert!(floor.rmse_expected.unwrap() > floor.rmse_measurement.unwrap());
+    }
+    let ratio = scored / expected;
+    println!("held-out mean square before / the floor's: {ratio:.3}");
+    assert!((0.7..=1.35).contains(&ratio), "ratio {ratio}");
 }
 
 /// (3) A change outside the catalogue (a worn, blunter tine): unexplained, or confidence
@@ -951,10 +988,30 @@ fn the_report_follows_the_contract() {
             .as_array()
             .is_some_and(|h| !h.is_empty())
     );
+    // The error floor: the RMS of the held-out points' sigmas (after: with the accepted
+    // effect) and of their stated sds, recomputed here from the points.
+    let held: Vec<_> = o.points.iter().filter(|p| p.held_out).collect();
+    let rms = |f: &dyn Fn(&soilbin::study::residual_loop::PointResult) -> f64| {
+        (held.iter().map(|p| f(p).powi(2)).sum::<f64>() / held.len() as f64).sqrt()
+    };
+    let floor = &doc["error_floor"]["after"]["held_out"];
+    let expected = rms(&|p| p.sigma_after.unwrap());
+    let measurement = rms(&|p| p.sd_measured.unwrap());
+    assert!((floor["rmse_expected"].as_f64().unwrap() - expected).abs() <= 1e-12 * expected);
+    assert!(
+        (floor["rmse_measurement"].as_f64().unwrap() - measurement).abs() <= 1e-12 * measurement
+    );
+    assert!(
+        expected > measurement,
+        "the model's scatter adds to the sds"
+    );
+    assert_eq!(floor["n"].as_u64(), Some(held.len() as u64));
+    assert_eq!(floor["unit"], "N");
     assert!(doc["split"]["rule"]["kind"].is_string());
     assert_eq!(doc["runs"].as_u64(), Some(o.runs as u64));
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(md.contains("contact_damping") && md.contains("plots/residual_vs_depth_m.svg"));
+    assert!(md.contains("A model with nothing missing would score a held-out RMSE"));
     for f in [
         "measured_vs_simulated_draft_n.svg",
         "measured_vs_simulated_vertical_n.svg",

@@ -55,6 +55,88 @@ fn metrics_json(e: &ErrorMetrics, pts: &[&PointResult], after: bool) -> Value {
     })
 }
 
+/// What a model with nothing missing would score on `pts`, in expectation, under the loop's
+/// noise model ([`NOISE_MODEL`]): the RMS of the points' total sigmas (the measurement's sd
+/// and the model's scatter between packings, counted once for the measured bed and once over
+/// the seeds' mean), and of the measurement's sds alone. `after`: the sigmas of the model with
+/// the accepted effect. Units as [`ErrorMetrics`] gives them: None where the points mix
+/// units; the measurement's RMS is None too where a point states no sd.
+pub fn error_floor(pts: &[&PointResult], after: bool) -> ErrorFloor {
+    let units: Vec<&str> = pts.iter().map(|p| p.observable.unit()).collect();
+    let one_unit = units.first().filter(|u| units.iter().all(|x| x == *u));
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    let sigmas: Vec<f64> = pts
+        .iter()
+        .map(|p| {
+            if after {
+                p.sigma_after.unwrap_or(p.sigma_before)
+            } else {
+                p.sigma_before
+            }
+        })
+        .collect();
+    let sds: Option<Vec<f64>> = pts.iter().map(|p| p.sd_measured).collect();
+    let usable = !pts.is_empty() && one_unit.is_some();
+    ErrorFloor {
+        n: pts.len(),
+        rmse_expected: usable.then(|| rms(&sigmas)),
+        rmse_measurement: sds.filter(|_| usable).map(|s| rms(&s)),
+        unit: one_unit.filter(|_| usable).map(|u| u.to_string()),
+    }
+}
+
+/// The RMSE a model with nothing missing would reach on a set of points (see
+/// [`error_floor`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ErrorFloor {
+    /// Number of points.
+    pub n: usize,
+    /// Expected RMSE of a model with nothing missing, in `unit`.
+    pub rmse_expected: Option<f64>,
+    /// RMS of the measurement's stated sds, in `unit`.
+    pub rmse_measurement: Option<f64>,
+    /// The unit.
+    pub unit: Option<String>,
+}
+
+fn floor_json(f: &ErrorFloor) -> Value {
+    json!({
+        "n": f.n,
+        "rmse_expected": f.rmse_expected,
+        "rmse_measurement": f.rmse_measurement,
+        "unit": f.unit,
+    })
+}
+
+/// The report's sentence on the RMSE a model with nothing missing would reach (held-out
+/// points, the model the verdict stands on).
+fn floor_text(o: &LoopOutcome) -> String {
+    let held: Vec<&PointResult> = o.points.iter().filter(|p| p.held_out).collect();
+    let f = error_floor(&held, o.effect.is_some());
+    let (Some(expected), Some(unit)) = (f.rmse_expected, f.unit.as_deref()) else {
+        return String::new();
+    };
+    let mut s = format!(
+        "\nA model with nothing missing would score a held-out RMSE of about {expected:.3} {unit} \
+         here (the noise model's sigmas; `error_floor` in report.json)"
+    );
+    match f.rmse_measurement {
+        Some(m) if m > 0.0 => {
+            let _ = write!(s, ", against {m:.3} {unit} from the data's sds alone.");
+            if expected * expected > 2.0 * m * m {
+                s.push_str(
+                    " Most of it is the model's scatter between packings: the measured bed's \
+                     share stays whatever the fit, and more seeds lower only the simulated \
+                     means' share.",
+                );
+            }
+        }
+        _ => s.push('.'),
+    }
+    s.push('\n');
+    s
+}
+
 fn simulated(p: &PointResult, after: bool) -> f64 {
     if after {
         p.simulated_after.unwrap_or(p.simulated_before)
@@ -179,6 +261,17 @@ pub fn report_json(o: &LoopOutcome, data: &MeasuredData) -> Value {
         },
         "error_before": pair(true),
         "error_after": pair(false),
+        "error_floor": {
+            "description": "the RMSE a model with nothing missing would reach, in expectation, under noise_model; rmse_measurement: the data's stated sds alone",
+            "before": {
+                "fitted": floor_json(&error_floor(&fit_pts, false)),
+                "held_out": floor_json(&error_floor(&held_pts, false)),
+            },
+            "after": {
+                "fitted": floor_json(&error_floor(&fit_pts, o.effect.is_some())),
+                "held_out": floor_json(&error_floor(&held_pts, o.effect.is_some())),
+            },
+        },
         "runs": o.runs,
         "wall_time_s": o.wall_time_s,
         "runs_by_stage": runs_by_stage,
@@ -476,6 +569,7 @@ pub fn report_markdown(o: &LoopOutcome, data: &MeasuredData, plot_names: &[Strin
         s.push_str(&metrics_row("fitted, rejected candidate", &c.fitted));
         s.push_str(&metrics_row("held-out, rejected candidate", &c.held_out));
     }
+    s.push_str(&floor_text(o));
     let _ = writeln!(
         s,
         "\n| line | condition | observable | held out | measured | sd | before | after |"
