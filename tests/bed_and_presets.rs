@@ -1202,3 +1202,53 @@ fn the_bed_cache_key_hashes_a_definition_that_carries_the_physics_version() {
     assert_eq!(bed_hash(&s).unwrap(), want);
     assert_ne!(bed_hash(&sc(&small_bed(4))), bed_hash(&s));
 }
+
+/// Bug: a cone data set with an `offset_deg` column was taken, and the angle silently
+/// ignored (a cone is pushed straight down); the loop now refuses it before any run, as it
+/// refuses a force column for a cone.
+#[test]
+fn an_offset_angle_for_a_cone_is_refused() {
+    use soilbin::study::dem_simulator::{DemOptions, DemSimulator};
+    use soilbin::study::measured;
+    use soilbin::study::residual_loop::Simulator;
+    let dir = tmp("cone-offset");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let base: Value = serde_json::from_str(
+        &std::fs::read_to_string(root.join("examples/study-cone.json")).unwrap(),
+    )
+    .unwrap();
+    let sim = DemSimulator::new(
+        base,
+        &root.join("examples"),
+        DemOptions::new(dir.join("cache")),
+    )
+    .expect("valid base");
+    let side = |offset: bool| {
+        format!(
+            r#"{{"tool": "cone", "soil": "clay", "source": "test",
+                "units": {{"depth_m": "m", "cone_index_kpa": "kPa"{}}}}}"#,
+            if offset {
+                r#", "offset_deg": "deg""#
+            } else {
+                ""
+            }
+        )
+    };
+    let with = measured::parse(
+        "c.csv",
+        "depth_m,offset_deg,cone_index_kpa\n0.05,5,500\n0.1,5,520\n",
+        "c.json",
+        &side(true),
+    )
+    .expect("loads");
+    let why = sim.check_data(&with).expect("refused");
+    assert!(why.contains("line 2: `offset_deg`"), "{why}");
+    let without = measured::parse(
+        "c.csv",
+        "depth_m,cone_index_kpa\n0.05,500\n0.1,520\n",
+        "c.json",
+        &side(false),
+    )
+    .expect("loads");
+    assert_eq!(sim.check_data(&without), None);
+}

@@ -263,6 +263,8 @@ impl Simulator for AnalyticBin {
 struct Synthetic {
     data: MeasuredData,
     truth: Vec<f64>,
+    /// The CSV text `data` was parsed from.
+    csv: String,
 }
 
 const SIDECAR_SYNTHETIC: &str = r#"{
@@ -368,7 +370,7 @@ fn synthetic_sd(
         &sidecar_for(observables),
     )
     .unwrap_or_else(|e| panic!("synthetic data invalid: {e}"));
-    Synthetic { data, truth }
+    Synthetic { data, truth, csv }
 }
 
 const BOTH: [Observable; 2] = [Observable::Draft, Observable::Vertical];
@@ -1694,6 +1696,147 @@ fn a_measured_csv_with_a_byte_order_mark_loads() {
     let side = format!("\u{feff}{GOOD_SIDECAR}");
     let d = measured::parse("d.csv", csv, "d.json", &side).expect("loads");
     assert_eq!(d.columns[0], "depth_m");
+}
+
+/// Bug: a sidecar whose field had the wrong type (`"sd": {"draft_n_sd": "3 passes"}`) or an
+/// unknown key inside an entry was refused with serde's bare message, naming no field.
+#[test]
+fn a_sidecar_type_error_names_its_field() {
+    let csv = "depth_m,draft_n,draft_n_sd\n0.1,200,5\n";
+    let e = parse_err(
+        csv,
+        &GOOD_SIDECAR.replace(
+            r#"{"method": "repeat_readings", "text": "sd of 3 passes"}"#,
+            r#""sd of 3 passes""#,
+        ),
+    );
+    assert_eq!(e.field.as_deref(), Some("sd.draft_n_sd"), "{e}");
+    assert!(e.line.is_some(), "{e}");
+    let e = parse_err(csv, &GOOD_SIDECAR.replace(r#""method""#, r#""methd""#));
+    assert_eq!(e.field.as_deref(), Some("sd.draft_n_sd.methd"), "{e}");
+    assert!(e.to_string().contains("expected `method` or `text`"), "{e}");
+    let e = parse_err(
+        csv,
+        &GOOD_SIDECAR.replace(r#""tool": "tine""#, r#""tool": {"kind": "tine"}"#),
+    );
+    assert_eq!(e.field.as_deref(), Some("tool"), "{e}");
+    let e = parse_err(csv, &format!("{GOOD_SIDECAR} {{}}"));
+    assert!(e.to_string().contains("after the sidecar's object"), "{e}");
+}
+
+/// Bug: a sidecar naming its JSON Schema for an editor (`"$schema"`) was refused as an
+/// unknown field.
+#[test]
+fn a_sidecar_naming_its_json_schema_loads() {
+    let side = GOOD_SIDECAR.replacen('{', r#"{"$schema": "../api/sidecar.schema.json","#, 1);
+    let d = measured::parse(
+        "d.csv",
+        "depth_m,draft_n,draft_n_sd\n0.1,200,5\n",
+        "d.json",
+        &side,
+    )
+    .expect("loads");
+    assert_eq!(
+        d.sidecar.json_schema.as_deref(),
+        Some("../api/sidecar.schema.json")
+    );
+}
+
+/// Bug: the rows of bare commas a spreadsheet writes below its data (`,,`) were refused as
+/// rows missing their depth; a quoted empty field still makes a row.
+#[test]
+fn a_row_of_bare_commas_is_blank() {
+    let csv = "depth_m,draft_n,draft_n_sd\n0.1,200,5\n,,\n  , ,\n0.2,300,5\n,,";
+    let d = measured::parse("d.csv", csv, "d.json", GOOD_SIDECAR).expect("loads");
+    assert_eq!(d.rows.len(), 2);
+    assert_eq!(d.rows[1].line, 5);
+    let e = parse_err(
+        "depth_m,draft_n,draft_n_sd\n0.1,200,5\n\"\",,\n",
+        GOOD_SIDECAR,
+    );
+    assert_eq!(
+        (e.line, e.field.as_deref()),
+        (Some(3), Some("depth_m")),
+        "{e}"
+    );
+}
+
+/// Bug: a quoted number with spaces (`" 0.1"`) was refused as not a number.
+#[test]
+fn a_quoted_number_with_spaces_is_a_number() {
+    let csv = "depth_m,draft_n,draft_n_sd\n\" 0.1\",\"200 \",5\n";
+    let d = measured::parse("d.csv", csv, "d.json", GOOD_SIDECAR).expect("loads");
+    assert_eq!(d.rows[0].values[0].value, 200.0);
+}
+
+/// Bug: without a sidecar (a service calibration may omit it) a byte-order mark stayed on the
+/// first column's name, which was then refused as unknown.
+#[test]
+fn a_csv_without_a_sidecar_loses_its_byte_order_mark() {
+    let d = measured::parse_without_sidecar("c.csv", "\u{feff}depth_m,cone_index_kpa\n0.05,500\n")
+        .expect("loads");
+    assert_eq!(d.columns[0], "depth_m");
+}
+
+/// Comment lines and semicolon- or tab-separated files are refused with what to do, not
+/// with an unknown column or a miscounted row alone.
+#[test]
+fn comment_lines_and_other_delimiters_are_refused_with_what_to_do() {
+    let e = parse_err(
+        "# field trial 2024\ndepth_m,draft_n,draft_n_sd\n0.1,200,5\n",
+        GOOD_SIDECAR,
+    );
+    assert!(
+        e.message
+            .contains("comment lines are not part of the format"),
+        "{e}"
+    );
+    let e = parse_err(
+        "depth_m,draft_n,draft_n_sd\n# repeat\n0.1,200,5\n",
+        GOOD_SIDECAR,
+    );
+    assert_eq!(e.line, Some(2), "{e}");
+    assert!(e.message.contains("a comment line"), "{e}");
+    for sep in [";", "\t"] {
+        let csv = format!("depth_m{sep}draft_n{sep}draft_n_sd\n0.1{sep}200{sep}5\n");
+        let e = parse_err(&csv, GOOD_SIDECAR);
+        assert!(e.message.contains("separated by commas"), "{sep:?}: {e}");
+    }
+}
+
+/// Points without a stated sd weigh by the model's scatter alone; the report says so.
+#[test]
+fn points_without_a_measured_sd_are_noted() {
+    let s = synthetic(None, false, &BOTH, &DEPTHS, 3);
+    let mut csv = String::new();
+    for line in s.csv.lines() {
+        // Drop the vertical force's sd column (the header's and every row's last field).
+        let mut f: Vec<&str> = line.split(',').collect();
+        f.pop();
+        csv += &f.join(",");
+        csv += "\n";
+    }
+    let side = sidecar_for(&BOTH)
+        .replace(r#", "vertical_n_sd": "N""#, "")
+        .replace(
+            r#", "vertical_n_sd": {"method": "synthetic", "text": "3% of the noise-free value: the generator's own noise sd"}"#,
+            "",
+        );
+    let data = measured::parse("d.csv", &csv, "d.json", &side).expect("loads");
+    let o = run(&data);
+    let n = data.rows.len();
+    let note = format!("no measured sd for vertical_n at {n} of {} points", 2 * n);
+    assert!(
+        o.notes.iter().any(|x| x.starts_with(&note)),
+        "{:?}",
+        o.notes
+    );
+    assert!(
+        !run(&s.data)
+            .notes
+            .iter()
+            .any(|x| x.starts_with("no measured sd"))
+    );
 }
 
 /// Bug: a column present but empty in every row counted as measured: an empty `lateral_n`

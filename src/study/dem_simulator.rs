@@ -1160,6 +1160,13 @@ impl Simulator for DemSimulator {
                 r.line
             ));
         }
+        if !travelling && let Some(r) = data.rows.iter().find(|r| r.condition.offset_deg.is_some())
+        {
+            return Some(format!(
+                "line {}: `offset_deg`: {tool} is pushed straight down and has no offset angle; drop the column",
+                r.line
+            ));
+        }
         None
     }
 

@@ -229,6 +229,10 @@ fn one() -> u32 {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Sidecar {
+    /// The JSON Schema the file names for its editor (`api/sidecar.schema.json`); kept, not
+    /// read.
+    #[serde(rename = "$schema", default, skip_serializing_if = "Option::is_none")]
+    pub json_schema: Option<String>,
     /// Format version (1).
     #[serde(default = "one")]
     pub schema_version: u32,
@@ -399,7 +403,8 @@ pub struct CsvRecord {
 }
 
 /// Split CSV text into records (RFC 4180: commas, double-quoted fields that may hold commas,
-/// quotes and line breaks; CRLF or LF). Blank lines are skipped.
+/// quotes and line breaks; CRLF or LF). Blank lines are skipped, and so are lines of nothing
+/// but commas and spaces.
 pub fn parse_csv(file: &str, text: &str) -> Result<Vec<CsvRecord>, MeasuredError> {
     let mut out = Vec::new();
     let mut fields: Vec<String> = Vec::new();
@@ -410,6 +415,9 @@ pub fn parse_csv(file: &str, text: &str) -> Result<Vec<CsvRecord>, MeasuredError
     let mut was_quoted = false;
     let mut chars = text.chars().peekable();
     let mut record_started = false;
+    // Whether the record has a quoted field: a row of empty unquoted fields (`,,,` as
+    // spreadsheets write after the data) is blank, one with `""` is not.
+    let mut any_quoted = false;
     while let Some(c) = chars.next() {
         if in_quotes {
             match c {
@@ -439,6 +447,7 @@ pub fn parse_csv(file: &str, text: &str) -> Result<Vec<CsvRecord>, MeasuredError
                 cur.clear();
                 in_quotes = true;
                 was_quoted = true;
+                any_quoted = true;
                 record_started = true;
             }
             ',' => {
@@ -450,13 +459,17 @@ pub fn parse_csv(file: &str, text: &str) -> Result<Vec<CsvRecord>, MeasuredError
             '\n' => {
                 if record_started || !cur.trim().is_empty() {
                     fields.push(finish_field(&mut cur, was_quoted));
-                    out.push(CsvRecord {
-                        line: start_line,
-                        fields: std::mem::take(&mut fields),
-                    });
+                    let fields = std::mem::take(&mut fields);
+                    if any_quoted || fields.iter().any(|f| !f.is_empty()) {
+                        out.push(CsvRecord {
+                            line: start_line,
+                            fields,
+                        });
+                    }
                 }
                 cur.clear();
                 was_quoted = false;
+                any_quoted = false;
                 record_started = false;
                 line += 1;
                 start_line = line;
@@ -488,10 +501,12 @@ pub fn parse_csv(file: &str, text: &str) -> Result<Vec<CsvRecord>, MeasuredError
     }
     if record_started || !cur.trim().is_empty() {
         fields.push(finish_field(&mut cur, was_quoted));
-        out.push(CsvRecord {
-            line: start_line,
-            fields,
-        });
+        if any_quoted || fields.iter().any(|f| !f.is_empty()) {
+            out.push(CsvRecord {
+                line: start_line,
+                fields,
+            });
+        }
     }
     Ok(out)
 }
@@ -564,6 +579,7 @@ pub fn parse_without_sidecar(
     csv_name: &str,
     csv_text: &str,
 ) -> Result<MeasuredData, MeasuredError> {
+    let csv_text = csv_text.strip_prefix('\u{feff}').unwrap_or(csv_text);
     let records = parse_csv(csv_name, csv_text)?;
     let (columns, rows) = parse_rows(csv_name, &records)?;
     if let Some(c) = columns
@@ -588,6 +604,7 @@ pub fn parse_without_sidecar(
         columns,
         rows,
         sidecar: Sidecar {
+            json_schema: None,
             schema_version: SIDECAR_SCHEMA_VERSION,
             tool: NOT_STATED.into(),
             soil: NOT_STATED.into(),
@@ -608,11 +625,18 @@ fn check_header(file: &str, header: &CsvRecord) -> Result<Vec<String>, MeasuredE
             return Err(err(file, Some(header.line), None, "an empty column name"));
         }
         if !allowed.contains(&name.as_str()) {
+            let hint = if name.starts_with('#') {
+                " (comment lines are not part of the format: put the text in the sidecar's `notes`)"
+            } else if name.contains(';') || name.contains('\t') {
+                " (the columns must be separated by commas, not semicolons or tabs)"
+            } else {
+                ""
+            };
             return Err(err(
                 file,
                 Some(header.line),
                 Some(name),
-                format!("unknown column; allowed: {}", allowed.join(", ")),
+                format!("unknown column{hint}; allowed: {}", allowed.join(", ")),
             ));
         }
         if cols.contains(name) {
@@ -682,7 +706,8 @@ fn check_header(file: &str, header: &CsvRecord) -> Result<Vec<String>, MeasuredE
 }
 
 fn number(file: &str, line: usize, col: &str, cell: &str) -> Result<f64, MeasuredError> {
-    match cell.parse::<f64>() {
+    // A quoted cell keeps its spaces (`" 0.1"`); a number does not need them.
+    match cell.trim().parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
         _ => Err(err(
             file,
@@ -716,6 +741,14 @@ fn parse_rows(
     }
     let mut rows = Vec::with_capacity(body.len());
     for rec in body {
+        if rec.fields.first().is_some_and(|f| f.starts_with('#')) {
+            return Err(err(
+                file,
+                Some(rec.line),
+                None,
+                "a comment line: comments are not part of the format; put the text in the sidecar's `notes` or the row's `note` column",
+            ));
+        }
         if rec.fields.len() != cols.len() {
             return Err(err(
                 file,
@@ -899,10 +932,27 @@ fn parse_rows(
 }
 
 fn parse_sidecar(file: &str, text: &str, columns: &[String]) -> Result<Sidecar, MeasuredError> {
-    let sc: Sidecar = serde_json::from_str(text).map_err(|e| {
-        let line = (e.line() > 0).then_some(e.line());
-        err(file, line, None, e.to_string())
-    })?;
+    // Type errors and unknown keys name the field they stopped at (`sd.draft_n_sd.method`).
+    let mut de = serde_json::Deserializer::from_str(text);
+    let sc: Sidecar = serde_path_to_error::deserialize(&mut de)
+        .map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            let line = (inner.line() > 0).then_some(inner.line());
+            let field = (!path.is_empty() && path != ".").then_some(path);
+            err(file, line, field.as_deref(), inner.to_string())
+        })
+        .and_then(|sc| {
+            de.end().map_err(|e| {
+                err(
+                    file,
+                    Some(e.line()),
+                    None,
+                    format!("after the sidecar's object: {e}"),
+                )
+            })?;
+            Ok(sc)
+        })?;
     if sc.schema_version != SIDECAR_SCHEMA_VERSION {
         return Err(err(
             file,
