@@ -1252,3 +1252,56 @@ fn an_offset_angle_for_a_cone_is_refused() {
     .expect("loads");
     assert_eq!(sim.check_data(&without), None);
 }
+
+/// Bug: a cone row with no reading of its own (a surface reading at 0 m, or a band between
+/// two readings: the cone reads every 25 mm from 25 mm, each over +- 12.5 mm) passed the
+/// loop's checks, and its base run then failed for want of a reading, stopping the loop
+/// with no report (at its very end for a held-out row). It is refused before any run.
+#[test]
+fn a_cone_row_without_a_reading_is_refused_before_any_run() {
+    use soilbin::study::dem_simulator::{DemOptions, DemSimulator};
+    use soilbin::study::measured;
+    use soilbin::study::residual_loop::Simulator;
+    let dir = tmp("cone-no-reading");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let base: Value = serde_json::from_str(
+        &std::fs::read_to_string(root.join("examples/study-cone.json")).unwrap(),
+    )
+    .unwrap();
+    let sim = DemSimulator::new(
+        base,
+        &root.join("examples"),
+        DemOptions::new(dir.join("cache")),
+    )
+    .expect("valid base");
+    let check = |csv: &str| {
+        let band = csv.starts_with("depth_from_m");
+        let units = if band {
+            r#""depth_from_m": "m", "depth_to_m": "m""#
+        } else {
+            r#""depth_m": "m""#
+        };
+        let side = format!(
+            r#"{{"tool": "cone", "soil": "clay", "source": "test",
+                "units": {{{units}, "cone_index_kpa": "kPa"}}}}"#
+        );
+        let d = measured::parse("c.csv", csv, "c.json", &side).expect("loads");
+        sim.check_data(&d)
+    };
+    let why = check("depth_m,cone_index_kpa\n0.05,500\n0,300\n").expect("refused");
+    assert!(why.starts_with("line 3: `depth_m`: 0 m"), "{why}");
+    assert!(check("depth_m,cone_index_kpa\n0.011,300\n").is_some());
+    assert_eq!(
+        check("depth_m,cone_index_kpa\n0.012,300\n0.0625,400\n0.3,700\n"),
+        None
+    );
+    let why = check("depth_from_m,depth_to_m,cone_index_kpa\n0.03,0.045,500\n").expect("refused");
+    assert!(
+        why.contains("line 2") && why.contains("0.03-0.045 m"),
+        "{why}"
+    );
+    assert_eq!(
+        check("depth_from_m,depth_to_m,cone_index_kpa\n0.03,0.05,500\n0,0.025,300\n"),
+        None
+    );
+}

@@ -1839,6 +1839,45 @@ fn points_without_a_measured_sd_are_noted() {
     );
 }
 
+/// Bug: a held-out point with no uncertainty (no sd given, and a model that does not scatter
+/// between seeds there) entered the held-out chi^2 as a residual over 0: inf, or NaN, which
+/// vetoed any effect and was written as null. Only the fitted points were checked for it. It
+/// is left out of the held-out chi^2, with a note naming its line.
+#[test]
+fn a_held_out_point_without_uncertainty_is_left_out_of_the_chi2() {
+    let s = synthetic(None, false, &[Observable::Draft], &DEPTHS, 4);
+    // The default split holds out sorted positions 1, 4, 7 and 10 (the file's order here):
+    // their sd cells are left empty.
+    let mut csv = String::new();
+    for (k, line) in s.csv.lines().enumerate() {
+        if k >= 1 && (k - 1) % 3 == 1 {
+            let mut f: Vec<&str> = line.split(',').collect();
+            f.pop();
+            csv += &(f.join(",") + ",\n");
+        } else {
+            csv += &(line.to_string() + "\n");
+        }
+    }
+    let data = measured::parse("d.csv", &csv, "d.json", &sidecar_for(&[Observable::Draft]))
+        .expect("loads");
+    let mut sim = AnalyticBin::new();
+    sim.seed_sd = Some(0.0);
+    let o = run_loop(&mut sim, &data, &LoopOptions::default()).expect("the loop ends");
+    let left_out: Vec<&String> = o
+        .notes
+        .iter()
+        .filter(|n| n.starts_with("held-out line") && n.contains("left out of the held-out chi^2"))
+        .collect();
+    assert_eq!(left_out.len(), 4, "{:?}", o.notes);
+    assert!(
+        o.chi2_held_out_before.is_none(),
+        "{:?}",
+        o.chi2_held_out_before
+    );
+    assert!(o.error_before.held_out.rmse.is_some_and(f64::is_finite));
+    assert!(o.chi2_before.value.is_finite());
+}
+
 /// Bug: a column present but empty in every row counted as measured: an empty `lateral_n`
 /// turned off the offset angle's sign guard (which holds only without a lateral force), and
 /// with a cone base an empty `draft_n` had the data refused as asking for a draft. The

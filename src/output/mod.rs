@@ -365,6 +365,10 @@ pub type CurvePoints = Vec<(f64, f64)>;
 /// Half-width of the depth window of each cone-index reading [m].
 pub const CONE_WINDOW_M: f64 = 0.0125;
 
+/// Depth of the first cone-index reading, and the step between readings [m] (ASABE S313
+/// style readings every 25 mm).
+pub const CONE_READING_STEP_M: f64 = 0.025;
+
 /// Cone index against the depth of the cone base: the full series `(depth_m, kPa)` from the
 /// recorded rows, and the readings at 25 mm steps (means over +-12.5 mm).
 pub fn cone_index(
@@ -386,7 +390,7 @@ pub fn cone_index(
         series.push((depth, fz / cone.base_area_m2 / 1e3));
     }
     let mut steps = Vec::new();
-    let mut d = 0.025;
+    let mut d = CONE_READING_STEP_M;
     while d <= cone.depth_m + 1e-9 {
         let v: Vec<f64> = series
             .iter()
@@ -396,7 +400,7 @@ pub fn cone_index(
         if !v.is_empty() {
             steps.push((d, v.iter().sum::<f64>() / v.len() as f64));
         }
-        d += 0.025;
+        d += CONE_READING_STEP_M;
     }
     (series, steps)
 }

@@ -83,7 +83,7 @@ pub struct LoopJobOptions {
     /// How many of the seeds the adequacy check's halved and doubled knobs run on (1 to
     /// `seeds`; default all).
     pub adequacy_seeds: Option<usize>,
-    /// The held-out rule (default every third row from the second).
+    /// The held-out rule (default every third condition from the second, replicates together).
     pub split: Option<SplitRule>,
     /// Effects to try (default the whole catalogue).
     pub effects: Option<Vec<EffectName>>,

@@ -41,7 +41,7 @@ use super::residual_loop::{
     EffectSetting, LoopProgress, NumericalKnob, NumericsChange, Observed, RunRequest, Simulator,
 };
 use super::sweep::set_path;
-use crate::output::{Provenance, result_json};
+use crate::output::{CONE_READING_STEP_M, CONE_WINDOW_M, Provenance, result_json};
 use crate::runner::bed::{BedOutcome, generate_bed};
 use crate::runner::{self, CANCEL_POLL_STEPS, Control, Observer, Progress, Status};
 use crate::scenario::Scenario;
@@ -1051,6 +1051,24 @@ pub fn observed_from_summary(
     Ok(o)
 }
 
+/// Whether the cone's readings (every [`CONE_READING_STEP_M`] from that depth on) give a
+/// value for `depth`, as [`cone_in`] takes it: a reading inside a band, or one within the
+/// readings' half-window of a depth.
+fn cone_reads(depth: &Depth) -> bool {
+    const TOL: f64 = 1e-3;
+    let step = CONE_READING_STEP_M;
+    match *depth {
+        Depth::Band { from_m, to_m } => {
+            let first = ((from_m - TOL) / step).ceil().max(1.0) * step;
+            first <= to_m + TOL
+        }
+        Depth::At { depth_m } => {
+            let nearest = (depth_m / step).round().max(1.0) * step;
+            (nearest - depth_m).abs() <= CONE_WINDOW_M + TOL
+        }
+    }
+}
+
 /// The cone index [kPa] of a depth or band from `summary.cone_index`.
 pub fn cone_in(summary: &Value, depth: &Depth) -> Result<f64, String> {
     let list: Vec<(f64, f64)> = summary
@@ -1158,6 +1176,20 @@ impl Simulator for DemSimulator {
             return Some(format!(
                 "line {}: `depth_from_m`/`depth_to_m`: {tool} works at one depth; give `depth_m`",
                 r.line
+            ));
+        }
+        if !travelling && let Some(r) = data.rows.iter().find(|r| !cone_reads(&r.condition.depth)) {
+            return Some(format!(
+                "line {}: `{}`: {}: the cone gives readings every {} m from {} m, each over +- {} m, and none falls there",
+                r.line,
+                match r.condition.depth {
+                    Depth::At { .. } => "depth_m",
+                    Depth::Band { .. } => "depth_from_m`/`depth_to_m",
+                },
+                r.condition.depth,
+                CONE_READING_STEP_M,
+                CONE_READING_STEP_M,
+                CONE_WINDOW_M
             ));
         }
         if !travelling && let Some(r) = data.rows.iter().find(|r| r.condition.offset_deg.is_some())

@@ -974,7 +974,7 @@ fn run_stages<S: Simulator + ?Sized>(
     let fit_idx: Vec<usize> = (0..pts.len())
         .filter(|&i| !sp.is_held_out(pts[i].row))
         .collect();
-    let held_idx: Vec<usize> = (0..pts.len())
+    let mut held_idx: Vec<usize> = (0..pts.len())
         .filter(|&i| sp.is_held_out(pts[i].row))
         .collect();
     let fit_rows = sp.fitted.clone();
@@ -1558,6 +1558,20 @@ fn run_stages<S: Simulator + ?Sized>(
         held_out: errs(&held_idx, false),
     };
     outcome.error_after = outcome.error_before.clone();
+    // A held-out point with no uncertainty (no sd, and the model's pooled scatter there is
+    // 0) has no place in a chi^2; the fitted points were checked for it before the ranking.
+    let usable = |s: Option<f64>| s.is_none_or(|s| s > 0.0 && s.is_finite());
+    let (held_chi, no_sigma): (Vec<usize>, Vec<usize>) = held_idx
+        .iter()
+        .partition(|&&i| usable(Some(pr[i].sigma_before)) && usable(pr[i].sigma_after));
+    for &i in &no_sigma {
+        outcome.notes.push(format!(
+            "held-out line {} ({}): no uncertainty (no sd given, and the model does not scatter there): left out of the held-out chi^2",
+            pr[i].line,
+            pr[i].observable.column()
+        ));
+    }
+    let held_all = std::mem::replace(&mut held_idx, held_chi);
     let n_held = held_idx.len();
     if n_held > 0 {
         outcome.chi2_held_out_before = Some(Chi2Test::new(
@@ -1572,7 +1586,7 @@ fn run_stages<S: Simulator + ?Sized>(
     if let Some((f, _)) = fitted {
         let cand = ErrorPair {
             fitted: errs(&fit_idx, true),
-            held_out: errs(&held_idx, true),
+            held_out: errs(&held_all, true),
         };
         let fit_test = Chi2Test::new(chi(&fit_idx, true), n_fit, f.dof, opts.accept_quantile);
         outcome.chi2_after_fitted = Some(fit_test);

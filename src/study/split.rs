@@ -2,7 +2,8 @@
 //! that the report states. Held-out rows take no part in the adequacy check, the baseline
 //! scatter, the signatures, the ranking or the fit; they are simulated only at the end.
 //!
-//! The split is by row (a measured condition), so all observables of a row go the same way.
+//! The split is by condition: all observables of a row go the same way, and so do all rows of
+//! one condition (replicates).
 
 use super::measured::Condition;
 use serde::{Deserialize, Serialize};
@@ -11,8 +12,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SplitRule {
-    /// Sort the rows by (depth, speed, offset, file order) and hold out every `k`-th, starting
-    /// at position `offset` (0-based): an interleaved check of interpolation.
+    /// Sort the distinct conditions by (depth, speed, offset) and hold out every `k`-th,
+    /// starting at position `offset` (0-based), with all its rows (replicates stay together):
+    /// an interleaved check of interpolation.
     EveryKth {
         /// Period (>= 2).
         k: usize,
@@ -43,7 +45,7 @@ impl SplitRule {
     pub fn describe(&self) -> String {
         match self {
             SplitRule::EveryKth { k, offset } => format!(
-                "rows sorted by depth, then speed, then offset angle, then file order; every {} row held out, starting at sorted position {offset} (0-based)",
+                "distinct conditions sorted by depth, then speed, then offset angle; every {} held out with all its rows (replicates together), starting at sorted position {offset} (0-based)",
                 ordinal(*k)
             ),
             SplitRule::DepthBlock { from_m, to_m } => {
@@ -105,16 +107,22 @@ pub fn split(conditions: &[Condition], rule: &SplitRule) -> Result<Split, String
                     c.offset_deg.unwrap_or(0.0),
                 )
             };
-            let mut order: Vec<usize> = (0..n).collect();
-            order.sort_by(|&a, &b| {
+            let cmp = |a: usize, b: usize| {
                 let (ka, kb) = (key(&conditions[a]), key(&conditions[b]));
                 ka.0.total_cmp(&kb.0)
                     .then(ka.1.total_cmp(&kb.1))
                     .then(ka.2.total_cmp(&kb.2))
-                    .then(a.cmp(&b))
-            });
-            for (pos, &row) in order.iter().enumerate() {
-                if pos % k == offset {
+            };
+            let mut order: Vec<usize> = (0..n).collect();
+            order.sort_by(|&a, &b| cmp(a, b).then(a.cmp(&b)));
+            // Replicates (rows of one condition) go to the same side: a held-out row whose
+            // twin is fitted would test the replicates' agreement, not the model's.
+            let mut position = 0usize;
+            for (i, &row) in order.iter().enumerate() {
+                if i > 0 && cmp(order[i - 1], row).is_ne() {
+                    position += 1;
+                }
+                if position % k == offset {
                     held[row] = true;
                 }
             }
@@ -184,6 +192,31 @@ mod tests {
         // The default rule keeps rows to fit on one and two rows.
         assert!(split(&one, &SplitRule::EveryKth { k: 3, offset: 1 }).is_ok());
         assert!(split(&c, &SplitRule::EveryKth { k: 3, offset: 1 }).is_ok());
+    }
+
+    /// Bug: replicates (two rows of one depth and speed) sat side by side in the sorted order,
+    /// so every k-th row held out one twin and fitted the other: the held-out test then
+    /// compared the model with a condition it had been fitted on. Replicates now go together.
+    #[test]
+    fn replicates_are_held_out_together() {
+        let c = vec![
+            at(0.1, 1.0),
+            at(0.2, 1.0),
+            at(0.1, 1.0),
+            at(0.3, 1.0),
+            at(0.2, 1.0),
+            at(0.3, 1.0),
+            at(0.4, 1.0),
+        ];
+        let s = split(&c, &SplitRule::EveryKth { k: 3, offset: 1 }).unwrap();
+        // Conditions 0.1 (rows 0, 2), 0.2 (1, 4), 0.3 (3, 5), 0.4 (6): position 1 held out.
+        assert_eq!(s.held_out, vec![1, 4]);
+        let s = split(&c, &SplitRule::EveryKth { k: 2, offset: 0 }).unwrap();
+        assert_eq!(s.held_out, vec![0, 2, 3, 5]);
+        // Without replicates the rule is as before: every k-th row.
+        let c: Vec<Condition> = (0..6).map(|i| at(0.05 * (i + 1) as f64, 1.0)).collect();
+        let s = split(&c, &SplitRule::EveryKth { k: 3, offset: 1 }).unwrap();
+        assert_eq!(s.held_out, vec![1, 4]);
     }
 
     #[test]
