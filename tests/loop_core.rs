@@ -132,6 +132,9 @@ struct AnalyticBin {
     bed_scatter: f64,
     /// One run's relative sd between packings in place of [`run_sd`]'s (None: that).
     seed_sd: Option<f64>,
+    /// The base runs (no effect) at this (depth [m], speed [m/s]) fail, as an unstable DEM
+    /// run would.
+    base_fails_at: Option<(f64, f64)>,
     /// Relative sd of a factor drawn afresh for every magnitude of an effect (0: none): a
     /// DEM run that diverges from the base once the tool meets a changed soil.
     chaos: f64,
@@ -157,6 +160,7 @@ impl AnalyticBin {
             incomparable: None,
             bed_scatter: 0.0,
             seed_sd: None,
+            base_fails_at: None,
             chaos: 0.0,
             curve: None,
             fails_above: None,
@@ -211,6 +215,15 @@ impl Simulator for AnalyticBin {
                             ));
                         }
                     }
+                }
+                if let Some((d, v)) = self.base_fails_at
+                    && r.effect.is_none()
+                    && r.condition.depth.representative_m() == d
+                    && r.condition.speed_m_s == Some(v)
+                {
+                    return Err(format!(
+                        "unstable: a ball reached 2000 m/s at {d} m, {v} m/s"
+                    ));
                 }
                 let (dr, vt) = response(&r.condition, shaped(r.effect, self.curve));
                 let k = match (r.numerics, self.knob_bias) {
@@ -1761,6 +1774,37 @@ fn a_row_of_bare_commas_is_blank() {
     );
 }
 
+/// Bug: a range written in an sd cell (`450-600`, as sources state their readings) was
+/// refused as "not a number", where the rule it breaks is that a range is not an sd.
+#[test]
+fn a_range_in_an_sd_cell_is_refused_as_a_range() {
+    for cell in [
+        "150-250",
+        "150 - 250",
+        "150..250",
+        "150 to 250",
+        "1.5e2-2.5e2",
+    ] {
+        let e = parse_err(
+            &format!("depth_m,draft_n,draft_n_sd\n0.1,200,{cell}\n"),
+            GOOD_SIDECAR,
+        );
+        assert_eq!(e.field.as_deref(), Some("draft_n_sd"), "{cell}: {e}");
+        assert!(e.message.contains("is a range, not an sd"), "{cell}: {e}");
+    }
+    // A number with a signed exponent is a number; a negative one is refused as not > 0.
+    let d = measured::parse(
+        "d.csv",
+        "depth_m,draft_n,draft_n_sd\n0.1,200,5e-1\n",
+        "d.json",
+        GOOD_SIDECAR,
+    )
+    .expect("loads");
+    assert_eq!(d.rows[0].values[0].sd, Some(0.5));
+    let e = parse_err("depth_m,draft_n,draft_n_sd\n0.1,200,-5\n", GOOD_SIDECAR);
+    assert!(e.message.contains("must be > 0"), "{e}");
+}
+
 /// Bug: a quoted number with spaces (`" 0.1"`) was refused as not a number.
 #[test]
 fn a_quoted_number_with_spaces_is_a_number() {
@@ -1876,6 +1920,45 @@ fn a_held_out_point_without_uncertainty_is_left_out_of_the_chi2() {
     );
     assert!(o.error_before.held_out.rmse.is_some_and(f64::is_finite));
     assert!(o.chi2_before.value.is_finite());
+}
+
+/// Bug: a held-out row whose base run failed ended the loop with an error after all its
+/// runs were done (the held-out baseline runs last), writing no report. The row leaves the
+/// acceptance test with a note, and the loop gives its verdict on the other held-out rows.
+#[test]
+fn a_held_out_row_whose_base_run_fails_leaves_the_acceptance_test() {
+    // Sorted position 1 (held out by the default split): depth 0.075 m at 0.5 m/s.
+    let fails = (DEPTHS[0], SPEEDS[1]);
+    for (effect, verdict) in [
+        (None, Verdict::NothingToExplain),
+        (
+            Some(EffectSetting {
+                name: EffectName::ContactDamping,
+                magnitude: 0.5,
+            }),
+            Verdict::Effect,
+        ),
+    ] {
+        let s = synthetic(effect, false, &BOTH, &DEPTHS, 9);
+        let mut sim = AnalyticBin::new();
+        sim.base_fails_at = Some(fails);
+        let o = run_loop(&mut sim, &s.data, &LoopOptions::default()).expect("the loop ends");
+        assert_eq!(o.verdict, verdict, "{}", o.reason);
+        let line = s.data.rows[1].line;
+        let note = format!("held-out line {line}: the base run failed; the row is left out");
+        assert!(
+            o.notes
+                .iter()
+                .any(|n| n.starts_with(&note) && n.contains("unstable")),
+            "{:?}",
+            o.notes
+        );
+        assert!(o.points.iter().all(|p| p.row != 1));
+        assert_eq!(o.points.len(), 2 * (s.data.rows.len() - 1));
+        // Three held-out rows of two forces are tested.
+        assert_eq!(o.chi2_held_out_before.as_ref().map(|t| t.n), Some(6));
+        assert_eq!(o.error_before.held_out.n, 6);
+    }
 }
 
 /// Bug: a column present but empty in every row counted as measured: an empty `lateral_n`

@@ -705,6 +705,23 @@ fn check_header(file: &str, header: &CsvRecord) -> Result<Vec<String>, MeasuredE
     Ok(cols)
 }
 
+/// Whether a cell reads as a range of two numbers (`450-600`, `450 - 600`, `450..600`,
+/// `450 to 600`), which the sources give for readings and which is not an sd.
+fn is_range(cell: &str) -> bool {
+    let t = cell.trim();
+    let split = [" to ", "..", "\u{2013}", "-"].iter().find_map(|sep| {
+        // A minus sign or an exponent's sign is not a separator: the separator follows a digit.
+        t.char_indices()
+            .filter(|(i, _)| t[*i..].starts_with(sep))
+            .find(|(i, _)| t[..*i].trim_end().ends_with(|c: char| c.is_ascii_digit()))
+            .map(|(i, _)| (&t[..i], &t[i + sep.len()..]))
+    });
+    split.is_some_and(|(a, b)| {
+        a.trim().parse::<f64>().is_ok_and(f64::is_finite)
+            && b.trim().parse::<f64>().is_ok_and(f64::is_finite)
+    })
+}
+
 fn number(file: &str, line: usize, col: &str, cell: &str) -> Result<f64, MeasuredError> {
     // A quoted cell keeps its spaces (`" 0.1"`); a number does not need them.
     match cell.trim().parse::<f64>() {
@@ -850,6 +867,16 @@ fn parse_rows(
             };
             let sd = match cell(o.sd_column()) {
                 None | Some("") => None,
+                Some(s) if is_range(s) => {
+                    return Err(err(
+                        file,
+                        Some(rec.line),
+                        Some(o.sd_column()),
+                        format!(
+                            "`{s}` is a range, not an sd: give the sd, or put the range under the sidecar's `ranges` (min and max of the readings)"
+                        ),
+                    ));
+                }
                 Some(s) => {
                     let sd = number(file, rec.line, o.sd_column(), s)?;
                     if sd <= 0.0 {

@@ -974,9 +974,6 @@ fn run_stages<S: Simulator + ?Sized>(
     let fit_idx: Vec<usize> = (0..pts.len())
         .filter(|&i| !sp.is_held_out(pts[i].row))
         .collect();
-    let mut held_idx: Vec<usize> = (0..pts.len())
-        .filter(|&i| sp.is_held_out(pts[i].row))
-        .collect();
     let fit_rows = sp.fitted.clone();
     let observables = data.observables();
 
@@ -1468,10 +1465,25 @@ fn run_stages<S: Simulator + ?Sized>(
     }
     let mut res = runner.ensembles(LoopStage::Rerun, &specs, "every point rerun")?;
     let after_res = if fitted.is_some() { res.pop() } else { None };
-    let base_held = collect_rows(&sp.held_out, res.remove(0))
-        .map_err(|m| LoopError::Simulator(format!("held-out baseline run failed: {m}")))?;
+    // A held-out row whose base run failed cannot be tested: it leaves the acceptance test,
+    // with a note, rather than ending a loop whose runs are all done.
     let mut base_all = base_fit.clone();
-    base_all.extend(base_held);
+    let mut failed_held: Vec<usize> = Vec::new();
+    for (&row, r) in sp.held_out.iter().zip(res.remove(0)) {
+        match r {
+            Ok(st) => {
+                base_all.insert(row, st);
+            }
+            Err(m) => {
+                failed_held.push(row);
+                outcome.notes.push(format!(
+                    "held-out line {}: the base run failed; the row is left out of the acceptance test ({m})",
+                    data.rows[row].line
+                ));
+            }
+        }
+    }
+
     let after_all = match after_res {
         Some(r) => match collect_rows(&all_rows, r) {
             Ok(m) => Some(m),
@@ -1503,7 +1515,7 @@ fn run_stages<S: Simulator + ?Sized>(
     outcome.scatter_after = scatter_after.clone();
 
     // Points and errors.
-    for p in &pts {
+    for p in pts.iter().filter(|p| !failed_held.contains(&p.row)) {
         let before = mean_at(&base_all, p);
         let after = after_all.as_ref().map(|a| mean_at(a, p));
         outcome.points.push(PointResult {
@@ -1522,6 +1534,9 @@ fn run_stages<S: Simulator + ?Sized>(
         });
     }
     let pr = &outcome.points;
+    // Indices into the points (those of failed held-out rows are not among them).
+    let fit_idx: Vec<usize> = (0..pr.len()).filter(|&i| !pr[i].held_out).collect();
+    let mut held_idx: Vec<usize> = (0..pr.len()).filter(|&i| pr[i].held_out).collect();
     let errs = |idx: &[usize], after: bool| -> ErrorMetrics {
         let m: Vec<f64> = idx.iter().map(|&i| pr[i].measured).collect();
         let s: Vec<f64> = idx
@@ -1614,8 +1629,11 @@ fn run_stages<S: Simulator + ?Sized>(
         };
         // Each test the fit can fail gives its reason; the first that fails rejects it.
         let accepted: Result<Chi2Test, String> = match held_test {
-            None => Err(format!(
+            None if sp.held_out.is_empty() => Err(format!(
                 "{name} was fitted, but no rows are held out: without the held-out test no effect is accepted"
+            )),
+            None => Err(format!(
+                "{name} was fitted, but no held-out point could be tested (see the notes): without the held-out test no effect is accepted"
             )),
             Some(h) if f.at_bound => Err(format!(
                 "{name} won the ranking, but its fit stops at the edge of {}, {:.4} [{}]: the minimum lies beyond the range, so neither the magnitude nor its sd is measured (held-out chi^2/n {:.3})",
