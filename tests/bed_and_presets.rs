@@ -1305,3 +1305,72 @@ fn a_cone_row_without_a_reading_is_refused_before_any_run() {
         None
     );
 }
+
+/// Bug: a cone row deeper than the base's push and between two readings (0.07 m against a
+/// push of 0.05 m: readings at 0.025 and 0.05 m) had the cone pushed to the row's depth only,
+/// so its nearest reading, 0.075 m, was never taken and the run failed for want of one. The
+/// cone now goes down to a depth's nearest reading where that lies deeper. A small cone bed,
+/// one run.
+#[test]
+fn a_cone_row_between_readings_below_the_base_push_is_read() {
+    use soilbin::study::dem_simulator::{DemOptions, DemSimulator, ToolKind, apply_condition};
+    use soilbin::study::measured::{Condition, Depth, Observable};
+    use soilbin::study::residual_loop::{RunRequest, Simulator};
+    let at = |d: f64| Condition {
+        depth: Depth::At { depth_m: d },
+        speed_m_s: None,
+        offset_deg: None,
+    };
+    let mut base: Value =
+        serde_json::from_str(include_str!("../examples/study-cone.json")).expect("example");
+    base["soil"]["packing"]["radius_m"] = json!({"min": 0.008, "max": 0.012});
+    base["soil"]["packing"]["depth_m"] = json!(0.15);
+    base["container"]["hi_m"] = json!([0.12, 0.12, 0.3]);
+    let cone = &mut base["tools"][0]["preset"]["cone"];
+    cone["depth_m"] = json!(0.05);
+    cone["push_speed_m_s"] = json!(0.1);
+    cone["shaft_length_m"] = json!(0.1);
+    let push = |c: &Condition| {
+        let mut doc = base.clone();
+        apply_condition(&mut doc, ToolKind::Cone, c).expect("applies");
+        doc["tools"][0]["preset"]["cone"]["depth_m"]
+            .as_f64()
+            .unwrap()
+    };
+    assert_eq!(push(&at(0.04)), 0.05, "shallower rows keep the base's push");
+    assert!((push(&at(0.07)) - 0.075).abs() < 1e-12);
+    assert!((push(&at(0.075)) - 0.075).abs() < 1e-12);
+    let band = Condition {
+        depth: Depth::Band {
+            from_m: 0.05,
+            to_m: 0.06,
+        },
+        ..at(0.0)
+    };
+    assert!(
+        (push(&band) - 0.06).abs() < 1e-12,
+        "a band reads inside itself"
+    );
+    assert!(
+        (push(&at(0.06)) - 0.06).abs() < 1e-12,
+        "0.06 m reads at 0.05 m"
+    );
+    let dir = tmp("cone-deep-row");
+    let mut o = DemOptions::new(dir.join("cache"));
+    o.threads = 1;
+    let mut sim = DemSimulator::new(base.clone(), &dir, o).expect("valid base");
+    let out = sim.simulate(&[RunRequest {
+        row: 0,
+        condition: at(0.07),
+        observables: vec![Observable::ConeIndex],
+        effect: None,
+        seed: 1,
+        numerics: None,
+    }]);
+    let kpa = out[0]
+        .as_ref()
+        .expect("the run reads the cone at 0.075 m")
+        .get(Observable::ConeIndex)
+        .expect("a cone index");
+    assert!(kpa.is_finite() && kpa >= 0.0, "{kpa}");
+}

@@ -132,9 +132,9 @@ struct AnalyticBin {
     bed_scatter: f64,
     /// One run's relative sd between packings in place of [`run_sd`]'s (None: that).
     seed_sd: Option<f64>,
-    /// The base runs (no effect) at this (depth [m], speed [m/s]) fail, as an unstable DEM
-    /// run would.
-    base_fails_at: Option<(f64, f64)>,
+    /// Every run at this (depth [m], speed [m/s]) fails, with an effect or without, as an
+    /// unstable DEM run would.
+    fails_at: Option<(f64, f64)>,
     /// Relative sd of a factor drawn afresh for every magnitude of an effect (0: none): a
     /// DEM run that diverges from the base once the tool meets a changed soil.
     chaos: f64,
@@ -160,7 +160,7 @@ impl AnalyticBin {
             incomparable: None,
             bed_scatter: 0.0,
             seed_sd: None,
-            base_fails_at: None,
+            fails_at: None,
             chaos: 0.0,
             curve: None,
             fails_above: None,
@@ -216,8 +216,7 @@ impl Simulator for AnalyticBin {
                         }
                     }
                 }
-                if let Some((d, v)) = self.base_fails_at
-                    && r.effect.is_none()
+                if let Some((d, v)) = self.fails_at
                     && r.condition.depth.representative_m() == d
                     && r.condition.speed_m_s == Some(v)
                 {
@@ -507,21 +506,23 @@ fn null_data_have_nothing_to_explain() {
 
 /// The held-out error floor in `report.json` is what a model with nothing missing scores: on
 /// null data from a soil whose packings scatter by 6% a run, twice the noise (each measured
-/// row one more packing plus 3% noise; the loop's three seeds scatter alike), the mean
-/// square of the base model's held-out residuals over 40 noise draws, against the mean
-/// square of the floor's `rmse_expected`. Pooled over some 160 points the ratio's sd is about
-/// 0.11, so it must lie within 0.7-1.35; a floor of the data's sds alone would put it near
-/// 6, one that left out the seeds' mean near 1.2 (1 + 0.0036 / 0.0057).
+/// row one more packing plus 3% noise; the loop's two seeds scatter alike), the mean square
+/// of the base model's held-out residuals over 80 noise draws, against the mean square of
+/// the floor's `rmse_expected`, must lie within 0.8-1.2 (pooled over 640 points; the points'
+/// sizes differ, so about 0.08 is the ratio's sd). Per point the floor is
+/// 0.03^2 + 0.06^2 (1 + 1/2) = 0.0063 of the value squared: one without the seeds' mean
+/// (0.0045) would put the ratio near 1.4, one of the sds alone (0.0009) near 7; the test
+/// computes the first and asserts that it misses the bar.
 #[test]
 fn the_error_floor_is_what_a_model_with_nothing_missing_scores() {
     const SCATTER: f64 = 0.06;
-    let (mut scored, mut expected) = (0.0, 0.0);
-    for noise_seed in 1000..1040u64 {
+    let (mut scored, mut expected, mut without_mean) = (0.0, 0.0, 0.0);
+    for noise_seed in 1000..1080u64 {
         let s = synthetic_sd(None, false, &BOTH, &DEPTHS, noise_seed, SCATTER, 1.0);
         let mut sim = AnalyticBin::new();
         sim.seed_sd = Some(SCATTER);
         let opts = LoopOptions {
-            seeds: (0..3).map(|k| 5000 + 3 * noise_seed + k).collect(),
+            seeds: (0..2).map(|k| 5000 + 2 * noise_seed + k).collect(),
             ..LoopOptions::default()
         };
         let o = run_loop(&mut sim, &s.data, &opts).unwrap();
@@ -530,11 +531,18 @@ fn the_error_floor_is_what_a_model_with_nothing_missing_scores() {
         let n = held.len() as f64;
         scored += n * o.error_before.held_out.rmse.unwrap().powi(2);
         expected += n * floor.rmse_expected.unwrap().powi(2);
+        without_mean += held
+            .iter()
+            .map(|p| p.sd_measured.unwrap().powi(2) + p.sd_model_before.powi(2))
+            .sum::<f64>();
         assert!(floor.rmse_expected.unwrap() > floor.rmse_measurement.unwrap());
     }
-    let ratio = scored / expected;
-    println!("held-out mean square before / the floor's: {ratio:.3}");
-    assert!((0.7..=1.35).contains(&ratio), "ratio {ratio}");
+    let (ratio, wrong) = (scored / expected, scored / without_mean);
+    println!(
+        "held-out mean square before / the floor's: {ratio:.3} (over a floor without the seeds' mean: {wrong:.3})"
+    );
+    assert!((0.8..=1.2).contains(&ratio), "ratio {ratio}");
+    assert!(wrong > 1.2, "the test tells the seeds' mean apart: {wrong}");
 }
 
 /// (3) A change outside the catalogue (a worn, blunter tine): unexplained, or confidence
@@ -1841,6 +1849,18 @@ fn comment_lines_and_other_delimiters_are_refused_with_what_to_do() {
     );
     assert_eq!(e.line, Some(2), "{e}");
     assert!(e.message.contains("a comment line"), "{e}");
+    // A note first may start with `#`: it is text, not a comment.
+    let side = GOOD_SIDECAR.replace(r#""depth_m": "m","#, r#""depth_m": "m", "note": "","#);
+    let d = measured::parse(
+        "d.csv",
+        "note,depth_m,draft_n,draft_n_sd\n#2 plot,0.1,200,5\n",
+        "d.json",
+        &side,
+    );
+    assert_eq!(
+        d.map(|d| d.rows[0].note.clone()),
+        Ok(Some("#2 plot".to_string()))
+    );
     for sep in [";", "\t"] {
         let csv = format!("depth_m{sep}draft_n{sep}draft_n_sd\n0.1{sep}200{sep}5\n");
         let e = parse_err(&csv, GOOD_SIDECAR);
@@ -1924,7 +1944,8 @@ fn a_held_out_point_without_uncertainty_is_left_out_of_the_chi2() {
 
 /// Bug: a held-out row whose base run failed ended the loop with an error after all its
 /// runs were done (the held-out baseline runs last), writing no report. The row leaves the
-/// acceptance test with a note, and the loop gives its verdict on the other held-out rows.
+/// acceptance test with a note, and the loop gives its verdict on the other held-out rows;
+/// its run with the fitted effect, which fails as well, does not fail the rerun.
 #[test]
 fn a_held_out_row_whose_base_run_fails_leaves_the_acceptance_test() {
     // Sorted position 1 (held out by the default split): depth 0.075 m at 0.5 m/s.
@@ -1941,7 +1962,7 @@ fn a_held_out_row_whose_base_run_fails_leaves_the_acceptance_test() {
     ] {
         let s = synthetic(effect, false, &BOTH, &DEPTHS, 9);
         let mut sim = AnalyticBin::new();
-        sim.base_fails_at = Some(fails);
+        sim.fails_at = Some(fails);
         let o = run_loop(&mut sim, &s.data, &LoopOptions::default()).expect("the loop ends");
         assert_eq!(o.verdict, verdict, "{}", o.reason);
         let line = s.data.rows[1].line;

@@ -767,16 +767,21 @@ pub fn apply_condition(doc: &mut Value, tool: ToolKind, c: &Condition) -> Result
             }
         }
         ToolKind::Cone => {
-            let bottom = match c.depth {
-                Depth::At { depth_m } => depth_m,
+            // Deep enough for the reading the row takes: a band's bottom, or a depth's
+            // nearest reading where that lies below it (0.07 m reads at 0.075 m).
+            let needed = match c.depth {
+                Depth::At { depth_m } => {
+                    let nearest = (depth_m / CONE_READING_STEP_M).round() * CONE_READING_STEP_M;
+                    depth_m.max(nearest)
+                }
                 Depth::Band { to_m, .. } => to_m,
             };
             let cur = doc
                 .pointer("/tools/0/preset/cone/depth_m")
                 .and_then(Value::as_f64)
                 .unwrap_or(0.0);
-            if bottom > cur + 1e-12 {
-                set_path(doc, "tools.0.preset.cone.depth_m", json!(bottom))?;
+            if needed > cur + 1e-12 {
+                set_path(doc, "tools.0.preset.cone.depth_m", json!(needed))?;
             }
             if let Some(v) = c.speed_m_s {
                 set_path(doc, "tools.0.preset.cone.push_speed_m_s", json!(v))?;
@@ -1054,20 +1059,24 @@ pub fn observed_from_summary(
 /// Whether the cone's readings (every [`CONE_READING_STEP_M`] from that depth on) give a
 /// value for `depth`, as [`cone_in`] takes it: a reading inside a band, or one within the
 /// readings' half-window of a depth.
+/// The cone is pushed at least to a band's bottom, or to a depth's nearest reading (see
+/// [`apply_condition`]), so the reading this looks for is taken.
 fn cone_reads(depth: &Depth) -> bool {
-    const TOL: f64 = 1e-3;
     let step = CONE_READING_STEP_M;
     match *depth {
         Depth::Band { from_m, to_m } => {
-            let first = ((from_m - TOL) / step).ceil().max(1.0) * step;
-            first <= to_m + TOL
+            let first = ((from_m - CONE_DEPTH_TOL_M) / step).ceil().max(1.0) * step;
+            first <= to_m + CONE_DEPTH_TOL_M
         }
         Depth::At { depth_m } => {
             let nearest = (depth_m / step).round().max(1.0) * step;
-            (nearest - depth_m).abs() <= CONE_WINDOW_M + TOL
+            (nearest - depth_m).abs() <= CONE_WINDOW_M + CONE_DEPTH_TOL_M
         }
     }
 }
+
+/// How far a reading's depth may miss a row's depth or band [m]: a millimetre.
+const CONE_DEPTH_TOL_M: f64 = 1e-3;
 
 /// The cone index [kPa] of a depth or band from `summary.cone_index`.
 pub fn cone_in(summary: &Value, depth: &Depth) -> Result<f64, String> {
@@ -1081,7 +1090,7 @@ pub fn cone_in(summary: &Value, depth: &Depth) -> Result<f64, String> {
     if list.is_empty() {
         return Err("the run's cone_index is empty".into());
     }
-    const TOL: f64 = 1e-3;
+    const TOL: f64 = CONE_DEPTH_TOL_M;
     match *depth {
         Depth::Band { from_m, to_m } => {
             let v: Vec<f64> = list
@@ -1097,7 +1106,7 @@ pub fn cone_in(summary: &Value, depth: &Depth) -> Result<f64, String> {
         Depth::At { depth_m } => list
             .iter()
             .min_by(|a, b| (a.0 - depth_m).abs().total_cmp(&(b.0 - depth_m).abs()))
-            .filter(|(d, _)| (d - depth_m).abs() <= 0.0125 + TOL)
+            .filter(|(d, _)| (d - depth_m).abs() <= CONE_WINDOW_M + TOL)
             .map(|x| x.1)
             .ok_or_else(|| format!("no cone-index reading near {depth_m} m")),
     }

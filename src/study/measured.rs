@@ -229,8 +229,7 @@ fn one() -> u32 {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Sidecar {
-    /// The JSON Schema the file names for its editor (`api/sidecar.schema.json`); kept, not
-    /// read.
+    /// The JSON Schema the file names for its editor (`api/sidecar.schema.json`), not read.
     #[serde(rename = "$schema", default, skip_serializing_if = "Option::is_none")]
     pub json_schema: Option<String>,
     /// Format version (1).
@@ -406,6 +405,9 @@ pub struct CsvRecord {
 /// quotes and line breaks; CRLF or LF). Blank lines are skipped, and so are lines of nothing
 /// but commas and spaces.
 pub fn parse_csv(file: &str, text: &str) -> Result<Vec<CsvRecord>, MeasuredError> {
+    // A byte-order mark (spreadsheets' "CSV UTF-8" export writes one) is not part of the
+    // first column's name.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut out = Vec::new();
     let mut fields: Vec<String> = Vec::new();
     let mut cur = String::new();
@@ -551,9 +553,7 @@ pub fn parse(
     sidecar_name: &str,
     sidecar_text: &str,
 ) -> Result<MeasuredData, MeasuredError> {
-    // A byte-order mark (spreadsheets' "CSV UTF-8" export writes one) is not part of the
-    // first column's name; neither is it part of the sidecar's JSON.
-    let csv_text = csv_text.strip_prefix('\u{feff}').unwrap_or(csv_text);
+    // A byte-order mark is no part of the sidecar's JSON either (the CSV's: `parse_csv`).
     let sidecar_text = sidecar_text
         .strip_prefix('\u{feff}')
         .unwrap_or(sidecar_text);
@@ -579,7 +579,6 @@ pub fn parse_without_sidecar(
     csv_name: &str,
     csv_text: &str,
 ) -> Result<MeasuredData, MeasuredError> {
-    let csv_text = csv_text.strip_prefix('\u{feff}').unwrap_or(csv_text);
     let records = parse_csv(csv_name, csv_text)?;
     let (columns, rows) = parse_rows(csv_name, &records)?;
     if let Some(c) = columns
@@ -705,8 +704,8 @@ fn check_header(file: &str, header: &CsvRecord) -> Result<Vec<String>, MeasuredE
     Ok(cols)
 }
 
-/// Whether a cell reads as a range of two numbers (`450-600`, `450 - 600`, `450..600`,
-/// `450 to 600`), which the sources give for readings and which is not an sd.
+/// Whether a cell reads as a range of two numbers (`450-600`, `450 - 600`, an en dash,
+/// `450..600`, `450 to 600`), which the sources give for readings and which is not an sd.
 fn is_range(cell: &str) -> bool {
     let t = cell.trim();
     let split = [" to ", "..", "\u{2013}", "-"].iter().find_map(|sep| {
@@ -758,7 +757,10 @@ fn parse_rows(
     }
     let mut rows = Vec::with_capacity(body.len());
     for rec in body {
-        if rec.fields.first().is_some_and(|f| f.starts_with('#')) {
+        // A `#` first is a comment unless the first column is the free-text `note`.
+        if cols.first().is_some_and(|c| c != "note")
+            && rec.fields.first().is_some_and(|f| f.starts_with('#'))
+        {
             return Err(err(
                 file,
                 Some(rec.line),

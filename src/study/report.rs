@@ -1,6 +1,7 @@
 //! The loop's report: `report.json` as contracts.md defines it (verdict, effect, ranking,
 //! confounded_with, split, error_before, error_after, runs, wall_time_s, plus the statistics
-//! behind them), and a readable `report.md` with SVG plots of measured against simulated
+//! behind them and `error_floor`, what a model with nothing missing would score), and a
+//! readable `report.md` with SVG plots of measured against simulated
 //! before and after the fit and of the normalised residual against each condition.
 
 use super::loop_stats::{ErrorMetrics, ScatterModel, error_metrics};
@@ -59,8 +60,9 @@ fn metrics_json(e: &ErrorMetrics, pts: &[&PointResult], after: bool) -> Value {
 /// noise model ([`NOISE_MODEL`]): the RMS of the points' total sigmas (the measurement's sd
 /// and the model's scatter between packings, counted once for the measured bed and once over
 /// the seeds' mean), and of the measurement's sds alone. `after`: the sigmas of the model with
-/// the accepted effect. Units as [`ErrorMetrics`] gives them: None where the points mix
-/// units; the measurement's RMS is None too where a point states no sd.
+/// the accepted effect. A point without a stated sd counts 0 in the measurement's RMS, as
+/// the noise model takes it. Units as [`ErrorMetrics`] gives them: None where the points mix
+/// units or there are none.
 pub fn error_floor(pts: &[&PointResult], after: bool) -> ErrorFloor {
     let units: Vec<&str> = pts.iter().map(|p| p.observable.unit()).collect();
     let one_unit = units.first().filter(|u| units.iter().all(|x| x == *u));
@@ -75,12 +77,12 @@ pub fn error_floor(pts: &[&PointResult], after: bool) -> ErrorFloor {
             }
         })
         .collect();
-    let sds: Option<Vec<f64>> = pts.iter().map(|p| p.sd_measured).collect();
+    let sds: Vec<f64> = pts.iter().map(|p| p.sd_measured.unwrap_or(0.0)).collect();
     let usable = !pts.is_empty() && one_unit.is_some();
     ErrorFloor {
         n: pts.len(),
         rmse_expected: usable.then(|| rms(&sigmas)),
-        rmse_measurement: sds.filter(|_| usable).map(|s| rms(&s)),
+        rmse_measurement: usable.then(|| rms(&sds)),
         unit: one_unit.filter(|_| usable).map(|u| u.to_string()),
     }
 }
@@ -93,7 +95,7 @@ pub struct ErrorFloor {
     pub n: usize,
     /// Expected RMSE of a model with nothing missing, in `unit`.
     pub rmse_expected: Option<f64>,
-    /// RMS of the measurement's stated sds, in `unit`.
+    /// RMS of the measurement's stated sds (0 where none is stated), in `unit`.
     pub rmse_measurement: Option<f64>,
     /// The unit.
     pub unit: Option<String>,
@@ -121,7 +123,11 @@ fn floor_text(o: &LoopOutcome) -> String {
          here (the noise model's sigmas; `error_floor` in report.json)"
     );
     match f.rmse_measurement {
-        Some(m) if m > 0.0 => {
+        Some(0.0) => s.push_str(
+            ". The data state no sd at these points: all of it is the model's scatter between \
+             packings.",
+        ),
+        Some(m) => {
             let _ = write!(s, ", against {m:.3} {unit} from the data's sds alone.");
             if expected * expected > 2.0 * m * m {
                 s.push_str(

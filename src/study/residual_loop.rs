@@ -1484,8 +1484,18 @@ fn run_stages<S: Simulator + ?Sized>(
         }
     }
 
+    // A held-out row whose base run failed may fail with the effect too: it is out already.
+    let after_res = after_res.map(|r| {
+        let (rows, res): (Vec<usize>, Vec<_>) = all_rows
+            .iter()
+            .zip(r)
+            .filter(|(row, r)| !(r.is_err() && failed_held.contains(row)))
+            .map(|(row, r)| (*row, r))
+            .unzip();
+        (rows, res)
+    });
     let after_all = match after_res {
-        Some(r) => match collect_rows(&all_rows, r) {
+        Some((rows, r)) => match collect_rows(&rows, r) {
             Ok(m) => Some(m),
             Err(m) => {
                 outcome.verdict = Verdict::Unexplained;
@@ -1534,9 +1544,10 @@ fn run_stages<S: Simulator + ?Sized>(
         });
     }
     let pr = &outcome.points;
-    // Indices into the points (those of failed held-out rows are not among them).
-    let fit_idx: Vec<usize> = (0..pr.len()).filter(|&i| !pr[i].held_out).collect();
-    let mut held_idx: Vec<usize> = (0..pr.len()).filter(|&i| pr[i].held_out).collect();
+    // Indices into the points, not into `pts`: those of failed held-out rows are not among
+    // them. `held_chi`: the held-out points the chi^2 tests take.
+    let fit_pr: Vec<usize> = (0..pr.len()).filter(|&i| !pr[i].held_out).collect();
+    let held_pr: Vec<usize> = (0..pr.len()).filter(|&i| pr[i].held_out).collect();
     let errs = |idx: &[usize], after: bool| -> ErrorMetrics {
         let m: Vec<f64> = idx.iter().map(|&i| pr[i].measured).collect();
         let s: Vec<f64> = idx
@@ -1569,14 +1580,14 @@ fn run_stages<S: Simulator + ?Sized>(
             .sum()
     };
     outcome.error_before = ErrorPair {
-        fitted: errs(&fit_idx, false),
-        held_out: errs(&held_idx, false),
+        fitted: errs(&fit_pr, false),
+        held_out: errs(&held_pr, false),
     };
     outcome.error_after = outcome.error_before.clone();
     // A held-out point with no uncertainty (no sd, and the model's pooled scatter there is
     // 0) has no place in a chi^2; the fitted points were checked for it before the ranking.
     let usable = |s: Option<f64>| s.is_none_or(|s| s > 0.0 && s.is_finite());
-    let (held_chi, no_sigma): (Vec<usize>, Vec<usize>) = held_idx
+    let (held_chi, no_sigma): (Vec<usize>, Vec<usize>) = held_pr
         .iter()
         .partition(|&&i| usable(Some(pr[i].sigma_before)) && usable(pr[i].sigma_after));
     for &i in &no_sigma {
@@ -1586,11 +1597,10 @@ fn run_stages<S: Simulator + ?Sized>(
             pr[i].observable.column()
         ));
     }
-    let held_all = std::mem::replace(&mut held_idx, held_chi);
-    let n_held = held_idx.len();
+    let n_held = held_chi.len();
     if n_held > 0 {
         outcome.chi2_held_out_before = Some(Chi2Test::new(
-            chi(&held_idx, false),
+            chi(&held_chi, false),
             n_held,
             n_held as f64,
             opts.accept_quantile,
@@ -1600,14 +1610,14 @@ fn run_stages<S: Simulator + ?Sized>(
     // Step 5: accept only if the held-out (and the fitted) chi^2 stay below their quantiles.
     if let Some((f, _)) = fitted {
         let cand = ErrorPair {
-            fitted: errs(&fit_idx, true),
-            held_out: errs(&held_all, true),
+            fitted: errs(&fit_pr, true),
+            held_out: errs(&held_pr, true),
         };
-        let fit_test = Chi2Test::new(chi(&fit_idx, true), n_fit, f.dof, opts.accept_quantile);
+        let fit_test = Chi2Test::new(chi(&fit_pr, true), n_fit, f.dof, opts.accept_quantile);
         outcome.chi2_after_fitted = Some(fit_test);
         let held_test = (n_held > 0).then(|| {
             Chi2Test::new(
-                chi(&held_idx, true),
+                chi(&held_chi, true),
                 n_held,
                 n_held as f64,
                 opts.accept_quantile,

@@ -5,7 +5,7 @@
 //! The split is by condition: all observables of a row go the same way, and so do all rows of
 //! one condition (replicates).
 
-use super::measured::Condition;
+use super::measured::{Condition, Depth};
 use serde::{Deserialize, Serialize};
 
 /// A rule that picks the held-out rows.
@@ -34,7 +34,8 @@ pub enum SplitRule {
 }
 
 impl Default for SplitRule {
-    /// Every third row in (depth, speed, offset) order from the second: a third held out.
+    /// Every third condition in (depth, speed, offset) order from the second, with its
+    /// replicates: a third held out.
     fn default() -> Self {
         SplitRule::EveryKth { k: 3, offset: 1 }
     }
@@ -100,18 +101,31 @@ pub fn split(conditions: &[Condition], rule: &SplitRule) -> Result<Split, String
             if offset >= k {
                 return Err(format!("split.offset: {offset}; must be < k ({k})"));
             }
+            // Sorted by (depth, speed, offset); the rest of the key (a band's bounds, whether
+            // speed and offset are stated) only tells apart conditions that share those.
             let key = |c: &Condition| {
-                (
+                let (band, lo, hi) = match c.depth {
+                    Depth::At { depth_m } => (false, depth_m, depth_m),
+                    Depth::Band { from_m, to_m } => (true, from_m, to_m),
+                };
+                [
                     c.depth.representative_m(),
                     c.speed_m_s.unwrap_or(0.0),
                     c.offset_deg.unwrap_or(0.0),
-                )
+                    f64::from(u8::from(band)),
+                    lo,
+                    hi,
+                    f64::from(u8::from(c.speed_m_s.is_some())),
+                    f64::from(u8::from(c.offset_deg.is_some())),
+                ]
             };
             let cmp = |a: usize, b: usize| {
                 let (ka, kb) = (key(&conditions[a]), key(&conditions[b]));
-                ka.0.total_cmp(&kb.0)
-                    .then(ka.1.total_cmp(&kb.1))
-                    .then(ka.2.total_cmp(&kb.2))
+                ka.iter()
+                    .zip(&kb)
+                    .map(|(x, y)| x.total_cmp(y))
+                    .find(|o| o.is_ne())
+                    .unwrap_or(std::cmp::Ordering::Equal)
             };
             let mut order: Vec<usize> = (0..n).collect();
             order.sort_by(|&a, &b| cmp(a, b).then(a.cmp(&b)));
@@ -213,6 +227,25 @@ mod tests {
         assert_eq!(s.held_out, vec![1, 4]);
         let s = split(&c, &SplitRule::EveryKth { k: 2, offset: 0 }).unwrap();
         assert_eq!(s.held_out, vec![0, 2, 3, 5]);
+        // A band and a depth of the same representative depth are two conditions, and so are
+        // a stated speed and an unstated one.
+        let band = Condition {
+            depth: Depth::Band {
+                from_m: 0.05,
+                to_m: 0.15,
+            },
+            ..at(0.0, 1.0)
+        };
+        let unstated = Condition {
+            speed_m_s: None,
+            ..at(0.1, 0.0)
+        };
+        let c2 = vec![at(0.1, 1.0), band, at(0.1, 1.0), at(0.1, 0.0), unstated];
+        let s = split(&c2, &SplitRule::EveryKth { k: 2, offset: 1 }).unwrap();
+        // Sorted: unstated (row 4), 0.1 at 0.0 (3), 0.1 at 1.0 (0, 2), the band (1).
+        assert_eq!(s.held_out, vec![1, 3]);
+        let s = split(&c2, &SplitRule::EveryKth { k: 2, offset: 0 }).unwrap();
+        assert_eq!(s.held_out, vec![0, 2, 4]);
         // Without replicates the rule is as before: every k-th row.
         let c: Vec<Condition> = (0..6).map(|i| at(0.05 * (i + 1) as f64, 1.0)).collect();
         let s = split(&c, &SplitRule::EveryKth { k: 3, offset: 1 }).unwrap();
