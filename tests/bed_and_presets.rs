@@ -1203,53 +1203,53 @@ fn the_bed_cache_key_hashes_a_definition_that_carries_the_physics_version() {
     assert_ne!(bed_hash(&sc(&small_bed(4))), bed_hash(&s));
 }
 
+/// The study's cone scenario (`examples/study-cone.json`).
+fn study_cone() -> Value {
+    serde_json::from_str(include_str!("../examples/study-cone.json")).expect("example")
+}
+
+/// The loop's simulator on `base`, one thread, its bed cache in a fresh folder `name`.
+fn loop_simulator(name: &str, base: Value) -> soilbin::study::dem_simulator::DemSimulator {
+    use soilbin::study::dem_simulator::{DemOptions, DemSimulator};
+    let dir = tmp(name);
+    let mut o = DemOptions::new(dir.join("cache"));
+    o.threads = 1;
+    DemSimulator::new(base, &dir, o).expect("valid base")
+}
+
+/// A cone data set from `csv`, its sidecar's units those of the columns' suffixes.
+fn cone_data(csv: &str) -> soilbin::study::measured::MeasuredData {
+    use soilbin::study::measured;
+    let units: Vec<String> = csv
+        .lines()
+        .next()
+        .expect("a header")
+        .split(',')
+        .map(|c| {
+            format!(
+                r#""{c}": "{}""#,
+                measured::column_unit(c).expect("a known column")
+            )
+        })
+        .collect();
+    let side = format!(
+        r#"{{"tool": "cone", "soil": "clay", "source": "test", "units": {{{}}}}}"#,
+        units.join(", ")
+    );
+    measured::parse("c.csv", csv, "c.json", &side).expect("loads")
+}
+
 /// Bug: a cone data set with an `offset_deg` column was taken, and the angle silently
 /// ignored (a cone is pushed straight down); the loop now refuses it before any run, as it
 /// refuses a force column for a cone.
 #[test]
 fn an_offset_angle_for_a_cone_is_refused() {
-    use soilbin::study::dem_simulator::{DemOptions, DemSimulator};
-    use soilbin::study::measured;
     use soilbin::study::residual_loop::Simulator;
-    let dir = tmp("cone-offset");
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let base: Value = serde_json::from_str(
-        &std::fs::read_to_string(root.join("examples/study-cone.json")).unwrap(),
-    )
-    .unwrap();
-    let sim = DemSimulator::new(
-        base,
-        &root.join("examples"),
-        DemOptions::new(dir.join("cache")),
-    )
-    .expect("valid base");
-    let side = |offset: bool| {
-        format!(
-            r#"{{"tool": "cone", "soil": "clay", "source": "test",
-                "units": {{"depth_m": "m", "cone_index_kpa": "kPa"{}}}}}"#,
-            if offset {
-                r#", "offset_deg": "deg""#
-            } else {
-                ""
-            }
-        )
-    };
-    let with = measured::parse(
-        "c.csv",
-        "depth_m,offset_deg,cone_index_kpa\n0.05,5,500\n0.1,5,520\n",
-        "c.json",
-        &side(true),
-    )
-    .expect("loads");
+    let sim = loop_simulator("cone-offset", study_cone());
+    let with = cone_data("depth_m,offset_deg,cone_index_kpa\n0.05,5,500\n0.1,5,520\n");
     let why = sim.check_data(&with).expect("refused");
     assert!(why.contains("line 2: `offset_deg`"), "{why}");
-    let without = measured::parse(
-        "c.csv",
-        "depth_m,cone_index_kpa\n0.05,500\n0.1,520\n",
-        "c.json",
-        &side(false),
-    )
-    .expect("loads");
+    let without = cone_data("depth_m,cone_index_kpa\n0.05,500\n0.1,520\n");
     assert_eq!(sim.check_data(&without), None);
 }
 
@@ -1259,35 +1259,9 @@ fn an_offset_angle_for_a_cone_is_refused() {
 /// with no report (at its very end for a held-out row). It is refused before any run.
 #[test]
 fn a_cone_row_without_a_reading_is_refused_before_any_run() {
-    use soilbin::study::dem_simulator::{DemOptions, DemSimulator};
-    use soilbin::study::measured;
     use soilbin::study::residual_loop::Simulator;
-    let dir = tmp("cone-no-reading");
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let base: Value = serde_json::from_str(
-        &std::fs::read_to_string(root.join("examples/study-cone.json")).unwrap(),
-    )
-    .unwrap();
-    let sim = DemSimulator::new(
-        base,
-        &root.join("examples"),
-        DemOptions::new(dir.join("cache")),
-    )
-    .expect("valid base");
-    let check = |csv: &str| {
-        let band = csv.starts_with("depth_from_m");
-        let units = if band {
-            r#""depth_from_m": "m", "depth_to_m": "m""#
-        } else {
-            r#""depth_m": "m""#
-        };
-        let side = format!(
-            r#"{{"tool": "cone", "soil": "clay", "source": "test",
-                "units": {{{units}, "cone_index_kpa": "kPa"}}}}"#
-        );
-        let d = measured::parse("c.csv", csv, "c.json", &side).expect("loads");
-        sim.check_data(&d)
-    };
+    let sim = loop_simulator("cone-no-reading", study_cone());
+    let check = |csv: &str| sim.check_data(&cone_data(csv));
     let why = check("depth_m,cone_index_kpa\n0.05,500\n0,300\n").expect("refused");
     assert!(why.starts_with("line 3: `depth_m`: 0 m"), "{why}");
     assert!(check("depth_m,cone_index_kpa\n0.011,300\n").is_some());
@@ -1313,7 +1287,7 @@ fn a_cone_row_without_a_reading_is_refused_before_any_run() {
 /// one run.
 #[test]
 fn a_cone_row_between_readings_below_the_base_push_is_read() {
-    use soilbin::study::dem_simulator::{DemOptions, DemSimulator, ToolKind, apply_condition};
+    use soilbin::study::dem_simulator::{ToolKind, apply_condition};
     use soilbin::study::measured::{Condition, Depth, Observable};
     use soilbin::study::residual_loop::{RunRequest, Simulator};
     let at = |d: f64| Condition {
@@ -1321,8 +1295,7 @@ fn a_cone_row_between_readings_below_the_base_push_is_read() {
         speed_m_s: None,
         offset_deg: None,
     };
-    let mut base: Value =
-        serde_json::from_str(include_str!("../examples/study-cone.json")).expect("example");
+    let mut base = study_cone();
     base["soil"]["packing"]["radius_m"] = json!({"min": 0.008, "max": 0.012});
     base["soil"]["packing"]["depth_m"] = json!(0.15);
     base["container"]["hi_m"] = json!([0.12, 0.12, 0.3]);
@@ -1355,10 +1328,7 @@ fn a_cone_row_between_readings_below_the_base_push_is_read() {
         (push(&at(0.06)) - 0.06).abs() < 1e-12,
         "0.06 m reads at 0.05 m"
     );
-    let dir = tmp("cone-deep-row");
-    let mut o = DemOptions::new(dir.join("cache"));
-    o.threads = 1;
-    let mut sim = DemSimulator::new(base.clone(), &dir, o).expect("valid base");
+    let mut sim = loop_simulator("cone-deep-row", base.clone());
     let out = sim.simulate(&[RunRequest {
         row: 0,
         condition: at(0.07),

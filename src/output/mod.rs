@@ -390,8 +390,7 @@ pub fn cone_index(
         series.push((depth, fz / cone.base_area_m2 / 1e3));
     }
     let mut steps = Vec::new();
-    let mut d = CONE_READING_STEP_M;
-    while d <= cone.depth_m + 1e-9 {
+    for d in cone_reading_depths(cone.depth_m) {
         let v: Vec<f64> = series
             .iter()
             .filter(|(z, _)| (z - d).abs() <= CONE_WINDOW_M)
@@ -400,9 +399,20 @@ pub fn cone_index(
         if !v.is_empty() {
             steps.push((d, v.iter().sum::<f64>() / v.len() as f64));
         }
-        d += CONE_READING_STEP_M;
     }
     (series, steps)
+}
+
+/// The depths of the cone-index readings of a push whose cone base goes down to `push_m`
+/// [m]: every [`CONE_READING_STEP_M`] from that depth on, down to `push_m`.
+pub fn cone_reading_depths(push_m: f64) -> Vec<f64> {
+    let mut depths = Vec::new();
+    let mut d = CONE_READING_STEP_M;
+    while d <= push_m + 1e-9 {
+        depths.push(d);
+        d += CONE_READING_STEP_M;
+    }
+    depths
 }
 
 /// Write (or rewrite) `result.json` into `dir`.

@@ -41,7 +41,9 @@ use super::residual_loop::{
     EffectSetting, LoopProgress, NumericalKnob, NumericsChange, Observed, RunRequest, Simulator,
 };
 use super::sweep::set_path;
-use crate::output::{CONE_READING_STEP_M, CONE_WINDOW_M, Provenance, result_json};
+use crate::output::{
+    CONE_READING_STEP_M, CONE_WINDOW_M, Provenance, cone_reading_depths, result_json,
+};
 use crate::runner::bed::{BedOutcome, generate_bed};
 use crate::runner::{self, CANCEL_POLL_STEPS, Control, Observer, Progress, Status};
 use crate::scenario::Scenario;
@@ -1056,27 +1058,45 @@ pub fn observed_from_summary(
     Ok(o)
 }
 
-/// Whether the cone's readings (every [`CONE_READING_STEP_M`] from that depth on) give a
-/// value for `depth`, as [`cone_in`] takes it: a reading inside a band, or one within the
-/// readings' half-window of a depth.
-/// The cone is pushed at least to a band's bottom, or to a depth's nearest reading (see
-/// [`apply_condition`]), so the reading this looks for is taken.
-fn cone_reads(depth: &Depth) -> bool {
-    let step = CONE_READING_STEP_M;
-    match *depth {
-        Depth::Band { from_m, to_m } => {
-            let first = ((from_m - CONE_DEPTH_TOL_M) / step).ceil().max(1.0) * step;
-            first <= to_m + CONE_DEPTH_TOL_M
-        }
-        Depth::At { depth_m } => {
-            let nearest = (depth_m / step).round().max(1.0) * step;
-            (nearest - depth_m).abs() <= CONE_WINDOW_M + CONE_DEPTH_TOL_M
-        }
+/// Whether the cone run of a row's condition takes a reading for it: `apply_condition` on
+/// `base` sets the push, and [`reading_for`] looks among that push's readings as
+/// [`cone_in`] does with the run's.
+fn cone_reads(base: &Value, c: &Condition) -> bool {
+    let mut doc = base.clone();
+    if apply_condition(&mut doc, ToolKind::Cone, c).is_err() {
+        return false;
     }
+    let push = f64_at(&doc, "/tools/0/preset/cone/depth_m").unwrap_or(0.0);
+    let readings: Vec<(f64, f64)> = cone_reading_depths(push)
+        .into_iter()
+        .map(|d| (d, 0.0))
+        .collect();
+    reading_for(&readings, &c.depth).is_some()
 }
 
 /// How far a reading's depth may miss a row's depth or band [m]: a millimetre.
 const CONE_DEPTH_TOL_M: f64 = 1e-3;
+
+/// The cone index [kPa] a row at `depth` takes from `readings` ((depth [m], kPa)): the mean of
+/// those inside a band, or the nearest one within the readings' half-window of a depth.
+fn reading_for(readings: &[(f64, f64)], depth: &Depth) -> Option<f64> {
+    const TOL: f64 = CONE_DEPTH_TOL_M;
+    match *depth {
+        Depth::Band { from_m, to_m } => {
+            let v: Vec<f64> = readings
+                .iter()
+                .filter(|(d, _)| *d >= from_m - TOL && *d <= to_m + TOL)
+                .map(|x| x.1)
+                .collect();
+            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        }
+        Depth::At { depth_m } => readings
+            .iter()
+            .min_by(|a, b| (a.0 - depth_m).abs().total_cmp(&(b.0 - depth_m).abs()))
+            .filter(|(d, _)| (d - depth_m).abs() <= CONE_WINDOW_M + TOL)
+            .map(|x| x.1),
+    }
+}
 
 /// The cone index [kPa] of a depth or band from `summary.cone_index`.
 pub fn cone_in(summary: &Value, depth: &Depth) -> Result<f64, String> {
@@ -1090,26 +1110,10 @@ pub fn cone_in(summary: &Value, depth: &Depth) -> Result<f64, String> {
     if list.is_empty() {
         return Err("the run's cone_index is empty".into());
     }
-    const TOL: f64 = CONE_DEPTH_TOL_M;
-    match *depth {
-        Depth::Band { from_m, to_m } => {
-            let v: Vec<f64> = list
-                .iter()
-                .filter(|(d, _)| *d >= from_m - TOL && *d <= to_m + TOL)
-                .map(|x| x.1)
-                .collect();
-            if v.is_empty() {
-                return Err(format!("no cone-index reading in {from_m}-{to_m} m"));
-            }
-            Ok(v.iter().sum::<f64>() / v.len() as f64)
-        }
-        Depth::At { depth_m } => list
-            .iter()
-            .min_by(|a, b| (a.0 - depth_m).abs().total_cmp(&(b.0 - depth_m).abs()))
-            .filter(|(d, _)| (d - depth_m).abs() <= CONE_WINDOW_M + TOL)
-            .map(|x| x.1)
-            .ok_or_else(|| format!("no cone-index reading near {depth_m} m")),
-    }
+    reading_for(&list, depth).ok_or_else(|| match *depth {
+        Depth::Band { from_m, to_m } => format!("no cone-index reading in {from_m}-{to_m} m"),
+        Depth::At { depth_m } => format!("no cone-index reading near {depth_m} m"),
+    })
 }
 
 impl DemSimulator {
@@ -1187,7 +1191,12 @@ impl Simulator for DemSimulator {
                 r.line
             ));
         }
-        if !travelling && let Some(r) = data.rows.iter().find(|r| !cone_reads(&r.condition.depth)) {
+        if !travelling
+            && let Some(r) = data
+                .rows
+                .iter()
+                .find(|r| !cone_reads(&self.base, &r.condition))
+        {
             return Some(format!(
                 "line {}: `{}`: {}: the cone gives readings every {} m from {} m, each over +- {} m, and none falls there",
                 r.line,

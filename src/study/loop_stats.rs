@@ -506,6 +506,14 @@ pub struct ErrorMetrics {
     pub worst: Option<WorstPoint>,
 }
 
+/// The unit all of `units` share (None when they differ or there are none).
+pub fn one_unit<'a>(units: &[&'a str]) -> Option<&'a str> {
+    units
+        .first()
+        .copied()
+        .filter(|u| units.iter().all(|x| x == u))
+}
+
 /// MAPE, RMSE and the worst point of `simulated` against `measured`, with each point's unit.
 pub fn error_metrics(measured: &[f64], simulated: &[f64], units: &[&str]) -> ErrorMetrics {
     let n = measured.len();
@@ -537,7 +545,7 @@ pub fn error_metrics(measured: &[f64], simulated: &[f64], units: &[&str]) -> Err
             relative_error_pct: (measured[i] != 0.0).then(|| 100.0 * r / measured[i].abs()),
         }
     });
-    let one_unit = units.first().filter(|u| units.iter().all(|x| x == *u));
+    let one_unit = one_unit(units);
     ErrorMetrics {
         n,
         mape_pct: (!ape.is_empty()).then(|| ape.iter().sum::<f64>() / ape.len() as f64),

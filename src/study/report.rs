@@ -4,7 +4,7 @@
 //! readable `report.md` with SVG plots of measured against simulated
 //! before and after the fit and of the normalised residual against each condition.
 
-use super::loop_stats::{ErrorMetrics, ScatterModel, error_metrics};
+use super::loop_stats::{ErrorMetrics, ScatterModel, error_metrics, one_unit};
 use super::measured::{Depth, MeasuredData, Observable};
 use super::residual_loop::{Chi2Test, LoopOutcome, PointResult, SkipReason};
 use crate::output::svg::{self, Frame, escape};
@@ -65,7 +65,7 @@ fn metrics_json(e: &ErrorMetrics, pts: &[&PointResult], after: bool) -> Value {
 /// units or there are none.
 pub fn error_floor(pts: &[&PointResult], after: bool) -> ErrorFloor {
     let units: Vec<&str> = pts.iter().map(|p| p.observable.unit()).collect();
-    let one_unit = units.first().filter(|u| units.iter().all(|x| x == *u));
+    let unit = one_unit(&units);
     let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
     let sigmas: Vec<f64> = pts
         .iter()
@@ -78,12 +78,12 @@ pub fn error_floor(pts: &[&PointResult], after: bool) -> ErrorFloor {
         })
         .collect();
     let sds: Vec<f64> = pts.iter().map(|p| p.sd_measured.unwrap_or(0.0)).collect();
-    let usable = !pts.is_empty() && one_unit.is_some();
+    // One unit implies at least one point.
     ErrorFloor {
         n: pts.len(),
-        rmse_expected: usable.then(|| rms(&sigmas)),
-        rmse_measurement: usable.then(|| rms(&sds)),
-        unit: one_unit.filter(|_| usable).map(|u| u.to_string()),
+        rmse_expected: unit.map(|_| rms(&sigmas)),
+        rmse_measurement: unit.map(|_| rms(&sds)),
+        unit: unit.map(str::to_string),
     }
 }
 

@@ -956,18 +956,19 @@ fn run_stages<S: Simulator + ?Sized>(
         })
         .collect();
     // Points without a stated sd weigh by the model's scatter alone: say so, per observable.
-    let mut no_sd: Vec<&str> = pts
+    let no_sd: Vec<&str> = pts
         .iter()
         .filter(|p| p.sd.is_none())
         .map(|p| p.obs.column())
         .collect();
-    no_sd.sort_unstable();
-    no_sd.dedup();
     if !no_sd.is_empty() {
+        let mut columns = no_sd.clone();
+        columns.sort_unstable();
+        columns.dedup();
         notes.push(format!(
             "no measured sd for {} at {} of {} points: their sigma is the model's scatter between packings alone, as if measured without error",
-            no_sd.join(", "),
-            pts.iter().filter(|p| p.sd.is_none()).count(),
+            columns.join(", "),
+            no_sd.len(),
             pts.len()
         ));
     }
